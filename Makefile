@@ -1,0 +1,65 @@
+# One entry point for everything: `make run`, `make test`; `make help` lists the rest.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+BUILD  := build
+
+CC      ?= gcc
+CSTD    := -std=c99 -Wall -Wextra -Werror -pedantic
+SAN     := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
+FUZZ_N  ?= 100000
+
+PROTO_C := protocol/c/proto.c
+PROTO_H := protocol/c/proto.h
+
+.PHONY: help setup run test ctest fuzz firmware flash conformance paper bench lint clean
+
+help:
+	@echo "make run                     run the main job"
+	@echo "make test                    all tests (Python and C, sanitizers on)"
+	@echo "make setup                   create .venv with the pinned packages (automatic)"
+	@echo "make firmware | flash        build the emulation image | write it to the emulator's flash"
+	@echo "make conformance PORT=...    check a serial device against protocol v1"
+	@echo "make paper | bench | fuzz    paper figures | benchmarks | long C decoder fuzz"
+	@echo "make lint | clean"
+
+# The venv is rebuilt when the lock file or the project metadata changes.
+$(STAMP): requirements.lock pyproject.toml
+	@command -v python3 >/dev/null || { echo "error: python3 not found (need Python >= 3.11)"; exit 1; }
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements.lock
+	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@touch $@
+
+setup: $(STAMP)
+
+# --- protocol C codec, built with sanitizers for the tests ---------------------------------
+$(BUILD)/proto_tool: protocol/c/tests/proto_tool.c $(PROTO_C) $(PROTO_H)
+	@mkdir -p $(BUILD)
+	$(CC) $(CSTD) $(SAN) -Iprotocol/c -o $@ protocol/c/tests/proto_tool.c $(PROTO_C)
+
+$(BUILD)/proto_fuzz: protocol/c/tests/fuzz.c $(PROTO_C) $(PROTO_H)
+	@mkdir -p $(BUILD)
+	$(CC) $(CSTD) $(SAN) -Iprotocol/c -o $@ protocol/c/tests/fuzz.c $(PROTO_C)
+
+ctest: $(BUILD)/proto_tool $(BUILD)/proto_fuzz
+	$(BUILD)/proto_fuzz $(FUZZ_N) 1
+
+fuzz: $(BUILD)/proto_fuzz
+	$(BUILD)/proto_fuzz 10000000 $$RANDOM
+
+test: $(STAMP) ctest
+	$(PY) -m pytest
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+run firmware flash conformance paper bench: $(STAMP)
+	@echo "make $@: not built yet (see the open issues); nothing was done." >&2; exit 2
+
+clean:
+	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

@@ -1,0 +1,1 @@
+"""PC-side controller: trajectories, odometry, controllers, the 16 ms loop."""

@@ -1,0 +1,131 @@
+"""Protocol v1 message types: one frozen dataclass per frame type, with its wire layout.
+
+The table in ``protocol/SPEC.md`` §3 is restated here once, as ``LAYOUTS``; nothing else in
+the Python code knows a type code or a body format.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, fields
+
+PROTO_VERSION = 1
+
+# Status bits of SAMPLE.status (SPEC §3).
+STATUS_WATCHDOG = 0x01
+STATUS_CLAMPED = 0x02
+STATUS_LATE = 0x04
+STATUS_RX_ERROR = 0x08
+
+# CONFIG.flags bits.
+FLAG_STREAM = 0x01
+
+# NACK reasons.
+NACK_BAD_LENGTH = 1
+NACK_BAD_VALUE = 2
+NACK_UNKNOWN_TYPE = 3
+
+
+@dataclass(frozen=True)
+class Hello:
+    pass
+
+
+@dataclass(frozen=True)
+class Config:
+    period_ms: int = 16
+    watchdog_periods: int = 6
+    flags: int = 0
+
+
+@dataclass(frozen=True)
+class Pwm:
+    sample_seq: int
+    duty_r: int
+    duty_l: int
+
+
+@dataclass(frozen=True)
+class Stop:
+    pass
+
+
+@dataclass(frozen=True)
+class GetStats:
+    pass
+
+
+@dataclass(frozen=True)
+class Info:
+    proto_version: int
+    fw_version: int
+    boot_id: int
+    period_ms: int
+    watchdog_periods: int
+    flags: int
+    pwm_max: int
+    encoder_cpr: int
+
+
+@dataclass(frozen=True)
+class Sample:
+    tick: int
+    count_r: int
+    count_l: int
+    applied_seq: int
+    status: int
+
+
+@dataclass(frozen=True)
+class Stats:
+    rx_frames: int
+    crc_errors: int
+    framing_errors: int
+    overruns: int
+    unknown_type: int
+    bad_length: int
+    watchdog_trips: int
+    late_commands: int
+
+
+@dataclass(frozen=True)
+class Nack:
+    rejected_type: int
+    reason: int
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Wire facts of one message type."""
+
+    code: int
+    name: str
+    to_mcu: bool
+    body: struct.Struct
+
+
+def _layout(code: int, cls: type, name: str, to_mcu: bool, fmt: str) -> tuple[type, Layout]:
+    return cls, Layout(code, name, to_mcu, struct.Struct("<" + fmt))
+
+
+LAYOUTS: dict[type, Layout] = dict(
+    [
+        _layout(0x01, Hello, "HELLO", True, ""),
+        _layout(0x02, Config, "CONFIG", True, "BBB"),
+        _layout(0x03, Pwm, "PWM", True, "Bhh"),
+        _layout(0x04, Stop, "STOP", True, ""),
+        _layout(0x05, GetStats, "GET_STATS", True, ""),
+        _layout(0x81, Info, "INFO", False, "BHHBBBHH"),
+        _layout(0x82, Sample, "SAMPLE", False, "HHHBB"),
+        _layout(0x83, Stats, "STATS", False, "HHHHHHHH"),
+        _layout(0x8F, Nack, "NACK", False, "BB"),
+    ]
+)
+BY_CODE: dict[int, type] = {layout.code: cls for cls, layout in LAYOUTS.items()}
+BY_NAME: dict[str, type] = {layout.name: cls for cls, layout in LAYOUTS.items()}
+
+Message = Hello | Config | Pwm | Stop | GetStats | Info | Sample | Stats | Nack
+
+
+def field_names(cls: type) -> list[str]:
+    return [f.name for f in fields(cls)]
