@@ -39,7 +39,7 @@ def encode(msg: Message, seq: int) -> bytes:
     if not 0 <= seq <= 0xFF:
         raise ValueError(f"seq must be 0..255, got {seq}")
     values = astuple(msg)
-    for name, code, value in zip(field_names(type(msg)), layout.body.format[1:], values):
+    for name, code, value in zip(field_names(type(msg)), layout.body.format[1:], values, strict=True):
         lo, hi = _RANGES[code]
         if not isinstance(value, int) or not lo <= value <= hi:
             raise ValueError(f"{layout.name}.{name} must be an integer {lo}..{hi}, got {value!r}")

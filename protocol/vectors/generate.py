@@ -17,10 +17,20 @@ from cobs import cobs
 
 from protocol import LAYOUTS, Decoder, crc16, encode
 from protocol.messages import (
-    Config, GetStats, Hello, Info, Message, Nack, Pwm, Sample, Stats, Stop,
+    Config,
+    GetStats,
+    Hello,
+    Info,
+    Message,
+    Nack,
+    Pwm,
+    Sample,
+    Stats,
+    Stop,
 )
 
 HERE = Path(__file__).parent
+ERROR_COUNTERS = ("crc_errors", "framing_errors", "unknown_type", "bad_length")
 
 FRAMES: list[tuple[str, int, Message]] = [
     ("hello_seq0", 0, Hello()),
@@ -66,50 +76,139 @@ def streams() -> list[dict]:
     cases = [
         ("two_frames_back_to_back", "mcu", hello + stop, [(0, Hello()), (1, Stop())], {}),
         ("empty_frames_are_not_errors", "mcu", b"\x00\x00" + pwm + b"\x00", [(4, Pwm(3, 100, -100))], {}),
-        ("garbage_then_delimiter_then_frame", "mcu", bytes([0x10, 0x20, 0x30, 0]) + pwm,
-         [(4, Pwm(3, 100, -100))], {"framing_errors": 1}),
-        ("garbage_between_frames", "mcu", hello + bytes([0x44, 0x55, 0x66, 0x77, 0]) + stop,
-         [(0, Hello()), (1, Stop())], {"framing_errors": 1}),
-        ("garbage_glued_to_frame_loses_it", "mcu", bytes([0x01, 0x02]) + pwm + stop,
-         [(1, Stop())], {"framing_errors": 1}),
-        ("valid_cobs_garbage_fails_crc", "mcu", bytes([1, 1, 1, 1, 1, 0]) + stop,
-         [(1, Stop())], {"crc_errors": 1}),
-        ("bad_crc", "mcu", raw_frame(0x03, 4, struct.pack("<Bhh", 3, 100, -100), crc_xor=0x0001) + stop,
-         [(1, Stop())], {"crc_errors": 1}),
+        (
+            "garbage_then_delimiter_then_frame",
+            "mcu",
+            bytes([0x10, 0x20, 0x30, 0]) + pwm,
+            [(4, Pwm(3, 100, -100))],
+            {"framing_errors": 1},
+        ),
+        (
+            "garbage_between_frames",
+            "mcu",
+            hello + bytes([0x44, 0x55, 0x66, 0x77, 0]) + stop,
+            [(0, Hello()), (1, Stop())],
+            {"framing_errors": 1},
+        ),
+        (
+            "garbage_glued_to_frame_loses_it",
+            "mcu",
+            bytes([0x01, 0x02]) + pwm + stop,
+            [(1, Stop())],
+            {"framing_errors": 1},
+        ),
+        (
+            "valid_cobs_garbage_fails_crc",
+            "mcu",
+            bytes([1, 1, 1, 1, 1, 0]) + stop,
+            [(1, Stop())],
+            {"crc_errors": 1},
+        ),
+        (
+            "bad_crc",
+            "mcu",
+            raw_frame(0x03, 4, struct.pack("<Bhh", 3, 100, -100), crc_xor=0x0001) + stop,
+            [(1, Stop())],
+            {"crc_errors": 1},
+        ),
         ("truncated_frame", "mcu", pwm[:-4] + b"\x00" + stop, [(1, Stop())], {"framing_errors": 1}),
-        ("truncated_at_cobs_block_boundary_fails_crc", "mcu", pwm[:5] + b"\x00" + stop,
-         [(1, Stop())], {"crc_errors": 1}),
-        ("truncated_inside_cobs_block", "host", sample[:5] + b"\x00" + sample,
-         [(5, Sample(10, 20, 30, 4, 0))], {"framing_errors": 1}),
-        ("payload_too_short", "mcu", cobs.encode(b"\x01\x02\x03") + b"\x00" + stop,
-         [(1, Stop())], {"framing_errors": 1}),
-        ("payload_too_long_with_good_crc", "host", raw_frame(0x83, 0, oversize_body) + sample,
-         [(5, Sample(10, 20, 30, 4, 0))], {"framing_errors": 1}),
-        ("runaway_garbage_is_one_framing_error", "mcu", bytes([0x55] * 100) + b"\x00" + hello,
-         [(0, Hello())], {"framing_errors": 1}),
-        ("wrong_body_length", "mcu", raw_frame(0x03, 7, b"\x01\x02\x03\x04") + hello,
-         [(0, Hello())], {"bad_length": 1}),
+        (
+            "truncated_at_cobs_block_boundary_fails_crc",
+            "mcu",
+            pwm[:5] + b"\x00" + stop,
+            [(1, Stop())],
+            {"crc_errors": 1},
+        ),
+        (
+            "truncated_inside_cobs_block",
+            "host",
+            sample[:5] + b"\x00" + sample,
+            [(5, Sample(10, 20, 30, 4, 0))],
+            {"framing_errors": 1},
+        ),
+        (
+            "payload_too_short",
+            "mcu",
+            cobs.encode(b"\x01\x02\x03") + b"\x00" + stop,
+            [(1, Stop())],
+            {"framing_errors": 1},
+        ),
+        (
+            "payload_too_long_with_good_crc",
+            "host",
+            raw_frame(0x83, 0, oversize_body) + sample,
+            [(5, Sample(10, 20, 30, 4, 0))],
+            {"framing_errors": 1},
+        ),
+        (
+            "runaway_garbage_is_one_framing_error",
+            "mcu",
+            bytes([0x55] * 100) + b"\x00" + hello,
+            [(0, Hello())],
+            {"framing_errors": 1},
+        ),
+        (
+            "wrong_body_length",
+            "mcu",
+            raw_frame(0x03, 7, b"\x01\x02\x03\x04") + hello,
+            [(0, Hello())],
+            {"bad_length": 1},
+        ),
         ("unknown_type", "mcu", raw_frame(0x7E, 7, b"") + hello, [(0, Hello())], {"unknown_type": 1}),
-        ("host_type_sent_to_mcu_is_unknown", "mcu", encode(Info(1, 1, 2, 16, 6, 0, 1023, 600), 3) + hello,
-         [(0, Hello())], {"unknown_type": 1}),
-        ("mcu_type_sent_to_host_is_unknown", "host", encode(Pwm(1, 2, 3), 3) + sample,
-         [(5, Sample(10, 20, 30, 4, 0))], {"unknown_type": 1}),
-        ("unknown_type_wins_over_bad_length", "mcu", raw_frame(0x7E, 1, b"\x01\x02\x03") + hello,
-         [(0, Hello())], {"unknown_type": 1}),
-        ("crc_wins_over_bad_length", "mcu", raw_frame(0x01, 1, b"\x09", crc_xor=0x8000) + hello,
-         [(0, Hello())], {"crc_errors": 1}),
-        ("seq_wraps", "host", encode(Nack(2, 2), 255) + encode(Nack(3, 1), 0),
-         [(255, Nack(2, 2)), (0, Nack(3, 1))], {}),
+        (
+            "host_type_sent_to_mcu_is_unknown",
+            "mcu",
+            encode(Info(1, 1, 2, 16, 6, 0, 1023, 600), 3) + hello,
+            [(0, Hello())],
+            {"unknown_type": 1},
+        ),
+        (
+            "mcu_type_sent_to_host_is_unknown",
+            "host",
+            encode(Pwm(1, 2, 3), 3) + sample,
+            [(5, Sample(10, 20, 30, 4, 0))],
+            {"unknown_type": 1},
+        ),
+        (
+            "unknown_type_wins_over_bad_length",
+            "mcu",
+            raw_frame(0x7E, 1, b"\x01\x02\x03") + hello,
+            [(0, Hello())],
+            {"unknown_type": 1},
+        ),
+        (
+            "crc_wins_over_bad_length",
+            "mcu",
+            raw_frame(0x01, 1, b"\x09", crc_xor=0x8000) + hello,
+            [(0, Hello())],
+            {"crc_errors": 1},
+        ),
+        (
+            "seq_wraps",
+            "host",
+            encode(Nack(2, 2), 255) + encode(Nack(3, 1), 0),
+            [(255, Nack(2, 2)), (0, Nack(3, 1))],
+            {},
+        ),
     ]
     out = []
     for name, receiver, wire, frames, errors in cases:
         decoder = Decoder(receiver)
         got = decoder.feed(wire)
-        counters = {k: v for k, v in asdict(decoder.stats).items() if k not in ("rx_frames", "lost_frames") and v}
+        counters = {
+            k: v for k, v in asdict(decoder.stats).items() if k not in ("rx_frames", "lost_frames") and v
+        }
         if got != frames or counters != errors:
             raise SystemExit(f"stream {name}: decoder gave {got} {counters}, expected {frames} {errors}")
-        out.append({"name": name, "receiver": receiver, "hex": wire.hex(),
-                    "frames": [frame_entry(m, s) for s, m in frames], "errors": errors})
+        out.append(
+            {
+                "name": name,
+                "receiver": receiver,
+                "hex": wire.hex(),
+                "frames": [frame_entry(m, s) for s, m in frames],
+                "errors": errors,
+            }
+        )
     return out
 
 
