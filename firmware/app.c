@@ -1,0 +1,335 @@
+/* Robot MCU application: protocol v1 semantics (protocol/SPEC.md §4) over the HAL. */
+#include "app.h"
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "hal.h"
+#include "proto.h"
+
+#define FW_VERSION 0x0100u
+#define EE_BOOT_LO 0x00u /* data EEPROM: boot counter, little-endian */
+#define EE_BOOT_HI 0x01u
+
+/* Answers waiting for the transmitter, sent after any pending SAMPLE. */
+#define PEND_INFO 0x01u
+#define PEND_STATS 0x02u
+#define PEND_NACK 0x04u
+
+static struct {
+    proto_decoder_t rx;
+    uint8_t tx[PROTO_MAX_WIRE];  /* the frame being sent */
+    uint8_t tx_len;
+    uint8_t tx_pos;
+    uint8_t body[PROTO_LEN_STATS]; /* scratch for the largest body sent */
+    uint8_t seq;                 /* seq of the next frame sent */
+    uint8_t period_ms;
+    uint8_t watchdog_periods;
+    uint8_t flags;
+    uint8_t ms_in_period;
+    uint16_t tick;
+    uint16_t watchdog_ms_left;   /* 0: disarmed */
+    uint16_t count_r;
+    uint16_t count_l;
+    uint16_t sample_tick;        /* the pending SAMPLE, latched at its tick */
+    uint16_t sample_r;
+    uint16_t sample_l;
+    bool sample_pending;
+    bool sample_sent;            /* a SAMPLE went out since streaming started */
+    uint8_t last_sample_seq;
+    uint8_t applied_seq;
+    uint8_t status;
+    uint8_t pending;
+    uint8_t nack_type;
+    uint8_t nack_reason;
+    uint16_t boot_id;
+    uint16_t overruns;
+    uint16_t watchdog_trips;
+    uint16_t late_commands;
+} fw;
+
+static bool streaming(void)
+{
+    return (fw.flags & PROTO_FLAG_STREAM) != 0u;
+}
+
+static void motors_off(void)
+{
+    hal_pwm_set(HAL_MOTOR_RIGHT, 0);
+    hal_pwm_set(HAL_MOTOR_LEFT, 0);
+}
+
+static void send(uint8_t type, uint8_t body_len)
+{
+    fw.tx_len = proto_encode(type, fw.seq, fw.body, body_len, fw.tx, (uint8_t)sizeof fw.tx);
+    fw.tx_pos = 0;
+    fw.seq++;
+}
+
+static void send_sample(void)
+{
+    proto_put_u16(&fw.body[0], fw.sample_tick);
+    proto_put_u16(&fw.body[2], fw.sample_r);
+    proto_put_u16(&fw.body[4], fw.sample_l);
+    fw.body[6] = fw.applied_seq;
+    fw.body[7] = fw.status;
+    fw.last_sample_seq = fw.seq;
+    fw.sample_sent = true;
+    fw.sample_pending = false;
+    fw.status &= (uint8_t)~PROTO_STATUS_RX_ERROR;
+    send(PROTO_SAMPLE, PROTO_LEN_SAMPLE);
+}
+
+static void send_info(void)
+{
+    fw.body[0] = PROTO_VERSION;
+    proto_put_u16(&fw.body[1], FW_VERSION);
+    proto_put_u16(&fw.body[3], fw.boot_id);
+    fw.body[5] = fw.period_ms;
+    fw.body[6] = fw.watchdog_periods;
+    fw.body[7] = fw.flags;
+    proto_put_u16(&fw.body[8], HAL_PWM_MAX);
+    proto_put_u16(&fw.body[10], HAL_ENCODER_CPR);
+    send(PROTO_INFO, PROTO_LEN_INFO);
+}
+
+static void send_stats(void)
+{
+    proto_put_u16(&fw.body[0], fw.rx.rx_frames);
+    proto_put_u16(&fw.body[2], fw.rx.crc_errors);
+    proto_put_u16(&fw.body[4], fw.rx.framing_errors);
+    proto_put_u16(&fw.body[6], fw.overruns);
+    proto_put_u16(&fw.body[8], fw.rx.unknown_type);
+    proto_put_u16(&fw.body[10], fw.rx.bad_length);
+    proto_put_u16(&fw.body[12], fw.watchdog_trips);
+    proto_put_u16(&fw.body[14], fw.late_commands);
+    send(PROTO_STATS, PROTO_LEN_STATS);
+}
+
+/* One NACK can wait; a second one while it waits is dropped (the error is still counted). */
+static void nack(uint8_t type, uint8_t reason)
+{
+    if ((fw.pending & PEND_NACK) == 0u) {
+        fw.pending |= PEND_NACK;
+        fw.nack_type = type;
+        fw.nack_reason = reason;
+    }
+}
+
+static void transmit(void)
+{
+    if (fw.tx_pos < fw.tx_len) {
+        if (hal_uart_tx_ready()) {
+            hal_uart_tx(fw.tx[fw.tx_pos++]);
+        }
+        return;
+    }
+    if (fw.sample_pending) {
+        send_sample();
+    } else if (fw.pending & PEND_NACK) {
+        fw.pending &= (uint8_t)~PEND_NACK;
+        fw.body[0] = fw.nack_type;
+        fw.body[1] = fw.nack_reason;
+        send(PROTO_NACK, PROTO_LEN_NACK);
+    } else if (fw.pending & PEND_INFO) {
+        fw.pending &= (uint8_t)~PEND_INFO;
+        send_info();
+    } else if (fw.pending & PEND_STATS) {
+        fw.pending &= (uint8_t)~PEND_STATS;
+        send_stats();
+    }
+}
+
+static int16_t clamp_duty(int16_t duty)
+{
+    if (duty > HAL_PWM_MAX) {
+        fw.status |= PROTO_STATUS_CLAMPED;
+        return HAL_PWM_MAX;
+    }
+    if (duty < -HAL_PWM_MAX) {
+        fw.status |= PROTO_STATUS_CLAMPED;
+        return -HAL_PWM_MAX;
+    }
+    return duty;
+}
+
+static void on_pwm(const uint8_t *body)
+{
+    uint8_t sample_seq = body[0];
+    int16_t duty_r;
+    int16_t duty_l;
+
+    fw.status &= (uint8_t)~(PROTO_STATUS_WATCHDOG | PROTO_STATUS_CLAMPED | PROTO_STATUS_LATE);
+    duty_r = clamp_duty(proto_get_i16(&body[1]));
+    duty_l = clamp_duty(proto_get_i16(&body[3]));
+    if (streaming() && (!fw.sample_sent || sample_seq != fw.last_sample_seq)) {
+        fw.status |= PROTO_STATUS_LATE;
+        fw.late_commands++;
+    }
+    fw.applied_seq = sample_seq;
+    hal_pwm_set(HAL_MOTOR_RIGHT, duty_r);
+    hal_pwm_set(HAL_MOTOR_LEFT, duty_l);
+    fw.watchdog_ms_left = (uint16_t)((uint16_t)fw.watchdog_periods * fw.period_ms);
+}
+
+static void on_config(const uint8_t *body)
+{
+    uint8_t period = body[0];
+    uint8_t periods = body[1];
+    uint8_t flags = body[2];
+
+    if (period < PROTO_PERIOD_MS_MIN || period > PROTO_PERIOD_MS_MAX || periods < 1u || (flags & PROTO_FLAG_RESERVED)) {
+        nack(PROTO_CONFIG, PROTO_NACK_BAD_VALUE);
+        return;
+    }
+    if (!streaming() && (flags & PROTO_FLAG_STREAM)) {
+        fw.sample_sent = false;
+    }
+    fw.period_ms = period;
+    fw.watchdog_periods = periods;
+    fw.flags = flags;
+    fw.ms_in_period = 0;
+    fw.sample_pending = false;
+    fw.pending |= PEND_INFO;
+}
+
+static void on_frame(void)
+{
+    const uint8_t *body = proto_decoder_body(&fw.rx);
+
+    switch (proto_decoder_type(&fw.rx)) {
+    case PROTO_HELLO:
+        fw.pending |= PEND_INFO;
+        break;
+    case PROTO_CONFIG:
+        on_config(body);
+        break;
+    case PROTO_PWM:
+        on_pwm(body);
+        break;
+    case PROTO_STOP:
+        motors_off();
+        fw.watchdog_ms_left = 0;
+        break;
+    case PROTO_GET_STATS:
+        fw.pending |= PEND_STATS;
+        break;
+    default: /* the decoder only passes types the MCU accepts */
+        break;
+    }
+}
+
+static void receive(void)
+{
+    uint8_t byte;
+    uint8_t lost = hal_uart_take_overruns();
+
+    if (lost != 0u) {
+        fw.overruns = (uint16_t)(fw.overruns + lost);
+        fw.status |= PROTO_STATUS_RX_ERROR;
+    }
+    while (hal_uart_get(&byte)) {
+        switch (proto_decoder_push(&fw.rx, byte)) {
+        case PROTO_NONE:
+            break;
+        case PROTO_FRAME:
+            on_frame();
+            break;
+        case PROTO_ERR_TYPE:
+            fw.status |= PROTO_STATUS_RX_ERROR;
+            nack(proto_decoder_type(&fw.rx), PROTO_NACK_UNKNOWN_TYPE);
+            break;
+        case PROTO_ERR_LENGTH:
+            fw.status |= PROTO_STATUS_RX_ERROR;
+            nack(proto_decoder_type(&fw.rx), PROTO_NACK_BAD_LENGTH);
+            break;
+        default: /* framing or CRC: the type cannot be trusted, so no answer */
+            fw.status |= PROTO_STATUS_RX_ERROR;
+            break;
+        }
+    }
+}
+
+static void on_ms(void)
+{
+    if (fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {
+        motors_off();
+        fw.status |= PROTO_STATUS_WATCHDOG;
+        fw.watchdog_trips++;
+    }
+    if (++fw.ms_in_period >= fw.period_ms) {
+        fw.ms_in_period = 0;
+        fw.tick++;
+        if (streaming()) {
+            /* An unsent SAMPLE is replaced by the newer one (only when period_ms = 1,
+             * where a SAMPLE's 1.23 ms wire time does not fit). */
+            fw.sample_tick = fw.tick;
+            fw.sample_r = fw.count_r;
+            fw.sample_l = fw.count_l;
+            fw.sample_pending = true;
+        }
+    }
+}
+
+static void advance_clock(void)
+{
+    uint8_t ms = hal_take_ms();
+    int16_t d_right;
+    int16_t d_left;
+
+    if (ms == 0u) {
+        return;
+    }
+    hal_encoders_read(&d_right, &d_left);
+    fw.count_r = (uint16_t)(fw.count_r + (uint16_t)d_right);
+    fw.count_l = (uint16_t)(fw.count_l + (uint16_t)d_left);
+    while (ms-- != 0u) {
+        on_ms();
+    }
+}
+
+void fw_init(void)
+{
+    uint16_t boots;
+
+    hal_init();
+    proto_decoder_init(&fw.rx, PROTO_RX_MCU);
+    fw.tx_len = 0;
+    fw.tx_pos = 0;
+    fw.seq = 0;
+    fw.period_ms = PROTO_PERIOD_MS_DEFAULT;
+    fw.watchdog_periods = PROTO_WATCHDOG_PERIODS_DEFAULT;
+    fw.flags = 0;
+    fw.ms_in_period = 0;
+    fw.tick = 0;
+    fw.watchdog_ms_left = 0;
+    fw.count_r = 0;
+    fw.count_l = 0;
+    fw.sample_pending = false;
+    fw.sample_sent = false;
+    fw.applied_seq = 0;
+    fw.status = 0;
+    fw.pending = 0;
+    fw.overruns = 0;
+    fw.watchdog_trips = 0;
+    fw.late_commands = 0;
+    motors_off();
+
+    boots = (uint16_t)(((uint16_t)hal_eeprom_read(EE_BOOT_HI) << 8) | hal_eeprom_read(EE_BOOT_LO));
+    boots++;
+    hal_eeprom_write(EE_BOOT_LO, (uint8_t)boots);
+    hal_eeprom_write(EE_BOOT_HI, (uint8_t)(boots >> 8));
+    fw.boot_id = boots;
+}
+
+void fw_poll(void)
+{
+    receive();
+    advance_clock();
+    transmit();
+}
+
+void fw_isr(void)
+{
+    hal_isr();
+}

@@ -1,0 +1,61 @@
+/* Shared by the emulator's modules: virtual time, the register bus, pins, events. */
+#ifndef EMU_H
+#define EMU_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "emu_api.h"
+#include "pic16f877.h"
+
+#define EMU_REGS 0x200u
+
+typedef uint8_t (*emu_read_fn)(uint16_t addr);
+typedef void (*emu_write_fn)(uint16_t addr, uint8_t value);
+
+/* Storage of every register; a hooked register may keep its state elsewhere. */
+extern uint8_t emu_reg[EMU_REGS];
+/* Virtual time in instruction cycles. Only the core advances it. */
+extern uint64_t emu_now;
+extern emu_counters_t emu_count;
+
+/* Route reads/writes of one address to a peripheral (NULL: plain storage). */
+void emu_bus_hook(uint16_t addr, emu_read_fn rd, emu_write_fn wr);
+void emu_raise(uint32_t events);
+#define REG(name) emu_reg[SFR_ADDR_##name]
+#define REG_BIT(name, bit) ((REG(name) & SFR_BIT(name, bit)) != 0u)
+
+/* Peripheral modules: reset() sets power-on values and hooks; advance() catches up with
+ * emu_now. */
+void ports_reset(void);
+void ports_set_input(uint16_t port_addr, uint8_t bit, bool level);
+bool ports_is_output(uint16_t tris_addr, uint8_t bit);
+uint8_t ports_latch(uint16_t port_addr);
+
+void usart_reset(void);
+void usart_advance(void);
+uint8_t usart_pir1_flags(void); /* RCIF and TXIF, which are read-only status */
+
+void timer0_reset(void);
+void timer0_advance(void);
+void timer0_edge(bool rising); /* a T0CKI transition */
+
+void timer1_reset(void);
+void timer1_advance(void);
+void timer1_edge(bool rising); /* a T1CKI transition */
+
+void timer2_reset(void);
+void timer2_advance(void);
+bool timer2_running(void);
+
+void ccp_reset(void);
+void ccp_period_start(void); /* Timer2 reached PR2: the duty cycles are latched */
+uint16_t ccp_duty(uint8_t module); /* latched 10-bit duty of CCP1 (0) or CCP2 (1) */
+
+void eeprom_reset(void);
+
+void encoder_reset(void);
+void hbridge_reset(void);
+
+#endif

@@ -1,0 +1,57 @@
+/* Public interface of an emulation image (firmware + PIC16F877 peripheral models), as
+ * called by sim_mcu/mcu.py through ctypes and by the firmware's C tests. One image holds
+ * one MCU: its state is the image's static data, so run one image per process. */
+#ifndef EMU_API_H
+#define EMU_API_H
+
+#include <stdint.h>
+
+#define EMU_ABI_VERSION 1
+#define EMU_EEPROM_SIZE 256u
+#define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
+
+/* emu_run() returns early when one of these happened; emu_take_events() reads them. */
+#define EMU_EV_TX_BYTE 0x01u  /* a byte finished leaving the USART towards the host */
+#define EMU_EV_DRIVE 0x02u    /* a motor's drive (PWM duty or direction) changed */
+
+typedef struct {
+    uint32_t oerr_events;     /* bytes lost to the 2-byte RX FIFO being full */
+    uint32_t rx_ignored;      /* bytes that arrived while the receiver was off */
+    uint32_t baud_garbled;    /* bytes garbled by a baud mismatch beyond 3 % */
+    uint32_t isr_calls;
+    uint32_t poll_calls;
+} emu_counters_t;
+
+int emu_abi_version(void);
+/* Power-on reset of every peripheral, then the firmware's fw_init(). EEPROM survives. */
+void emu_reset(void);
+void emu_eeprom_load(const uint8_t *data);   /* EMU_EEPROM_SIZE bytes */
+void emu_eeprom_save(uint8_t *out);          /* EMU_EEPROM_SIZE bytes */
+
+/* Virtual time in instruction cycles (200 ns) since reset. */
+uint64_t emu_cycles(void);
+/* Runs super-loop passes (and interrupts) for at least max_cycles, or until an event;
+ * returns the cycles run. */
+uint32_t emu_run(uint32_t max_cycles);
+uint32_t emu_take_events(void);
+/* Cost model: cycles charged per super-loop pass and per interrupt (defaults 50 and 30). */
+void emu_set_costs(uint32_t poll_cycles, uint32_t isr_cycles);
+
+/* The serial line. Bytes from the host queue on the wire and arrive at the host's baud;
+ * returns how many were accepted (the wire queue holds 4096). */
+uint32_t emu_host_send(const uint8_t *data, uint32_t len);
+uint32_t emu_host_recv(uint8_t *out, uint32_t cap);
+uint32_t emu_wire_pending(void);
+void emu_set_host_baud(uint32_t baud);
+/* The MCU's own rate from SPBRG and BRGH, in baud (0 while the USART is off). */
+double emu_mcu_baud(void);
+
+/* Encoders: the motor shaft position in quarter pulses (4 * 600 per revolution). */
+void emu_set_encoder(uint32_t motor, int64_t quarters);
+/* H-bridge: the average voltage on a motor (right = 0, left = 1). */
+double emu_motor_voltage(uint32_t motor);
+void emu_set_supply(double volts);
+
+void emu_get_counters(emu_counters_t *out);
+
+#endif
