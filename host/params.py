@@ -1,0 +1,547 @@
+"""Loads and checks the robot parameters (config/robot.toml) and the scenarios (scenarios/*.toml).
+
+Both the host controller and the simulated plants read these files through this module, so each
+fact has one source. Every problem with a file is reported as a ConfigError whose message names
+the file and the field, e.g. ``config/robot.toml: motor.ra_ohm must be a positive number, got -3``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_ROBOT = REPO_ROOT / "config" / "robot.toml"
+SCENARIO_DIR = REPO_ROOT / "scenarios"
+
+# How closely reference.initial_pose must agree with the reference geometry.
+POSE_TOLERANCE = 1e-6
+
+
+class ConfigError(ValueError):
+    """A configuration file is missing, unreadable, malformed or has a bad value."""
+
+
+# --- robot ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Robot body, drive motors and encoders (the paper's Sections 2 and 6), SI units."""
+
+    mass_kg: float  # m
+    inertia_kgm2: float  # I, about the vertical axis
+    wheel_radius_m: float  # r
+    half_axle_m: float  # R (the wheels are 2R apart)
+    com_offset_m: float  # d, axle midpoint P to centre of mass C
+    gear_ratio: float  # N, motor turns per wheel turn
+    kt_Nm_per_A: float  # KT
+    kb_V_s_per_rad: float  # Kb
+    ra_ohm: float  # Ra
+    supply_V: float
+    rated_torque_Nm: float
+    rated_speed_rpm: float
+    encoder_ppr: int  # pulses per motor-shaft turn
+    source: str = field(default="", compare=False)  # the file it was loaded from
+
+    @property
+    def torque_gain(self) -> float:
+        """N·KT/Ra in N·m/V: wheel torque per volt at standstill, the input gain of (21)."""
+        return self.gear_ratio * self.kt_Nm_per_A / self.ra_ohm
+
+    @property
+    def damping(self) -> float:
+        """N²·KT·Kb/Ra in N·m·s/rad: wheel torque lost per rad/s of wheel speed (back-EMF), (21)."""
+        return self.gear_ratio**2 * self.kt_Nm_per_A * self.kb_V_s_per_rad / self.ra_ohm
+
+    @property
+    def axle_m(self) -> float:
+        """2R, the distance between the wheels."""
+        return 2.0 * self.half_axle_m
+
+    @property
+    def reduced_inertia_kgm2(self) -> float:
+        """I − m·d², the lower diagonal entry of M̄ in (13)."""
+        return self.inertia_kgm2 - self.mass_kg * self.com_offset_m**2
+
+    @property
+    def weights(self) -> tuple[float, float, float]:
+        """The true parameter vector U = [m, I, m·d²] of (15), which Û estimates."""
+        return (self.mass_kg, self.inertia_kgm2, self.mass_kg * self.com_offset_m**2)
+
+    def motor_speed_rad_s(self, torque_Nm: float, voltage_V: float | None = None) -> float:
+        """Steady motor-shaft speed delivering torque_Nm at voltage_V (default: the supply)."""
+        u = self.supply_V if voltage_V is None else voltage_V
+        return (u - self.ra_ohm * torque_Nm / self.kt_Nm_per_A) / self.kb_V_s_per_rad
+
+    @property
+    def no_load_speed_rad_s(self) -> float:
+        """Motor-shaft speed at the supply voltage with no load."""
+        return self.motor_speed_rad_s(0.0)
+
+    @property
+    def stall_torque_Nm(self) -> float:
+        """Motor-shaft torque at the supply voltage at standstill."""
+        return self.kt_Nm_per_A * self.supply_V / self.ra_ohm
+
+    @property
+    def translational_time_constant_s(self) -> float:
+        """m·r²/(2·N²·KT·Kb/Ra): how fast v settles after a voltage step ((23), no disturbance)."""
+        return self.mass_kg * self.wheel_radius_m**2 / (2.0 * self.damping)
+
+    @property
+    def rotational_time_constant_s(self) -> float:
+        """(I − m·d²)·r²/(2·R²·N²·KT·Kb/Ra): how fast ω settles after a voltage step."""
+        return self.reduced_inertia_kgm2 * self.wheel_radius_m**2 / (2.0 * self.half_axle_m**2 * self.damping)
+
+    @property
+    def encoder_rad_per_pulse(self) -> float:
+        """Motor-shaft angle of one encoder pulse."""
+        return 2.0 * math.pi / self.encoder_ppr
+
+
+def load_robot(path: str | Path = DEFAULT_ROBOT) -> RobotParams:
+    """Read and check a robot file (default config/robot.toml)."""
+    path = Path(path)
+    top = _Table(_display(path), _read_toml(path))
+    body = top.table("robot")
+    motor = top.table("motor")
+    encoder = top.table("encoder")
+    params = RobotParams(
+        mass_kg=body.number("mass_kg", positive=True),
+        inertia_kgm2=body.number("inertia_kgm2", positive=True),
+        wheel_radius_m=body.number("wheel_radius_m", positive=True),
+        half_axle_m=body.number("half_axle_m", positive=True),
+        com_offset_m=body.number("com_offset_m", nonnegative=True),
+        gear_ratio=motor.number("gear_ratio", positive=True),
+        kt_Nm_per_A=motor.number("kt_Nm_per_A", positive=True),
+        kb_V_s_per_rad=motor.number("kb_V_s_per_rad", positive=True),
+        ra_ohm=motor.number("ra_ohm", positive=True),
+        supply_V=motor.number("supply_V", positive=True),
+        rated_torque_Nm=motor.number("rated_torque_Nm", positive=True),
+        rated_speed_rpm=motor.number("rated_speed_rpm", positive=True),
+        encoder_ppr=encoder.integer("encoder_ppr", minimum=1),
+        source=top.file,
+    )
+    for table in (body, motor, encoder, top):
+        table.finish()
+    if params.reduced_inertia_kgm2 <= 0.0:
+        limit = math.sqrt(params.inertia_kgm2 / params.mass_kg)
+        raise body.error(
+            "com_offset_m",
+            f"must be below sqrt(I/m) = {limit:.4g} m so that I − m·d² > 0, got {params.com_offset_m!r}",
+        )
+    return params
+
+
+# --- scenario ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class InitialPose:
+    """A pose (x, y, θ) at t = 0."""
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.x_m, self.y_m, self.theta_rad)
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """τ̄d(t) = amplitude·sin(frequency_rad_s·t), the same value in both components of τ̄d in (23).
+
+    amplitude is in N for the first component (it opposes m·v') and in N·m for the second
+    (it opposes (I − m·d²)·ω').
+    """
+
+    amplitude: float = 0.0
+    frequency_rad_s: float = 0.0
+
+    def at(self, t_s: float) -> float:
+        """The value of each component of τ̄d at time t_s."""
+        return self.amplitude * math.sin(self.frequency_rad_s * t_s)
+
+
+@dataclass(frozen=True)
+class PayloadEvent:
+    """At t_s the robot's mass changes by added_mass_kg (negative removes mass); I is unchanged."""
+
+    t_s: float
+    added_mass_kg: float
+
+
+@dataclass(frozen=True)
+class CircleReference:
+    """A reference robot (24) running a circle at constant speed.
+
+    With σ = +1 (ccw) or −1 (cw) and φ(t) = start_angle_rad + σ·(speed/radius)·t:
+    xr = cx + radius·cos φ, yr = cy + radius·sin φ, θr = φ + σ·π/2, vr = speed, ωr = σ·speed/radius.
+    """
+
+    kind: ClassVar[str] = "circle"
+    center_m: tuple[float, float]
+    radius_m: float
+    speed_m_s: float
+    start_angle_rad: float
+    direction: Literal["ccw", "cw"]
+
+    @property
+    def sign(self) -> int:
+        """+1 for counter-clockwise, −1 for clockwise."""
+        return 1 if self.direction == "ccw" else -1
+
+    @property
+    def omega_rad_s(self) -> float:
+        """ωr, constant."""
+        return self.sign * self.speed_m_s / self.radius_m
+
+    def start_pose(self) -> InitialPose:
+        """qr(0) implied by the geometry."""
+        cx, cy = self.center_m
+        phi = self.start_angle_rad
+        return InitialPose(
+            cx + self.radius_m * math.cos(phi),
+            cy + self.radius_m * math.sin(phi),
+            phi + self.sign * math.pi / 2.0,
+        )
+
+
+@dataclass(frozen=True)
+class PolygonReference:
+    """A reference robot running straight edges at constant speed, turning on the spot at vertices.
+
+    vertices_m are in driving order and the first is the start; when closed, the last edge leads
+    back to the first vertex and the path repeats.
+    """
+
+    kind: ClassVar[str] = "polygon"
+    vertices_m: tuple[tuple[float, float], ...]
+    speed_m_s: float
+    closed: bool = True
+
+    def edges(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+        """(start, end) of each edge in driving order."""
+        pts = list(self.vertices_m)
+        ends = pts[1:] + pts[:1] if self.closed else pts[1:]
+        return list(zip(pts, ends, strict=False))
+
+    @property
+    def length_m(self) -> float:
+        """Length of one pass along the edges (one lap when closed)."""
+        return sum(math.dist(a, b) for a, b in self.edges())
+
+    def start_pose(self) -> InitialPose:
+        """qr(0) implied by the geometry: at the first vertex, heading along the first edge."""
+        (x0, y0), (x1, y1) = self.vertices_m[0], self.vertices_m[1]
+        return InitialPose(x0, y0, math.atan2(y1 - y0, x1 - x0))
+
+
+Reference = CircleReference | PolygonReference
+
+
+@dataclass(frozen=True)
+class Floor:
+    """Floor properties for the rigid-body plant; the analytic plant ignores them."""
+
+    mu: float  # wheel-floor Coulomb friction coefficient
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One run: the reference for the host, the initial state and the events for the simulator."""
+
+    name: str
+    seed: int
+    duration_s: float
+    reference: Reference
+    reference_initial_pose: InitialPose
+    robot_initial_pose: InitialPose
+    disturbance: Disturbance = Disturbance()
+    payload: tuple[PayloadEvent, ...] = ()  # sorted by time
+    floor: Floor | None = None
+    source: str = field(default="", compare=False)  # the file it was loaded from
+
+
+def available_scenarios() -> list[str]:
+    """Names accepted by load_scenario, i.e. the scenarios/*.toml file names without suffix."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Read and check a scenario: a bare name ("circle") means scenarios/<name>.toml, else a path."""
+    path = _scenario_path(name_or_path)
+    top = _Table(_display(path), _read_toml(path))
+    name = top.string("name")
+    seed = top.integer("seed", minimum=0, default=0)
+    duration_s = top.number("duration_s", positive=True)
+
+    ref_table = top.table("reference")
+    reference = _read_reference(ref_table)
+    pose_table = ref_table.table("initial_pose")
+    reference_initial_pose = _read_pose(pose_table)
+    ref_table.finish()
+    _check_start_pose(pose_table, reference, reference_initial_pose)
+
+    robot_table = top.table("robot")
+    robot_pose_table = robot_table.table("initial_pose")
+    robot_initial_pose = _read_pose(robot_pose_table)
+    robot_table.finish()
+
+    disturbance = Disturbance()
+    dist_table = top.optional_table("disturbance")
+    if dist_table is not None:
+        disturbance = Disturbance(
+            amplitude=dist_table.number("amplitude"),
+            frequency_rad_s=dist_table.number("frequency_rad_s", nonnegative=True),
+        )
+        dist_table.finish()
+
+    events = []
+    for event_table in top.tables("payload"):
+        t_s = event_table.number("t_s", nonnegative=True)
+        if t_s > duration_s:
+            raise event_table.error("t_s", f"must not exceed duration_s = {duration_s!r}, got {t_s!r}")
+        events.append(PayloadEvent(t_s=t_s, added_mass_kg=event_table.number("added_mass_kg")))
+        event_table.finish()
+    events.sort(key=lambda e: e.t_s)
+
+    floor = None
+    floor_table = top.optional_table("floor")
+    if floor_table is not None:
+        floor = Floor(mu=floor_table.number("mu", nonnegative=True))
+        floor_table.finish()
+
+    top.finish()
+    return Scenario(
+        name=name,
+        seed=seed,
+        duration_s=duration_s,
+        reference=reference,
+        reference_initial_pose=reference_initial_pose,
+        robot_initial_pose=robot_initial_pose,
+        disturbance=disturbance,
+        payload=tuple(events),
+        floor=floor,
+        source=top.file,
+    )
+
+
+def _scenario_path(name_or_path: str | Path) -> Path:
+    if isinstance(name_or_path, Path):
+        return name_or_path
+    text = str(name_or_path)
+    if text.endswith(".toml") or "/" in text or "\\" in text:
+        return Path(text)
+    path = SCENARIO_DIR / f"{text}.toml"
+    if not path.is_file():
+        names = ", ".join(available_scenarios()) or "none"
+        raise ConfigError(f"unknown scenario {text!r}; available in {_display(SCENARIO_DIR)}/: {names}")
+    return path
+
+
+def _read_reference(table: _Table) -> Reference:
+    kind = table.string("kind", choices=("circle", "polygon"))
+    if kind == "circle":
+        return CircleReference(
+            center_m=table.point("center_m"),
+            radius_m=table.number("radius_m", positive=True),
+            speed_m_s=table.number("speed_m_s", positive=True),
+            start_angle_rad=table.number("start_angle_rad"),
+            direction=table.string("direction", choices=("ccw", "cw")),  # type: ignore[arg-type]
+        )
+    closed = table.boolean("closed", default=True)
+    vertices = table.points("vertices_m", min_count=3 if closed else 2)
+    ends = vertices[1:] + vertices[:1] if closed else vertices[1:]
+    for i, (a, b) in enumerate(zip(vertices, ends, strict=False)):
+        if a == b:
+            j = (i + 1) % len(vertices)
+            raise table.error(
+                "vertices_m", f"vertices {i} and {j} coincide at {list(a)}: an edge of length 0"
+            )
+    return PolygonReference(
+        vertices_m=vertices, speed_m_s=table.number("speed_m_s", positive=True), closed=closed
+    )
+
+
+def _read_pose(table: _Table) -> InitialPose:
+    pose = InitialPose(table.number("x_m"), table.number("y_m"), table.number("theta_rad"))
+    table.finish()
+    return pose
+
+
+def _check_start_pose(table: _Table, reference: Reference, pose: InitialPose) -> None:
+    want = reference.start_pose()
+    off_position = math.hypot(pose.x_m - want.x_m, pose.y_m - want.y_m)
+    off_heading = abs(math.remainder(pose.theta_rad - want.theta_rad, 2.0 * math.pi))
+    if off_position > POSE_TOLERANCE or off_heading > POSE_TOLERANCE:
+        raise ConfigError(
+            f"{table.file}: {table.prefix} = ({pose.x_m!r}, {pose.y_m!r}, {pose.theta_rad!r}) does not "
+            f"match the start of the {reference.kind} reference, "
+            f"({want.x_m!r}, {want.y_m!r}, {want.theta_rad!r})"
+        )
+
+
+# --- reading TOML with errors that name the file and the field ----------------------------------
+
+_MISSING: Any = object()
+
+
+def _display(path: Path) -> str:
+    """The path as shown in messages: relative to the repository when inside it."""
+    try:
+        return path.resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    shown = _display(path)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{shown}: file not found") from None
+    except OSError as exc:
+        raise ConfigError(f"{shown}: cannot read: {exc.strerror or exc}") from None
+    try:
+        return tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{shown}: not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{shown}: TOML syntax error: {exc}") from None
+
+
+def _kind_of(value: Any) -> str:
+    if isinstance(value, dict):
+        return "table"
+    if isinstance(value, list):
+        return "array"
+    return type(value).__name__
+
+
+class _Table:
+    """One TOML table being read: typed getters that remember which keys were used."""
+
+    def __init__(self, file: str, data: dict[str, Any], prefix: str = "") -> None:
+        self.file = file
+        self.data = data
+        self.prefix = prefix
+        self.used: set[str] = set()
+
+    def field(self, key: str) -> str:
+        return f"{self.prefix}.{key}" if self.prefix else key
+
+    def error(self, key: str, message: str) -> ConfigError:
+        return ConfigError(f"{self.file}: {self.field(key)} {message}")
+
+    def _get(self, key: str, default: Any) -> Any:
+        self.used.add(key)
+        if key in self.data:
+            return self.data[key]
+        if default is _MISSING:
+            strays = [k for k in self.data if isinstance(k, str) and k not in self.used]
+            close = difflib.get_close_matches(key, strays, n=1)
+            hint = f" (there is an unknown key {self.field(close[0])}: a typo?)" if close else ""
+            raise self.error(key, f"is missing{hint}")
+        return default
+
+    def number(
+        self, key: str, *, positive: bool = False, nonnegative: bool = False, default: Any = _MISSING
+    ) -> float:
+        value = self._get(key, default)
+        if value is default and default is not _MISSING:
+            return value
+        return self._check_number(key, value, positive=positive, nonnegative=nonnegative)
+
+    def _check_number(
+        self, key: str, value: Any, *, positive: bool = False, nonnegative: bool = False
+    ) -> float:
+        what = "a positive number" if positive else "a non-negative number" if nonnegative else "a number"
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(key, f"must be {what}, got {value!r} ({_kind_of(value)})")
+        if not math.isfinite(value):
+            raise self.error(key, f"must be a finite number, got {value!r}")
+        if (positive and value <= 0) or (nonnegative and value < 0):
+            raise self.error(key, f"must be {what}, got {value!r}")
+        return float(value)
+
+    def integer(self, key: str, *, minimum: int | None = None, default: Any = _MISSING) -> int:
+        value = self._get(key, default)
+        if value is default and default is not _MISSING:
+            return value
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"must be an integer, got {value!r} ({_kind_of(value)})")
+        if minimum is not None and value < minimum:
+            raise self.error(key, f"must be an integer >= {minimum}, got {value!r}")
+        return value
+
+    def string(self, key: str, *, choices: tuple[str, ...] | None = None) -> str:
+        value = self._get(key, _MISSING)
+        if not isinstance(value, str):
+            raise self.error(key, f"must be a string, got {value!r} ({_kind_of(value)})")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"must be one of {', '.join(map(repr, choices))}, got {value!r}")
+        if not value:
+            raise self.error(key, "must not be empty")
+        return value
+
+    def boolean(self, key: str, *, default: Any = _MISSING) -> bool:
+        value = self._get(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"must be true or false, got {value!r} ({_kind_of(value)})")
+        return value
+
+    def point(self, key: str) -> tuple[float, float]:
+        return self._point(key, self._get(key, _MISSING))
+
+    def _point(self, key: str, value: Any) -> tuple[float, float]:
+        if not isinstance(value, list) or len(value) != 2:
+            raise self.error(key, f"must be a pair of numbers [x, y], got {value!r}")
+        x, y = (self._check_number(key, c) for c in value)
+        return (x, y)
+
+    def points(self, key: str, *, min_count: int) -> tuple[tuple[float, float], ...]:
+        value = self._get(key, _MISSING)
+        if not isinstance(value, list) or len(value) < min_count:
+            raise self.error(
+                key, f"must be a list of at least {min_count} points [[x, y], ...], got {value!r}"
+            )
+        return tuple(self._point(f"{key}[{i}]", p) for i, p in enumerate(value))
+
+    def table(self, key: str) -> _Table:
+        found = self.optional_table(key, required=True)
+        assert found is not None
+        return found
+
+    def optional_table(self, key: str, *, required: bool = False) -> _Table | None:
+        value = self._get(key, _MISSING if required else None)
+        if value is None:
+            return None
+        if not isinstance(value, dict):
+            raise self.error(key, f"must be a table, got {value!r} ({_kind_of(value)})")
+        return _Table(self.file, value, self.field(key))
+
+    def tables(self, key: str) -> list[_Table]:
+        """An optional array of tables ([[key]]); empty when absent."""
+        value = self._get(key, [])
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise self.error(key, f"must be an array of tables ([[{key}]]), got {value!r}")
+        return [_Table(self.file, v, f"{self.field(key)}[{i}]") for i, v in enumerate(value)]
+
+    def finish(self) -> None:
+        """Reject keys that were never asked for (typos)."""
+        for key in self.data:
+            if key not in self.used:
+                close = difflib.get_close_matches(key, sorted(self.used), n=1)
+                hint = (
+                    f"; did you mean {close[0]!r}?"
+                    if close
+                    else f"; known keys: {', '.join(sorted(self.used))}"
+                )
+                raise ConfigError(f"{self.file}: unknown key {self.field(key)}{hint}")

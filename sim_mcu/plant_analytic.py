@@ -1,0 +1,324 @@
+"""The paper's analytic robot model: kinematics (9), reduced dynamics (12)-(13), DC motors (21)-(23).
+
+    xc' = v cosθ − d ω sinθ,   yc' = v sinθ + d ω cosθ,   θ' = ω                              (9)
+    M̄ v' + τ̄d(t) = (N KT/Ra) B̄ u − (N² KT Kb/Ra) B̄ X v                                     (23)
+    M̄ = [[m, 0], [0, I − m d²]],  V̄m = 0,  B̄ = (1/r) [[1, 1], [R, −R]],
+    X = [[1/r, R/r], [1/r, −R/r]],  u = [u_r, u_l] the motor terminal voltages,
+    ξ = [ω_r, ω_l] = X v the wheel speeds, motor-shaft angle = N × wheel angle.
+
+Armature inductance is neglected, as in the paper. Written out, B̄ u = (1/r)[u_r + u_l, R(u_r − u_l)]
+and B̄ X v = (2/r²)[v, R² ω], so the two velocity equations are decoupled:
+
+    m v'          = (N KT/(Ra r)) (u_r + u_l)   − 2 (N² KT Kb/(Ra r²)) v     − τ̄d1(t)
+    (I − m d²) ω' = (N KT R/(Ra r)) (u_r − u_l) − 2 (N² KT Kb R²/(Ra r²)) ω − τ̄d2(t)
+
+and for equal voltages u without disturbance v settles at v_ss = r u/(N Kb).
+
+State: x, y, θ (the pose of C, which is the axle midpoint P for d = 0), v, ω, and the arc length s
+of P. The wheel angles are integrals of (v ± R ω)/r, so they are (s ± R (θ − θ(0)))/r exactly;
+this is the same as integrating ξ = X v alongside (RK4 is linear), one state fewer.
+Payload events change m at their times (the step is split there); I is unchanged, i.e. the
+payload is taken as a point mass at P. V̄m = 0 is exact only for d = 0 (config/robot.toml).
+
+Integration: fixed-step classical RK4; step(dt) splits dt into equal substeps of at most
+max_substep_s. The back-EMF damping through N² makes the translational time constant
+τv = m r²/(2 N² KT Kb/Ra) only 2.8 ms (9 kg), so the substep is set against τv: by default
+min(1 ms, 0.36 τv) (the smallest mass any payload event makes counts), 1 ms for the paper's robot.
+Measured with `python -m sim_mcu.plant_analytic` (circle scenario with its disturbance, a payload
+event at t = 5.0005 s inside a step, random voltages in ±12 V per wheel held for 16 ms, step(0.001)
+calls, 10 s), the largest error over all 10,000 samples against a run with 10 µs substeps:
+    substep 1 ms:    position 2.2e-08 m, θ 4.0e-12 rad, v 8.0e-06 m/s, motor angles 6.3e-05 rad
+    substep 0.5 ms:  position 1.2e-09 m, θ 3.1e-13 rad, v 4.3e-07 m/s, motor angles 3.4e-06 rad
+    substep 0.25 ms: position 7.0e-11 m, θ 6.9e-14 rad, v 2.5e-08 m/s, motor angles 2.0e-07 rad
+Fourth order: each halving divides the error by about 17. The largest errors come right after a
+voltage jump (the v error is 5e-5 of the jump, in the first 1 ms); one encoder pulse is 1.0e-02 rad
+of motor angle, 170 times the 1 ms figure, and the model's own simplifications (no inductance)
+matter more, so 1 ms is kept. Speed (same command): step(0.001) at the default 1 ms substep
+takes 3-4 µs in plain Python floats. numpy is not used: one evaluation of the 2x2 dynamics
+M̄⁻¹(gain B̄ u − damping B̄ X v) with numpy arrays alone takes about 4 µs, and RK4 needs four.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+from host.params import Disturbance, InitialPose, PayloadEvent, RobotParams, Scenario
+
+DEFAULT_MAX_SUBSTEP_S = 1e-3
+# The default substep is at most this fraction of the translational time constant.
+SUBSTEP_PER_TIME_CONSTANT = 0.36
+# Classical RK4 is unstable for h/τ above about 2.785 on a decaying mode; refuse to get near.
+_MAX_STABLE_RATIO = 2.5
+
+
+class AnalyticPlant:
+    """The paper's model (9), (23) integrated with RK4; implements sim_mcu.plant.Plant."""
+
+    def __init__(
+        self,
+        robot: RobotParams,
+        initial_pose: InitialPose | tuple[float, float, float] = (0.0, 0.0, 0.0),
+        disturbance: Disturbance | None = None,
+        payload: Iterable[PayloadEvent] = (),
+        *,
+        max_substep_s: float | None = None,
+    ) -> None:
+        self.robot = robot
+        pose = initial_pose.as_tuple() if isinstance(initial_pose, InitialPose) else tuple(initial_pose)
+        self._x, self._y, self._th = (float(c) for c in pose)
+        self._th0 = self._th
+        self._s = self._v = self._w = 0.0
+        self._t = 0.0
+        self._mass = robot.mass_kg
+        self._events: list[PayloadEvent] = sorted(payload, key=lambda e: e.t_s)
+        self._next_event = 0
+        dist = disturbance or Disturbance()
+        self._dist_amp = dist.amplitude
+        self._dist_freq = dist.frequency_rad_s
+
+        masses = [robot.mass_kg]
+        for event in self._events:
+            if not math.isfinite(event.t_s) or event.t_s < 0.0:
+                raise ValueError(f"payload event time must be >= 0 s, got {event.t_s!r}")
+            masses.append(masses[-1] + event.added_mass_kg)
+        if min(masses) <= 0.0:
+            raise ValueError(f"payload events make the mass {min(masses)!r} kg; it must stay positive")
+        if robot.inertia_kgm2 - max(masses) * robot.com_offset_m**2 <= 0.0:
+            raise ValueError("payload events make I − m·d² non-positive")
+        tau_min = min(min(self._time_constants(m)) for m in masses)
+        if max_substep_s is None:
+            max_substep_s = min(DEFAULT_MAX_SUBSTEP_S, SUBSTEP_PER_TIME_CONSTANT * tau_min)
+        if not (math.isfinite(max_substep_s) and max_substep_s > 0.0):
+            raise ValueError(f"max_substep_s must be a positive number, got {max_substep_s!r}")
+        if max_substep_s > _MAX_STABLE_RATIO * tau_min:
+            raise ValueError(
+                f"max_substep_s = {max_substep_s!r} s is too long for RK4 with a {tau_min:.3g} s "
+                f"time constant; use at most {SUBSTEP_PER_TIME_CONSTANT * tau_min:.3g} s"
+            )
+        self.max_substep_s = max_substep_s
+
+        r, big_r = robot.wheel_radius_m, robot.half_axle_m
+        # Force per volt of (u_r + u_l), torque per volt of (u_r − u_l), and the back-EMF
+        # damping of v and ω, all before dividing by m or I − m d².
+        self._force_per_V = robot.torque_gain / r
+        self._torque_per_V = robot.torque_gain * big_r / r
+        self._damp_v = 2.0 * robot.damping / r**2
+        self._damp_w = 2.0 * robot.damping * big_r**2 / r**2
+        self._u_limit = robot.supply_V * (1.0 + 1e-9)
+        self._apply_due_events()
+
+    @classmethod
+    def from_scenario(cls, robot: RobotParams, scenario: Scenario, **options: float | None) -> AnalyticPlant:
+        """A plant starting at the scenario's robot pose, with its disturbance and payload events."""
+        return cls(robot, scenario.robot_initial_pose, scenario.disturbance, scenario.payload, **options)
+
+    def _time_constants(self, mass_kg: float) -> tuple[float, float]:
+        robot = self.robot
+        tau_v = mass_kg * robot.wheel_radius_m**2 / (2.0 * robot.damping)
+        tau_w = (
+            (robot.inertia_kgm2 - mass_kg * robot.com_offset_m**2) / mass_kg * tau_v / robot.half_axle_m**2
+        )
+        return tau_v, tau_w
+
+    # --- Plant interface -------------------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float:
+        """Plant time in seconds, 0 at construction."""
+        return self._t
+
+    @property
+    def mass_kg(self) -> float:
+        """The robot's mass now, payload included."""
+        return self._mass
+
+    def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
+        """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
+        if not (math.isfinite(dt_s) and dt_s >= 0.0):
+            raise ValueError(f"dt_s must be a non-negative number, got {dt_s!r}")
+        limit = self._u_limit
+        if not (-limit <= u_r_V <= limit and -limit <= u_l_V <= limit):
+            raise ValueError(
+                f"motor voltages must be within ±{self.robot.supply_V} V, got ({u_r_V!r}, {u_l_V!r})"
+            )
+        t_end = self._t + dt_s
+        events = self._events
+        while True:
+            t_stop = t_end
+            if self._next_event < len(events) and events[self._next_event].t_s < t_end:
+                t_stop = events[self._next_event].t_s
+            span = t_stop - self._t
+            if span > 0.0:
+                n = math.ceil(span / self.max_substep_s * (1.0 - 1e-12))
+                self._integrate(span / n, n, u_r_V, u_l_V)
+            self._t = t_stop
+            self._apply_due_events()
+            if t_stop >= t_end:
+                return
+
+    def motor_angles_rad(self) -> tuple[float, float]:
+        """Cumulative motor-shaft angles (right, left): N × wheel angle, rising when moving forward."""
+        wr, wl = self.wheel_angles_rad()
+        n = self.robot.gear_ratio
+        return (n * wr, n * wl)
+
+    def wheel_angles_rad(self) -> tuple[float, float]:
+        """Cumulative wheel angles (right, left) since t = 0."""
+        r, big_r = self.robot.wheel_radius_m, self.robot.half_axle_m
+        turn = big_r * (self._th - self._th0)
+        return ((self._s + turn) / r, (self._s - turn) / r)
+
+    def pose(self) -> tuple[float, float, float]:
+        """(x_m, y_m, theta_rad) of C (= the axle midpoint P for d = 0); theta is not wrapped."""
+        return (self._x, self._y, self._th)
+
+    def velocity(self) -> tuple[float, float]:
+        """(v_m_s, omega_rad_s) of the axle midpoint."""
+        return (self._v, self._w)
+
+    def state(self) -> tuple[float, ...]:
+        """(t, x, y, θ, s, v, ω, m): everything that evolves, for tests and logs."""
+        return (self._t, self._x, self._y, self._th, self._s, self._v, self._w, self._mass)
+
+    # --- internals -------------------------------------------------------------------------------
+
+    def _apply_due_events(self) -> None:
+        events = self._events
+        while self._next_event < len(events) and events[self._next_event].t_s <= self._t:
+            self._mass += events[self._next_event].added_mass_kg
+            self._next_event += 1
+
+    def _integrate(self, h: float, n: int, u_r: float, u_l: float) -> None:
+        """n RK4 substeps of length h from self._t, voltages and mass constant (no event inside)."""
+        m = self._mass
+        j = self.robot.inertia_kgm2 - m * self.robot.com_offset_m**2
+        d = self.robot.com_offset_m
+        # v' = av − kv v − dv sin(wf t),  ω' = aw − kw ω − dw sin(wf t)
+        av = self._force_per_V * (u_r + u_l) / m
+        aw = self._torque_per_V * (u_r - u_l) / j
+        kv = self._damp_v / m
+        kw = self._damp_w / j
+        dv = self._dist_amp / m
+        dw = self._dist_amp / j
+        wf = self._dist_freq
+        sin, cos = math.sin, math.cos
+        hh = 0.5 * h
+        h6 = h / 6.0
+        t0 = self._t
+        x, y, th, s, v, w = self._x, self._y, self._th, self._s, self._v, self._w
+        for i in range(n):
+            t = t0 + i * h
+            if dv or dw:
+                s0 = sin(wf * t)
+                s1 = sin(wf * (t + hh))
+                s2 = sin(wf * (t + h))
+            else:
+                s0 = s1 = s2 = 0.0
+            # stage 1
+            c, sn = cos(th), sin(th)
+            x1 = v * c - d * w * sn
+            y1 = v * sn + d * w * c
+            v1 = av - kv * v - dv * s0
+            w1 = aw - kw * w - dw * s0
+            # stage 2
+            vb = v + hh * v1
+            wb = w + hh * w1
+            c, sn = cos(th + hh * w), sin(th + hh * w)
+            x2 = vb * c - d * wb * sn
+            y2 = vb * sn + d * wb * c
+            v2 = av - kv * vb - dv * s1
+            w2 = aw - kw * wb - dw * s1
+            # stage 3
+            vc = v + hh * v2
+            wc = w + hh * w2
+            c, sn = cos(th + hh * wb), sin(th + hh * wb)
+            x3 = vc * c - d * wc * sn
+            y3 = vc * sn + d * wc * c
+            v3 = av - kv * vc - dv * s1
+            w3 = aw - kw * wc - dw * s1
+            # stage 4
+            vd = v + h * v3
+            wd = w + h * w3
+            c, sn = cos(th + h * wc), sin(th + h * wc)
+            x4 = vd * c - d * wd * sn
+            y4 = vd * sn + d * wd * c
+            v4 = av - kv * vd - dv * s2
+            w4 = aw - kw * wd - dw * s2
+            x += h6 * (x1 + 2.0 * (x2 + x3) + x4)
+            y += h6 * (y1 + 2.0 * (y2 + y3) + y4)
+            th += h6 * (w + 2.0 * (wb + wc) + wd)
+            s += h6 * (v + 2.0 * (vb + vc) + vd)
+            v += h6 * (v1 + 2.0 * (v2 + v3) + v4)
+            w += h6 * (w1 + 2.0 * (w2 + w3) + w4)
+        self._x, self._y, self._th, self._s, self._v, self._w = x, y, th, s, v, w
+
+
+# --- accuracy and speed check: python -m sim_mcu.plant_analytic ----------------------------------
+
+
+def _drive(
+    plant: AnalyticPlant, voltages: Sequence[tuple[float, float]], hold_steps: int
+) -> list[tuple[float, ...]]:
+    """Hold each voltage pair for hold_steps calls of step(0.001); the state after every call."""
+    states = []
+    for u_r, u_l in voltages:
+        for _ in range(hold_steps):
+            plant.step(0.001, u_r, u_l)
+            states.append((*plant.pose(), *plant.velocity(), *plant.motor_angles_rad()))
+    return states
+
+
+def main() -> None:
+    import random
+    import time
+    from dataclasses import replace
+
+    from host.params import load_robot, load_scenario
+
+    robot = load_robot()
+    scenario = load_scenario("circle")
+    scenario = replace(scenario, payload=(PayloadEvent(5.0005, 1.5),))
+    rng = random.Random(scenario.seed)
+    seconds, hold = 10.0, 16
+    voltages = [(rng.uniform(-12, 12), rng.uniform(-12, 12)) for _ in range(int(seconds * 1000 / hold))]
+
+    def run(substep: float) -> list[tuple[float, ...]]:
+        return _drive(AnalyticPlant.from_scenario(robot, scenario, max_substep_s=substep), voltages, hold)
+
+    ref = run(1e-5)
+    print(f"{seconds:g} s, random voltages held {hold} ms, largest error over the 1 ms samples")
+    print("against a run with 10 µs substeps:")
+    for substep in (1e-3, 5e-4, 2.5e-4):
+        err = [0.0] * 4
+        for (x, y, th, v, _, pr, pl), (xr, yr, thr, vr, _, prr, plr) in zip(run(substep), ref, strict=True):
+            now = (math.hypot(x - xr, y - yr), abs(th - thr), abs(v - vr), max(abs(pr - prr), abs(pl - plr)))
+            err = [max(a, b) for a, b in zip(err, now, strict=True)]
+        print(
+            f"  substep {substep * 1e3:g} ms: position {err[0]:.1e} m, θ {err[1]:.1e} rad, "
+            f"v {err[2]:.1e} m/s, motor angles {err[3]:.1e} rad"
+        )
+    plant = AnalyticPlant.from_scenario(robot, scenario)
+    calls = 100_000
+    start = time.perf_counter()
+    for k in range(calls):
+        plant.step(0.001, 6.0 + (k & 64) * 0.05, 6.0)
+    per_call = (time.perf_counter() - start) / calls
+    print(f"default substep {plant.max_substep_s * 1e3:g} ms: step(0.001) takes {per_call * 1e6:.1f} µs")
+
+    import numpy as np
+
+    r, big_r = robot.wheel_radius_m, robot.half_axle_m
+    m_inv = np.linalg.inv(np.diag([robot.mass_kg, robot.reduced_inertia_kgm2]))
+    b_bar = np.array([[1.0, 1.0], [big_r, -big_r]]) / r
+    x_mat = np.array([[1.0, big_r], [1.0, -big_r]]) / r
+    u, v = np.array([6.0, 5.0]), np.array([0.1, 0.01])
+    start = time.perf_counter()
+    for _ in range(calls):
+        m_inv @ (robot.torque_gain * (b_bar @ u) - robot.damping * (b_bar @ (x_mat @ v)))
+    per_eval = (time.perf_counter() - start) / calls
+    print(f"for comparison, one numpy evaluation of the 2x2 dynamics takes {per_eval * 1e6:.1f} µs")
+
+
+if __name__ == "__main__":
+    main()
