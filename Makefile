@@ -14,6 +14,13 @@ FUZZ_N  ?= 100000
 
 PROTO_C := protocol/c/proto.c
 PROTO_H := protocol/c/proto.h
+FW_SRC  := firmware/app.c firmware/hal.c firmware/ring.c $(PROTO_C)
+FW_HDR  := $(wildcard firmware/*.h) $(PROTO_H)
+EMU_SRC := $(wildcard sim_mcu/csrc/*.c)
+EMU_HDR := $(wildcard sim_mcu/csrc/*.h)
+FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
+IMAGE   := $(BUILD)/firmware.img
+SLOT    := $(BUILD)/flash/firmware.img
 
 .PHONY: help setup run test ctest fuzz firmware flash conformance paper bench lint clean
 
@@ -45,20 +52,39 @@ $(BUILD)/proto_fuzz: protocol/c/tests/fuzz.c $(PROTO_C) $(PROTO_H)
 	@mkdir -p $(BUILD)
 	$(CC) $(CSTD) $(SAN) -Iprotocol/c -o $@ protocol/c/tests/fuzz.c $(PROTO_C)
 
-ctest: $(BUILD)/proto_tool $(BUILD)/proto_fuzz
+# --- firmware: the emulation image (firmware + peripheral models) and its C tests ----------
+$(IMAGE): $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
+	@mkdir -p $(BUILD)
+	$(CC) $(CSTD) -O2 -fPIC -shared $(FW_INC) -o $@ $(FW_SRC) $(EMU_SRC)
+
+$(BUILD)/test_firmware: firmware/tests/test_firmware.c $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
+	@mkdir -p $(BUILD)
+	$(CC) $(CSTD) $(SAN) $(FW_INC) -o $@ firmware/tests/test_firmware.c $(FW_SRC) $(EMU_SRC)
+
+firmware: $(IMAGE)
+
+# The flash slot is rewritten only when the image changed.
+$(SLOT): $(IMAGE) $(STAMP)
+	$(PY) -m sim_mcu.flash $(IMAGE)
+
+flash: $(STAMP) $(IMAGE)
+	$(PY) -m sim_mcu.flash $(IMAGE)
+
+ctest: $(BUILD)/proto_tool $(BUILD)/proto_fuzz $(BUILD)/test_firmware
 	$(BUILD)/proto_fuzz $(FUZZ_N) 1
+	$(BUILD)/test_firmware
 
 fuzz: $(BUILD)/proto_fuzz
 	$(BUILD)/proto_fuzz 10000000 $$RANDOM
 
-test: $(STAMP) ctest
+test: $(STAMP) ctest $(SLOT)
 	$(PY) -m pytest
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 
-run firmware flash conformance paper bench: $(STAMP)
+run conformance paper bench: $(STAMP)
 	@echo "make $@: not built yet (see the open issues); nothing was done." >&2; exit 2
 
 clean:

@@ -18,7 +18,7 @@
 
 static struct {
     proto_decoder_t rx;
-    uint8_t tx[PROTO_MAX_WIRE];  /* the frame being sent */
+    uint8_t tx[PROTO_WIRE_LEN(PROTO_LEN_STATS)]; /* the frame being sent; STATS is the largest */
     uint8_t tx_len;
     uint8_t tx_pos;
     uint8_t body[PROTO_LEN_STATS]; /* scratch for the largest body sent */
@@ -188,6 +188,8 @@ static void on_config(const uint8_t *body)
     fw.period_ms = period;
     fw.watchdog_periods = periods;
     fw.flags = flags;
+    /* The sample clock restarts on receipt: its first period is a whole period_ms. */
+    hal_clock_restart();
     fw.ms_in_period = 0;
     fw.sample_pending = false;
     fw.pending |= PEND_INFO;
@@ -259,11 +261,10 @@ static void on_ms(void)
     }
     if (++fw.ms_in_period >= fw.period_ms) {
         fw.ms_in_period = 0;
-        fw.tick++;
         if (streaming()) {
             /* An unsent SAMPLE is replaced by the newer one (only when period_ms = 1,
              * where a SAMPLE's 1.23 ms wire time does not fit). */
-            fw.sample_tick = fw.tick;
+            fw.sample_tick = fw.tick++;
             fw.sample_r = fw.count_r;
             fw.sample_l = fw.count_l;
             fw.sample_pending = true;

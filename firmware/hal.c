@@ -107,6 +107,16 @@ uint8_t hal_take_ms(void)
     return take_atomic(&ms_pending);
 }
 
+void hal_clock_restart(void)
+{
+    CLR(INTCON, GIE);
+    WR(TMR2, 0); /* also clears the prescaler and postscaler */
+    CLR(PIR1, TMR2IF);
+    ms_acc_tcy = 0;
+    ms_pending = 0;
+    SET(INTCON, GIE);
+}
+
 uint8_t hal_uart_take_overruns(void)
 {
     return take_atomic(&rx_lost);

@@ -18,6 +18,9 @@ void hal_isr(void);
 
 /* Milliseconds elapsed since the previous call (from the Timer2 interrupt). */
 uint8_t hal_take_ms(void);
+/* Restart the millisecond time base now (Timer2 and its accumulator): the next ms
+ * ends exactly 1 ms from this call. The current PWM period is cut short once. */
+void hal_clock_restart(void);
 
 /* USART: received bytes come from the ISR's ring buffer. */
 bool hal_uart_get(uint8_t *byte);

@@ -1,0 +1,93 @@
+"""python -m sim_mcu --link PATH: the emulated robot MCU on a pseudo-terminal.
+
+Boots the flashed firmware image, drives the chosen plant, prints `READY PATH -> /dev/pts/N`
+and runs until SIGINT or SIGTERM, then prints a one-line summary and exits 0. Bad arguments
+get a one-line error and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from host.params import ConfigError, load_robot, load_scenario
+
+from .flash import DEFAULT_SLOT, FlashError, flashed_image
+from .machine import Machine
+from .mcu import EEPROM_SIZE, Mcu
+from .plant import PLANT_KINDS, make_plant
+from .pty_link import LinkError, PtyLink
+from .runner import Runner
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, not argparse's usage block
+        raise UsageError(message)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m sim_mcu", description=__doc__.split("\n\n")[0])
+    p.add_argument("--link", type=Path, required=True, help="symlink to create for the pty, e.g. /tmp/robot")
+    p.add_argument("--plant", default="analytic", help=f"simulated robot: {', '.join(PLANT_KINDS)}")
+    p.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"))
+    p.add_argument("--baud", type=int, default=115200, help="the host side's line rate (default 115200)")
+    p.add_argument("--scenario", default="circle", help="scenario name in scenarios/ or a .toml path")
+    p.add_argument("--slot", type=Path, default=DEFAULT_SLOT, help="flash slot folder (default build/flash)")
+    p.add_argument("--eeprom", type=Path, help="data EEPROM image file (default SLOT/eeprom.bin)")
+    p.add_argument("--robot", type=Path, help="robot parameter file (default config/robot.toml)")
+    return p
+
+
+def _read_eeprom(path: Path) -> bytes | None:
+    if not path.exists():
+        return None  # a new chip: erased
+    data = path.read_bytes()
+    if len(data) != EEPROM_SIZE:
+        raise UsageError(f"{path}: an EEPROM image is {EEPROM_SIZE} bytes, this one has {len(data)}")
+    return data
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = _parser().parse_args(argv)
+        if not 300 <= args.baud <= 4_000_000:
+            raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
+        if args.plant not in PLANT_KINDS:
+            raise UsageError(f"unknown plant {args.plant!r}; known plants: {', '.join(PLANT_KINDS)}")
+        robot = load_robot(args.robot) if args.robot else load_robot()
+        scenario = load_scenario(args.scenario)
+        image = flashed_image(args.slot)
+        eeprom_path = args.eeprom or args.slot / "eeprom.bin"
+        if not eeprom_path.parent.is_dir():
+            raise UsageError(f"--eeprom {eeprom_path}: folder {eeprom_path.parent} does not exist")
+        mcu = Mcu(image, _read_eeprom(eeprom_path))
+        plant = make_plant(args.plant, robot, scenario)
+        link = PtyLink(args.link)
+    except (UsageError, ConfigError, FlashError, LinkError, ValueError, OSError) as exc:
+        print(f"sim_mcu: error: {exc}", file=sys.stderr)
+        return 2
+
+    mcu.set_host_baud(args.baud)
+    mcu.reset()
+    eeprom_path.write_bytes(mcu.eeprom())  # the boot counter, as the firmware wrote it
+    runner = Runner(Machine(mcu, plant, robot), link, args.clock)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: runner.stop())
+    print(f"READY {args.link} -> {link.pty_name}", flush=True)
+    try:
+        summary = runner.run()
+    finally:
+        link.close()
+        eeprom_path.write_bytes(mcu.eeprom())
+    print(summary.line(), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

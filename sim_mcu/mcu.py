@@ -1,0 +1,129 @@
+"""The emulated PIC16F877: an emulation image loaded through ctypes (API: csrc/emu_api.h).
+
+An image keeps its MCU in its static data, so each Mcu loads a private copy of the image:
+instances in one process never share state.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from pathlib import Path
+
+TCY_HZ = 5_000_000  # 20 MHz crystal / 4
+EEPROM_SIZE = 256
+EV_TX_BYTE = 0x01
+EV_DRIVE = 0x02
+RIGHT, LEFT = 0, 1
+
+
+class _Counters(ctypes.Structure):
+    _fields_ = [
+        ("oerr_events", ctypes.c_uint32),
+        ("rx_ignored", ctypes.c_uint32),
+        ("baud_garbled", ctypes.c_uint32),
+        ("isr_calls", ctypes.c_uint32),
+        ("poll_calls", ctypes.c_uint32),
+    ]
+
+
+_SIGNATURES = {
+    "emu_reset": ([], None),
+    "emu_eeprom_load": ([ctypes.c_char_p], None),
+    "emu_eeprom_save": ([ctypes.c_char_p], None),
+    "emu_cycles": ([], ctypes.c_uint64),
+    "emu_run": ([ctypes.c_uint32], ctypes.c_uint32),
+    "emu_take_events": ([], ctypes.c_uint32),
+    "emu_set_costs": ([ctypes.c_uint32, ctypes.c_uint32], None),
+    "emu_host_send": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
+    "emu_host_recv": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
+    "emu_wire_pending": ([], ctypes.c_uint32),
+    "emu_set_host_baud": ([ctypes.c_uint32], None),
+    "emu_mcu_baud": ([], ctypes.c_double),
+    "emu_set_encoder": ([ctypes.c_uint32, ctypes.c_int64], None),
+    "emu_motor_voltage": ([ctypes.c_uint32], ctypes.c_double),
+    "emu_set_supply": ([ctypes.c_double], None),
+    "emu_get_counters": ([ctypes.POINTER(_Counters)], None),
+}
+
+
+class Mcu:
+    """One emulated microcontroller. Call reset() to boot the firmware."""
+
+    def __init__(self, image: Path, eeprom: bytes | None = None) -> None:
+        self._dir = tempfile.TemporaryDirectory(prefix="sim_mcu-")
+        copy = Path(self._dir.name) / "image.so"
+        shutil.copyfile(image, copy)
+        self._lib = ctypes.CDLL(str(copy))
+        for name, (args, res) in _SIGNATURES.items():
+            fn = getattr(self._lib, name)
+            fn.argtypes, fn.restype = args, res
+        if eeprom is not None:
+            self.load_eeprom(eeprom)
+        self._rx = ctypes.create_string_buffer(4096)
+
+    def reset(self) -> None:
+        """Power-on reset: every peripheral to its reset state, then the firmware's fw_init()."""
+        self._lib.emu_reset()
+
+    def load_eeprom(self, data: bytes) -> None:
+        if len(data) != EEPROM_SIZE:
+            raise ValueError(f"EEPROM image must be {EEPROM_SIZE} bytes, got {len(data)}")
+        self._lib.emu_eeprom_load(data)
+
+    def eeprom(self) -> bytes:
+        out = ctypes.create_string_buffer(EEPROM_SIZE)
+        self._lib.emu_eeprom_save(out)
+        return out.raw
+
+    @property
+    def cycles(self) -> int:
+        """Virtual time since reset, in instruction cycles of 200 ns."""
+        return self._lib.emu_cycles()
+
+    def run(self, max_cycles: int) -> int:
+        """Run for max_cycles or until an event (see take_events); returns the cycles run."""
+        return self._lib.emu_run(max_cycles)
+
+    def take_events(self) -> int:
+        return self._lib.emu_take_events()
+
+    def set_costs(self, poll_cycles: int, isr_cycles: int) -> None:
+        """Cycles charged per super-loop pass and per interrupt (a slower firmware)."""
+        self._lib.emu_set_costs(poll_cycles, isr_cycles)
+
+    def host_send(self, data: bytes) -> int:
+        """Queue bytes on the wire towards the MCU; returns how many fitted."""
+        return self._lib.emu_host_send(data, len(data))
+
+    def host_recv(self) -> bytes:
+        """Bytes that have completely left the MCU's USART since the last call."""
+        n = self._lib.emu_host_recv(self._rx, len(self._rx))
+        return self._rx.raw[:n]
+
+    @property
+    def wire_pending(self) -> int:
+        return self._lib.emu_wire_pending()
+
+    def set_host_baud(self, baud: int) -> None:
+        self._lib.emu_set_host_baud(baud)
+
+    @property
+    def mcu_baud(self) -> float:
+        return self._lib.emu_mcu_baud()
+
+    def set_encoder(self, motor: int, quarters: int) -> None:
+        """Shaft position of a motor's encoder in quarter pulses (edges of A and B)."""
+        self._lib.emu_set_encoder(motor, quarters)
+
+    def motor_voltage(self, motor: int) -> float:
+        return self._lib.emu_motor_voltage(motor)
+
+    def set_supply(self, volts: float) -> None:
+        self._lib.emu_set_supply(volts)
+
+    def counters(self) -> dict[str, int]:
+        c = _Counters()
+        self._lib.emu_get_counters(ctypes.byref(c))
+        return {name: getattr(c, name) for name, _ in _Counters._fields_}

@@ -1,0 +1,130 @@
+"""The emulator's main loop: moves bytes between the pty and the MCU's wire and paces
+virtual time.
+
+- realtime: virtual time follows the wall clock. When the emulator falls more than
+  MAX_LAG_S behind (a busy machine), that is counted as an overrun and the clock slips
+  rather than racing to catch up.
+- lockstep: after each SAMPLE has left the UART, virtual time waits until the host's answer
+  (a PWM or a STOP) has fully arrived, then goes on as fast as the machine allows; the answer
+  still takes its wire time. While streaming is off, or once an answer is more than
+  ANSWER_TIMEOUT_S of wall time late (the host is gone), virtual time follows the wall clock
+  so the firmware's watchdog still protects.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from protocol import FLAG_STREAM, Decoder, Info, Pwm, Sample, Stop
+
+from .machine import Machine
+from .mcu import TCY_HZ
+from .pty_link import PtyLink
+
+CHUNK_CYCLES = TCY_HZ // 1000  # the plant is stepped at least every 1 ms of virtual time
+MAX_LAG_S = 0.010
+ANSWER_TIMEOUT_S = 1.0
+IDLE_WAIT_S = 0.005
+
+
+@dataclass
+class Summary:
+    virtual_s: float
+    wall_s: float
+    bytes_to_mcu: int
+    bytes_to_host: int
+    bytes_dropped: int
+    overruns: int
+    uart_overruns: int
+
+    def line(self) -> str:
+        factor = self.virtual_s / self.wall_s if self.wall_s > 0 else 0.0
+        return (
+            f"sim_mcu: virtual {self.virtual_s:.3f} s in {self.wall_s:.3f} s wall "
+            f"(real-time factor {factor:.2f}), host->mcu {self.bytes_to_mcu} B, "
+            f"mcu->host {self.bytes_to_host} B (dropped {self.bytes_dropped} B with no listener), "
+            f"clock overruns {self.overruns}, UART overruns {self.uart_overruns}"
+        )
+
+
+class Runner:
+    def __init__(self, machine: Machine, link: PtyLink, clock: str) -> None:
+        if clock not in ("realtime", "lockstep"):
+            raise ValueError(f"clock must be 'realtime' or 'lockstep', got {clock!r}")
+        self.machine = machine
+        self.link = link
+        self.lockstep = clock == "lockstep"
+        self.overruns = 0
+        self._stop = False
+        self._backlog = b""  # host bytes the wire queue had no room for yet
+        self._from_host = Decoder("mcu")
+        self._from_mcu = Decoder("host")
+        self._streaming = False
+        self._waiting_since: float | None = None  # wall time the current SAMPLE went out
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def run(self) -> Summary:
+        wall0 = time.monotonic()
+        anchor = wall0  # wall time at virtual time 0, for realtime pacing
+        while not self._stop:
+            self._pump_host()
+            now = time.monotonic()
+            vt = self.machine.t_s
+            if self.lockstep and self._streaming:
+                if self._waiting_since is not None and now - self._waiting_since <= ANSWER_TIMEOUT_S:
+                    self.link.readable(IDLE_WAIT_S)
+                    anchor = now - vt
+                    continue
+                if self._waiting_since is None:
+                    self._advance()
+                    anchor = time.monotonic() - self.machine.t_s
+                    continue
+            lag = (now - anchor) - vt
+            if lag < 0.0:
+                self.link.readable(min(-lag, IDLE_WAIT_S))
+                continue
+            if lag > MAX_LAG_S:
+                self.overruns += 1
+                anchor = now - vt
+            self._advance()
+        wall = time.monotonic() - wall0
+        return Summary(
+            virtual_s=self.machine.t_s,
+            wall_s=wall,
+            bytes_to_mcu=self.link.bytes_in,
+            bytes_to_host=self.link.bytes_out,
+            bytes_dropped=self.link.bytes_dropped,
+            overruns=self.overruns,
+            uart_overruns=self.machine.mcu.counters()["oerr_events"],
+        )
+
+    def _pump_host(self) -> None:
+        data = self.link.read()
+        if data:
+            for _, msg in self._from_host.feed(data):
+                if isinstance(msg, (Pwm, Stop)):
+                    self._waiting_since = None
+        self._backlog += data
+        if self._backlog:
+            taken = self.machine.mcu.host_send(self._backlog)
+            self._backlog = self._backlog[taken:]
+
+    def _advance(self) -> None:
+        self.machine.advance(CHUNK_CYCLES)
+        out = self.machine.mcu.host_recv()
+        if not out:
+            return
+        self.link.write(out)
+        for _, msg in self._from_mcu.feed(out):
+            if isinstance(msg, Sample):
+                self._streaming = True
+                self.machine.start_scenario()
+                if self.lockstep:
+                    self._waiting_since = time.monotonic()
+            elif isinstance(msg, Info):
+                self._streaming = bool(msg.flags & FLAG_STREAM)
+                if not self._streaming:
+                    self._waiting_since = None
