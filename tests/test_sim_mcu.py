@@ -1,0 +1,224 @@
+"""The emulated MCU end to end: the CLI, a real pty, pyserial, the flashed firmware."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+from simhost import REPO, Host, Sim
+
+import protocol as p
+
+
+@pytest.fixture
+def sim(tmp_path):
+    s = Sim(tmp_path)
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def lockstep(tmp_path):
+    s = Sim(tmp_path, "--clock", "lockstep")
+    yield s
+    s.close()
+
+
+def stream(host: Host, period_ms: int = 16, watchdog: int = 6) -> p.Info:
+    return host.request(p.Config(period_ms, watchdog, p.FLAG_STREAM), p.Info)
+
+
+def test_ready_line_names_the_link_and_its_pty(sim):
+    assert sim.ready.startswith(f"READY {sim.link} -> /dev/pts/")
+    assert sim.link.resolve().as_posix() == sim.ready.split(" -> ")[1]
+
+
+def test_hello_gets_info_with_the_firmware_facts(sim):
+    host = Host(sim.link)
+    info = host.request(p.Hello(), p.Info)
+    assert (info.proto_version, info.fw_version, info.pwm_max, info.encoder_cpr) == (1, 0x0100, 1023, 600)
+    assert (info.period_ms, info.watchdog_periods, info.flags) == (16, 6, 0)
+
+
+def test_boot_id_changes_on_every_boot(tmp_path):
+    ids = []
+    for _ in range(2):
+        s = Sim(tmp_path)
+        host = Host(s.link)
+        ids.append(host.request(p.Hello(), p.Info).boot_id)
+        host.close()
+        s.close()
+    assert ids[1] == (ids[0] + 1) % 65536
+
+
+def test_config_is_applied_and_a_bad_value_is_refused(sim):
+    host = Host(sim.link)
+    assert host.request(p.Config(20, 3, 0), p.Info).period_ms == 20
+    nack = host.request(p.Config(0, 3, 0), p.Nack)
+    assert (nack.rejected_type, nack.reason) == (0x02, p.NACK_BAD_VALUE)
+    assert host.request(p.Hello(), p.Info).period_ms == 20
+
+
+def test_streaming_sends_consecutive_samples(lockstep):
+    host = Host(lockstep.link)
+    stream(host)
+    ticks, seqs = [], []
+    for _ in range(50):
+        seq, sample = host.wait_for(p.Sample)
+        ticks.append(sample.tick)
+        seqs.append(seq)
+        host.send(p.Pwm(seq, 0, 0))
+    assert ticks == list(range(ticks[0], ticks[0] + 50))
+    assert seqs == [(seqs[0] + i) % 256 for i in range(50)]
+    assert ticks[0] == 0
+
+
+def drive(host: Host, duty_r: int, duty_l: int, n: int) -> list[p.Sample]:
+    samples = []
+    for _ in range(n):
+        seq, sample = host.wait_for(p.Sample)
+        samples.append(sample)
+        host.send(p.Pwm(seq, duty_r, duty_l))
+    return samples
+
+
+def delta(a: int, b: int) -> int:
+    return (b - a + 0x8000) % 0x10000 - 0x8000
+
+
+def test_pwm_moves_each_encoder_in_the_commanded_direction(lockstep):
+    host = Host(lockstep.link)
+    stream(host)
+    samples = drive(host, 300, -300, 40)
+    assert delta(samples[5].count_r, samples[-1].count_r) > 1000
+    assert delta(samples[5].count_l, samples[-1].count_l) < -1000
+    samples = drive(host, -300, 300, 60)
+    assert delta(samples[30].count_r, samples[-1].count_r) < -1000
+    assert delta(samples[30].count_l, samples[-1].count_l) > 1000
+
+
+def test_watchdog_stops_the_motors_when_the_host_goes_quiet(sim):
+    host = Host(sim.link)
+    stream(host, 16, 3)
+    seq, _ = host.wait_for(p.Sample)
+    host.send(p.Pwm(seq, 500, 500))
+    frames = host.frames(0.6)
+    samples = [m for _, m in frames if isinstance(m, p.Sample)]
+    assert samples[-1].status & p.STATUS_WATCHDOG
+    # Driven at duty 500 a wheel makes ~300 counts per sample; stopped, the disturbance
+    # only rocks it by a count or two.
+    assert abs(delta(samples[-3].count_r, samples[-1].count_r)) <= 4
+    stats = host.request(p.GetStats(), p.Stats)
+    assert stats.watchdog_trips == 1
+
+
+def test_bad_frames_are_counted_and_ignored(sim):
+    host = Host(sim.link)
+    good = p.encode(p.Hello(), 0)
+    host.send_raw(b"\x11\x22\x33\x00")  # bad COBS
+    host.send_raw(good[:-3] + bytes([good[-3] ^ 0xFF]) + good[-2:])  # bad CRC
+    host.send_raw(p.encode(p.Sample(1, 2, 3, 4, 5), 1))  # a host-bound type
+    nack = host.wait_for(p.Nack)[1]
+    assert (nack.rejected_type, nack.reason) == (0x82, p.NACK_UNKNOWN_TYPE)
+    stats = host.request(p.GetStats(), p.Stats)
+    assert (stats.framing_errors, stats.crc_errors, stats.unknown_type) == (1, 1, 1)
+    assert host.request(p.Hello(), p.Info).proto_version == 1
+
+
+def test_emulator_survives_the_host_closing_and_reopening_the_port(sim):
+    host = Host(sim.link)
+    stream(host)
+    host.wait_for(p.Sample)
+    host.close()
+    time.sleep(0.2)  # nobody listens: the samples of these 0.2 s fall on the floor
+    for _ in range(3):
+        host = Host(sim.link)
+        assert host.request(p.Hello(), p.Info).flags == p.FLAG_STREAM
+        host.close()
+    code, out = sim.close()
+    assert code == 0
+    assert "dropped" in out and "dropped 0 B" not in out
+
+
+def test_sigint_removes_the_link_and_prints_a_summary(tmp_path):
+    s = Sim(tmp_path)
+    code, out = s.close()
+    assert code == 0
+    assert not s.link.exists() and not s.link.is_symlink()
+    assert out.startswith("sim_mcu: virtual ") and "real-time factor" in out
+
+
+def test_a_stale_link_is_replaced(tmp_path):
+    (tmp_path / "robot").symlink_to("/dev/pts/does-not-exist")
+    s = Sim(tmp_path)
+    host = Host(s.link)
+    assert host.request(p.Hello(), p.Info).proto_version == 1
+    host.close()
+    s.close()
+
+
+def scripted_run(tmp_path, name: str, n: int) -> bytes:
+    s = Sim(tmp_path, "--clock", "lockstep", eeprom=tmp_path / f"{name}.bin")
+    host = Host(s.link)
+    host.request(p.Hello(), p.Info)
+    stream(host)
+    for i in range(n):
+        seq, sample = host.wait_for(p.Sample)
+        duty = 600 if i < n // 2 else -200
+        host.send(p.Pwm(seq, duty, duty // 2 + (sample.count_r % 7)))
+    host.send(p.Stop())
+    host.request(p.GetStats(), p.Stats)
+    host.close()
+    s.close()
+    return bytes(host.received)
+
+
+def test_lockstep_runs_with_the_same_host_give_identical_bytes(tmp_path):
+    first = scripted_run(tmp_path, "a", 300)
+    second = scripted_run(tmp_path, "b", 300)
+    assert len(first) > 300 * 14
+    assert first == second
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--plant", "hovercraft"], "unknown plant 'hovercraft'"),
+        (["--scenario", "moonwalk"], "unknown scenario 'moonwalk'"),
+        (["--clock", "sundial"], "--clock"),
+        (["--baud", "12"], "--baud"),
+    ],
+)
+def test_bad_arguments_get_one_line_and_exit_code_2(tmp_path, args, message):
+    cmd = [sys.executable, "-m", "sim_mcu", "--link", str(tmp_path / "robot"), *args]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert res.returncode == 2
+    assert message in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in res.stderr
+
+
+def test_link_in_a_missing_folder_is_refused(tmp_path):
+    cmd = [sys.executable, "-m", "sim_mcu", "--link", str(tmp_path / "no" / "robot")]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert res.returncode == 2 and "does not exist" in res.stderr
+
+
+def test_emulator_refuses_to_boot_without_a_flashed_image(tmp_path):
+    cmd = [sys.executable, "-m", "sim_mcu", "--link", str(tmp_path / "robot"), "--slot", str(tmp_path)]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert res.returncode == 2 and "nothing is flashed" in res.stderr
+
+
+def test_emulator_refuses_a_corrupted_image(tmp_path):
+    from sim_mcu.flash import flash
+
+    flash(REPO / "build" / "firmware.img", tmp_path)
+    with open(tmp_path / "firmware.img", "r+b") as f:
+        f.seek(100)
+        f.write(b"\x00\x01\x02")
+    cmd = [sys.executable, "-m", "sim_mcu", "--link", str(tmp_path / "robot"), "--slot", str(tmp_path)]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert res.returncode == 2 and "does not match what was flashed" in res.stderr
