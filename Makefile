@@ -84,8 +84,17 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 
-run conformance paper bench: $(STAMP)
-	@echo "make $@: not built yet (see the open issues); nothing was done." >&2; exit 2
+# Until the closed-loop controller lands, the main job is an open-loop drive of the emulated
+# robot: HELLO, streaming, fixed duties, STOP, measured wheel speeds and the MCU's STATS.
+run: $(STAMP) $(SLOT)
+	$(PY) -m sim_mcu.with_host --clock lockstep -- $(PY) -m host.probe --port {port} --duty 300 300 --seconds 3
+
+conformance: $(STAMP)
+	@if [ -z "$(PORT)" ]; then echo "usage: make conformance PORT=/dev/ttyUSB0 (or the link of a running emulator)" >&2; exit 2; fi
+	$(PY) -m host.conformance --port $(PORT)
+
+paper bench: $(STAMP)
+	@echo "make $@: not built yet (needs the host controller); nothing was done." >&2; exit 2
 
 clean:
 	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

@@ -1,0 +1,129 @@
+"""The host's end of the serial link to the robot's MCU (protocol v1, protocol/SPEC.md).
+
+The port is opened with ``serial.serial_for_url``, so a pty from the emulator, a real
+``/dev/ttyUSB0`` or pyserial's ``loop://``/``spy://`` URLs all work the same; nothing here
+knows what is at the other end. Every failure a user can cause (a wrong port, a silent or
+dead link, a refused setting) raises LinkError with the port and the cause in its message.
+"""
+
+from __future__ import annotations
+
+import time
+
+import serial
+
+import protocol as p
+
+DEFAULT_BAUD = 115200
+
+
+class LinkError(Exception):
+    """The link to the robot failed; the message names the port and the cause."""
+
+
+class RobotLink:
+    def __init__(self, port: str, baudrate: int = DEFAULT_BAUD) -> None:
+        self.port_name = port
+        try:
+            self._port = serial.serial_for_url(port, baudrate=baudrate, timeout=0.005, write_timeout=1.0)
+        except (serial.SerialException, ValueError) as exc:
+            raise LinkError(f"cannot open {port}: {exc}") from None
+        self.decoder = p.Decoder("host")
+        self._seq = 0
+        self._pending: list[tuple[int, p.Message]] = []
+        self.info: p.Info | None = None
+        self.nacks: list[p.Nack] = []
+        self._write(b"\x00")  # flush whatever a receiver holds (SPEC §2.1)
+
+    def close(self) -> None:
+        self._port.close()
+
+    def __enter__(self) -> RobotLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- sending ------------------------------------------------------------------------------
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self._port.write(data)
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"{self.port_name}: write failed: {exc}") from None
+
+    def send(self, msg: p.Message) -> int:
+        """Send one frame; returns its seq."""
+        seq = self._seq
+        self._write(p.encode(msg, seq))
+        self._seq = (seq + 1) % 256
+        return seq
+
+    def send_raw(self, data: bytes) -> None:
+        """Bytes as they are (for conformance checks that need bad frames)."""
+        self._write(data)
+
+    def pwm(self, sample_seq: int, duty_r: int, duty_l: int) -> None:
+        self.send(p.Pwm(sample_seq, duty_r, duty_l))
+
+    def stop(self) -> None:
+        self.send(p.Stop())
+
+    # --- receiving ----------------------------------------------------------------------------
+
+    def _read(self) -> None:
+        try:
+            data = self._port.read(max(1, self._port.in_waiting))
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"{self.port_name}: read failed: {exc}") from None
+        self._pending += self.decoder.feed(data)
+
+    def receive(self, kind: type | tuple[type, ...], timeout_s: float) -> tuple[int, p.Message]:
+        """The next frame of this kind, skipping others (a NACK is kept in ``nacks``)."""
+        end = time.monotonic() + timeout_s
+        while True:
+            while self._pending:
+                seq, msg = self._pending.pop(0)
+                if isinstance(msg, p.Nack):
+                    self.nacks.append(msg)
+                if isinstance(msg, kind):
+                    return seq, msg
+            if time.monotonic() > end:
+                kinds = kind if isinstance(kind, tuple) else (kind,)
+                raise LinkError(
+                    f"{self.port_name}: no {' or '.join(k.__name__ for k in kinds)} within {timeout_s:g} s "
+                    "(is the robot powered, and the baud rate right?)"
+                )
+            self._read()
+
+    def request(self, msg: p.Message, answer: type, timeout_s: float = 1.0) -> p.Message:
+        """Send msg and return its answer; a NACK in between raises LinkError."""
+        self.nacks.clear()
+        self.send(msg)
+        _, got = self.receive((answer, p.Nack), timeout_s)
+        if isinstance(got, p.Nack) and answer is not p.Nack:
+            reasons = {1: "bad length", 2: "bad value", 3: "unknown type"}
+            raise LinkError(
+                f"{self.port_name}: MCU refused {type(msg).__name__} ({reasons.get(got.reason, got.reason)})"
+            )
+        return got
+
+    def hello(self, timeout_s: float = 1.0) -> p.Info:
+        self.info = self.request(p.Hello(), p.Info, timeout_s)
+        return self.info
+
+    def configure(self, period_ms: int = 16, watchdog_periods: int = 6, stream: bool = True) -> p.Info:
+        flags = p.FLAG_STREAM if stream else 0
+        self.info = self.request(p.Config(period_ms, watchdog_periods, flags), p.Info)
+        return self.info
+
+    def next_sample(self, timeout_s: float = 0.5) -> tuple[int, p.Sample]:
+        return self.receive(p.Sample, timeout_s)
+
+    def stats(self) -> p.Stats:
+        return self.request(p.GetStats(), p.Stats)
+
+
+def count_delta(before: int, after: int) -> int:
+    """Signed encoder increment between two wrapping 16-bit counts (SPEC §4)."""
+    return (after - before + 0x8000) % 0x10000 - 0x8000

@@ -1,0 +1,48 @@
+"""python -m sim_mcu.with_host [emulator options] -- COMMAND ...: run a host command against
+a fresh emulator.
+
+Starts `python -m sim_mcu` on a link in a temporary folder, waits for its READY line,
+runs COMMAND with every `{port}` replaced by the link, then stops the emulator and prints
+its summary. Exits with COMMAND's exit code.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if "--" not in argv or argv.index("--") == len(argv) - 1:
+        print(
+            "with_host: usage: python -m sim_mcu.with_host [emulator options] -- COMMAND ...", file=sys.stderr
+        )
+        return 2
+    cut = argv.index("--")
+    emu_args, command = argv[:cut], argv[cut + 1 :]
+    with tempfile.TemporaryDirectory(prefix="robot-") as tmp:
+        link = Path(tmp) / "robot"
+        emu = subprocess.Popen(
+            [sys.executable, "-m", "sim_mcu", "--link", str(link), *emu_args],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        ready = emu.stdout.readline().strip()
+        if not ready.startswith("READY"):
+            emu.wait()
+            return emu.returncode or 2
+        print(ready, flush=True)
+        try:
+            code = subprocess.call([arg.replace("{port}", str(link)) for arg in command])
+        finally:
+            emu.send_signal(signal.SIGINT)
+            print(emu.communicate(timeout=30)[0].strip(), flush=True)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,54 @@
+"""The host-side tools against the emulator and against devices that are not a robot."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from simhost import REPO, Sim
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, *args], cwd=REPO, capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture
+def sim(tmp_path):
+    s = Sim(tmp_path)
+    yield s
+    s.close()
+
+
+def test_conformance_passes_against_the_emulator(sim):
+    res = run("-m", "host.conformance", "--port", str(sim.link))
+    assert res.returncode == 0, res.stdout
+    assert "FAIL" not in res.stdout
+    assert res.stdout.strip().endswith("10 passed, 0 failed")
+
+
+def test_conformance_fails_against_a_loopback_that_is_no_robot():
+    res = run("-m", "host.conformance", "--port", "loop://")
+    assert res.returncode == 1
+    assert "FAIL hello" in res.stdout
+
+
+def test_probe_drives_the_wheels_forward_at_the_expected_speed(sim):
+    res = run("-m", "host.probe", "--port", str(sim.link), "--duty", "400", "400", "--seconds", "1.5")
+    assert res.returncode == 0, res.stderr
+    speeds = [
+        float(line.split(":")[1].split("rad/s")[0])
+        for line in res.stdout.splitlines()
+        if line.startswith("wheel")
+    ]
+    # Steady state r u/(N Kb) for u = 400/1023 * 24 V: 1.161 rad/s; the start-up transient
+    # takes a little off the mean.
+    assert speeds and all(1.08 < s < 1.17 for s in speeds)
+
+
+@pytest.mark.parametrize("tool", ["host.probe", "host.conformance"])
+def test_a_wrong_port_gets_one_line_naming_it(tool):
+    res = run("-m", tool, "--port", "/dev/ttyUSB-not-there")
+    assert res.returncode == 2
+    assert "/dev/ttyUSB-not-there" in res.stderr
+    assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
