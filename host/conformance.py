@@ -9,6 +9,7 @@ with streaming off, motors stopped and the default settings.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import struct
 import sys
 import time
@@ -39,10 +40,8 @@ def silent(link: RobotLink, seconds: float = 0.15) -> list:
     """Frames (other than SAMPLEs) that arrive within seconds."""
     end, got = time.monotonic() + seconds, []
     while time.monotonic() < end:
-        try:
+        with contextlib.suppress(LinkError):
             got.append(link.receive(object, 0.02)[1])
-        except LinkError:
-            pass
     return [m for m in got if not isinstance(m, p.Sample)]
 
 
