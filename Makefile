@@ -93,8 +93,11 @@ conformance: $(STAMP)
 	@if [ -z "$(PORT)" ]; then echo "usage: make conformance PORT=/dev/ttyUSB0 (or the link of a running emulator)" >&2; exit 2; fi
 	$(PY) -m host.conformance --port $(PORT)
 
-paper bench: $(STAMP)
-	@echo "make $@: not built yet (needs the host controller); nothing was done." >&2; exit 2
+bench: $(STAMP) $(SLOT)
+	$(PY) bench/run.py
+
+paper: $(STAMP)
+	@echo "make paper: not built yet (needs the host controller); nothing was done." >&2; exit 2
 
 clean:
 	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

@@ -52,3 +52,26 @@ def test_a_wrong_port_gets_one_line_naming_it(tool):
     assert res.returncode == 2
     assert "/dev/ttyUSB-not-there" in res.stderr
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_with_host_runs_a_command_against_a_fresh_emulator_and_passes_its_exit_code():
+    res = run(
+        "-m",
+        "sim_mcu.with_host",
+        "--clock",
+        "lockstep",
+        "--",
+        sys.executable,
+        "-m",
+        "host.probe",
+        "--port",
+        "{port}",
+        "--seconds",
+        "0.5",
+    )
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("READY ") and lines[-1].startswith("sim_mcu: virtual ")
+    assert any(line.startswith("STATS ") for line in lines)
+    res = run("-m", "sim_mcu.with_host", "--", sys.executable, "-c", "raise SystemExit(3)")
+    assert res.returncode == 3
