@@ -16,12 +16,18 @@
 #define PEND_STATS 0x02u
 #define PEND_NACK 0x04u
 
+/* The state is split so that no object exceeds a 96-byte RAM bank: on a mid-range PIC
+ * XC8 cannot place an object across banks. */
+static proto_decoder_t rx;
+
 static struct {
-    proto_decoder_t rx;
-    uint8_t tx[PROTO_WIRE_LEN(PROTO_LEN_STATS)]; /* the frame being sent; STATS is the largest */
-    uint8_t tx_len;
-    uint8_t tx_pos;
+    uint8_t frame[PROTO_WIRE_LEN(PROTO_LEN_STATS)]; /* the frame being sent; STATS is the largest */
+    uint8_t len;
+    uint8_t pos;
     uint8_t body[PROTO_LEN_STATS]; /* scratch for the largest body sent */
+} tx;
+
+static struct {
     uint8_t seq;                 /* seq of the next frame sent */
     uint8_t period_ms;
     uint8_t watchdog_periods;
@@ -61,18 +67,18 @@ static void motors_off(void)
 
 static void send(uint8_t type, uint8_t body_len)
 {
-    fw.tx_len = proto_encode(type, fw.seq, fw.body, body_len, fw.tx, (uint8_t)sizeof fw.tx);
-    fw.tx_pos = 0;
+    tx.len = proto_encode(type, fw.seq, tx.body, body_len, tx.frame, (uint8_t)sizeof tx.frame);
+    tx.pos = 0;
     fw.seq++;
 }
 
 static void send_sample(void)
 {
-    proto_put_u16(&fw.body[0], fw.sample_tick);
-    proto_put_u16(&fw.body[2], fw.sample_r);
-    proto_put_u16(&fw.body[4], fw.sample_l);
-    fw.body[6] = fw.applied_seq;
-    fw.body[7] = fw.status;
+    proto_put_u16(&tx.body[0], fw.sample_tick);
+    proto_put_u16(&tx.body[2], fw.sample_r);
+    proto_put_u16(&tx.body[4], fw.sample_l);
+    tx.body[6] = fw.applied_seq;
+    tx.body[7] = fw.status;
     fw.last_sample_seq = fw.seq;
     fw.sample_sent = true;
     fw.sample_pending = false;
@@ -82,27 +88,27 @@ static void send_sample(void)
 
 static void send_info(void)
 {
-    fw.body[0] = PROTO_VERSION;
-    proto_put_u16(&fw.body[1], FW_VERSION);
-    proto_put_u16(&fw.body[3], fw.boot_id);
-    fw.body[5] = fw.period_ms;
-    fw.body[6] = fw.watchdog_periods;
-    fw.body[7] = fw.flags;
-    proto_put_u16(&fw.body[8], HAL_PWM_MAX);
-    proto_put_u16(&fw.body[10], HAL_ENCODER_CPR);
+    tx.body[0] = PROTO_VERSION;
+    proto_put_u16(&tx.body[1], FW_VERSION);
+    proto_put_u16(&tx.body[3], fw.boot_id);
+    tx.body[5] = fw.period_ms;
+    tx.body[6] = fw.watchdog_periods;
+    tx.body[7] = fw.flags;
+    proto_put_u16(&tx.body[8], HAL_PWM_MAX);
+    proto_put_u16(&tx.body[10], HAL_ENCODER_CPR);
     send(PROTO_INFO, PROTO_LEN_INFO);
 }
 
 static void send_stats(void)
 {
-    proto_put_u16(&fw.body[0], fw.rx.rx_frames);
-    proto_put_u16(&fw.body[2], fw.rx.crc_errors);
-    proto_put_u16(&fw.body[4], fw.rx.framing_errors);
-    proto_put_u16(&fw.body[6], fw.overruns);
-    proto_put_u16(&fw.body[8], fw.rx.unknown_type);
-    proto_put_u16(&fw.body[10], fw.rx.bad_length);
-    proto_put_u16(&fw.body[12], fw.watchdog_trips);
-    proto_put_u16(&fw.body[14], fw.late_commands);
+    proto_put_u16(&tx.body[0], rx.rx_frames);
+    proto_put_u16(&tx.body[2], rx.crc_errors);
+    proto_put_u16(&tx.body[4], rx.framing_errors);
+    proto_put_u16(&tx.body[6], fw.overruns);
+    proto_put_u16(&tx.body[8], rx.unknown_type);
+    proto_put_u16(&tx.body[10], rx.bad_length);
+    proto_put_u16(&tx.body[12], fw.watchdog_trips);
+    proto_put_u16(&tx.body[14], fw.late_commands);
     send(PROTO_STATS, PROTO_LEN_STATS);
 }
 
@@ -118,9 +124,9 @@ static void nack(uint8_t type, uint8_t reason)
 
 static void transmit(void)
 {
-    if (fw.tx_pos < fw.tx_len) {
+    if (tx.pos < tx.len) {
         if (hal_uart_tx_ready()) {
-            hal_uart_tx(fw.tx[fw.tx_pos++]);
+            hal_uart_tx(tx.frame[tx.pos++]);
         }
         return;
     }
@@ -128,8 +134,8 @@ static void transmit(void)
         send_sample();
     } else if (fw.pending & PEND_NACK) {
         fw.pending &= (uint8_t)~PEND_NACK;
-        fw.body[0] = fw.nack_type;
-        fw.body[1] = fw.nack_reason;
+        tx.body[0] = fw.nack_type;
+        tx.body[1] = fw.nack_reason;
         send(PROTO_NACK, PROTO_LEN_NACK);
     } else if (fw.pending & PEND_INFO) {
         fw.pending &= (uint8_t)~PEND_INFO;
@@ -197,9 +203,9 @@ static void on_config(const uint8_t *body)
 
 static void on_frame(void)
 {
-    const uint8_t *body = proto_decoder_body(&fw.rx);
+    const uint8_t *body = proto_decoder_body(&rx);
 
-    switch (proto_decoder_type(&fw.rx)) {
+    switch (proto_decoder_type(&rx)) {
     case PROTO_HELLO:
         fw.pending |= PEND_INFO;
         break;
@@ -231,7 +237,7 @@ static void receive(void)
         fw.status |= PROTO_STATUS_RX_ERROR;
     }
     while (hal_uart_get(&byte)) {
-        switch (proto_decoder_push(&fw.rx, byte)) {
+        switch (proto_decoder_push(&rx, byte)) {
         case PROTO_NONE:
             break;
         case PROTO_FRAME:
@@ -239,11 +245,11 @@ static void receive(void)
             break;
         case PROTO_ERR_TYPE:
             fw.status |= PROTO_STATUS_RX_ERROR;
-            nack(proto_decoder_type(&fw.rx), PROTO_NACK_UNKNOWN_TYPE);
+            nack(proto_decoder_type(&rx), PROTO_NACK_UNKNOWN_TYPE);
             break;
         case PROTO_ERR_LENGTH:
             fw.status |= PROTO_STATUS_RX_ERROR;
-            nack(proto_decoder_type(&fw.rx), PROTO_NACK_BAD_LENGTH);
+            nack(proto_decoder_type(&rx), PROTO_NACK_BAD_LENGTH);
             break;
         default: /* framing or CRC: the type cannot be trusted, so no answer */
             fw.status |= PROTO_STATUS_RX_ERROR;
@@ -294,9 +300,9 @@ void fw_init(void)
     uint16_t boots;
 
     hal_init();
-    proto_decoder_init(&fw.rx, PROTO_RX_MCU);
-    fw.tx_len = 0;
-    fw.tx_pos = 0;
+    proto_decoder_init(&rx, PROTO_RX_MCU);
+    tx.len = 0;
+    tx.pos = 0;
     fw.seq = 0;
     fw.period_ms = PROTO_PERIOD_MS_DEFAULT;
     fw.watchdog_periods = PROTO_WATCHDOG_PERIODS_DEFAULT;

@@ -144,8 +144,12 @@ void hal_pwm_set(uint8_t motor, int16_t duty)
     uint8_t dc_low = (uint8_t)((mag & 3u) << 4);
     uint8_t dc_high = (uint8_t)(mag >> 2);
 
-    portd_shadow = (uint8_t)(duty < 0 ? (portd_shadow & (uint8_t)~fwd) : (portd_shadow | fwd));
-    WR(PORTD, portd_shadow);
+    /* The direction pin acts at once but the duty only at the next PWM period: a stop
+     * (duty 0) keeps the direction, so it never reverses the bridge at the old duty. */
+    if (duty != 0) {
+        portd_shadow = (uint8_t)(duty < 0 ? (portd_shadow & (uint8_t)~fwd) : (portd_shadow | fwd));
+        WR(PORTD, portd_shadow);
+    }
     if (motor == HAL_MOTOR_RIGHT) {
         WR(CCPR1L, dc_high);
         WR(CCP1CON, CCP_MODE_PWM | dc_low);

@@ -1,0 +1,1514 @@
+/* Firmware unit tests: the real firmware (firmware/{app,hal,ring}.c, protocol/c/proto.c) running on the
+ * emulated PIC16F877 (the models in sim_mcu/csrc), driven through the emulator API in virtual time and
+ * checked against protocol/SPEC.md §4. The ring buffer is also tested directly.
+ *
+ * Build and run: `make build/test_firmware && build/test_firmware`. Each test runs on a fresh
+ * emu_reset(); the last line printed is `N passed, M failed`, and the exit status is non-zero
+ * when any test failed. */
+#include <stdarg.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <string.h>
+#include <time.h>
+
+#include "emu_api.h"
+#include "proto.h"
+#include "ring.h"
+
+/* ---------------------------------------------------------------------------------------- */
+/* A tiny test framework.                                                                    */
+
+static int test_failures; /* failed checks in the current test */
+
+static void check_failed(const char *file, int line, const char *expr, const char *fmt, ...)
+{
+    va_list ap;
+
+    fprintf(stderr, "  %s:%d: CHECK(%s) failed: ", file, line, expr);
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fputc('\n', stderr);
+    test_failures++;
+}
+
+/* CHECK(cond, "printf format", args...): records a failure with file:line and goes on. */
+#define CHECK(cond, ...)                                                                       \
+    do {                                                                                       \
+        if (!(cond)) {                                                                         \
+            check_failed(__FILE__, __LINE__, #cond, __VA_ARGS__);                              \
+        }                                                                                      \
+    } while (0)
+
+/* REQUIRE: as CHECK, but ends the test (for results the rest of the test depends on). */
+#define REQUIRE(cond, ...)                                                                     \
+    do {                                                                                       \
+        if (!(cond)) {                                                                         \
+            check_failed(__FILE__, __LINE__, #cond, __VA_ARGS__);                              \
+            return;                                                                            \
+        }                                                                                      \
+    } while (0)
+
+/* ---------------------------------------------------------------------------------------- */
+/* The host side of the link, in virtual time.                                               */
+
+#define TCY_PER_MS 5000.0            /* instruction cycles (200 ns) per millisecond */
+#define PWM_PERIOD_TCY 256u          /* (PR2 + 1) * prescale 1 = 51.2 us */
+#define PASS_TCY (50u + 30u)         /* one super-loop pass and one interrupt, default costs */
+#define MCU_BYTE_MS (10.0 / 113636.0 * 1000.0)
+#define SAMPLE_WIRE_MS (14.0 * MCU_BYTE_MS)
+#define LOG_CAP 4096u
+
+typedef struct {
+    uint8_t type;
+    uint8_t seq;
+    uint8_t len;
+    uint8_t body[PROTO_MAX_BODY];
+    uint64_t t; /* emu_cycles() when its delimiter reached the host */
+} frame_t;
+
+typedef struct {
+    uint16_t tick, count_r, count_l;
+    uint8_t applied_seq, status, seq;
+    uint64_t t;
+} sample_t;
+
+typedef struct {
+    uint16_t rx_frames, crc_errors, framing_errors, overruns, unknown_type, bad_length, watchdog_trips,
+        late_commands;
+} stats_t;
+
+typedef struct {
+    uint8_t proto, period_ms, watchdog_periods, flags;
+    uint16_t fw_version, boot_id, pwm_max, encoder_cpr;
+} info_t;
+
+static frame_t frames[LOG_CAP];
+static size_t n_frames;    /* frames logged */
+static size_t cursor;      /* next frame the wait_* helpers look at */
+static bool log_overflow;
+static proto_decoder_t host_rx;
+static uint8_t host_seq;
+static uint32_t host_rx_errors; /* frames from the MCU the host decoder rejected */
+static uint64_t host_bytes;     /* bytes from the MCU */
+static int64_t shaft[2];        /* encoder positions in quarters: board hardware, kept across resets */
+
+static uint64_t ms(double milliseconds)
+{
+    return (uint64_t)(milliseconds * TCY_PER_MS + 0.5);
+}
+
+static double to_ms(uint64_t cycles)
+{
+    return (double)cycles / TCY_PER_MS;
+}
+
+static double now_ms(void)
+{
+    return to_ms(emu_cycles());
+}
+
+/* Collects what the MCU sent into the frame log. */
+static void pump(void)
+{
+    uint8_t buf[256];
+    uint32_t n;
+    uint32_t i;
+
+    (void)emu_take_events();
+    while ((n = emu_host_recv(buf, (uint32_t)sizeof buf)) != 0u) {
+        host_bytes += n;
+        for (i = 0; i < n; i++) {
+            proto_result_t r = proto_decoder_push(&host_rx, buf[i]);
+            if (r == PROTO_FRAME) {
+                frame_t *f;
+                if (n_frames == LOG_CAP) {
+                    log_overflow = true;
+                    continue;
+                }
+                f = &frames[n_frames++];
+                f->type = proto_decoder_type(&host_rx);
+                f->seq = proto_decoder_seq(&host_rx);
+                f->len = proto_decoder_body_len(&host_rx);
+                memcpy(f->body, proto_decoder_body(&host_rx), f->len);
+                f->t = emu_cycles();
+            } else if (r != PROTO_NONE) {
+                host_rx_errors++;
+            }
+        }
+    }
+}
+
+/* Runs the MCU for at least `cycles` instruction cycles (emu_run stops at each event). */
+static void run_cycles(uint64_t cycles)
+{
+    uint64_t end = emu_cycles() + cycles;
+
+    do {
+        uint64_t t = emu_cycles();
+        uint64_t left = end > t ? end - t : 1u;
+        (void)emu_run(left > 0xFFFFFFFFu ? 0xFFFFFFFFu : (uint32_t)left);
+        pump();
+    } while (emu_cycles() < end);
+}
+
+static void run_ms(double milliseconds)
+{
+    run_cycles(ms(milliseconds));
+}
+
+/* One super-loop pass (and the interrupt before it, if one is pending). */
+static void step(void)
+{
+    uint64_t t = emu_cycles();
+    do {
+        (void)emu_run(1);
+        pump();
+    } while (emu_cycles() == t);
+}
+
+/* Next logged frame of `type` (others are skipped), waiting up to timeout_ms; NULL if none. */
+static const frame_t *wait_frame(uint8_t type, double timeout_ms)
+{
+    uint64_t end = emu_cycles() + ms(timeout_ms);
+
+    for (;;) {
+        while (cursor < n_frames) {
+            const frame_t *f = &frames[cursor++];
+            if (f->type == type) {
+                return f;
+            }
+        }
+        if (emu_cycles() >= end) {
+            return NULL;
+        }
+        run_cycles(100);
+    }
+}
+
+/* Skips whatever was logged so far. */
+static void forget_frames(void)
+{
+    pump();
+    cursor = n_frames;
+}
+
+static void send_bytes(const uint8_t *bytes, uint32_t len)
+{
+    uint32_t accepted = emu_host_send(bytes, len);
+    CHECK(accepted == len, "wire queue took %u of %u bytes", (unsigned)accepted, (unsigned)len);
+}
+
+static void send_frame(uint8_t type, const uint8_t *body, uint8_t len)
+{
+    uint8_t wire[PROTO_MAX_WIRE];
+    uint8_t n = proto_encode(type, host_seq++, body, len, wire, (uint8_t)sizeof wire);
+
+    CHECK(n == PROTO_WIRE_LEN(len), "proto_encode gave %u bytes", (unsigned)n);
+    send_bytes(wire, n);
+}
+
+/* COBS-encodes an arbitrary payload (e.g. with a wrong CRC) and sends it with its delimiter. */
+static void send_payload(const uint8_t *payload, uint8_t len)
+{
+    uint8_t wire[PROTO_MAX_WIRE + 8];
+    uint8_t code_pos = 0;
+    uint8_t pos = 1;
+    uint8_t i;
+
+    for (i = 0; i < len; i++) {
+        if (payload[i] == 0u) {
+            wire[code_pos] = (uint8_t)(pos - code_pos);
+            code_pos = pos;
+        } else {
+            wire[pos] = payload[i];
+        }
+        pos++;
+    }
+    wire[code_pos] = (uint8_t)(pos - code_pos);
+    wire[pos++] = 0u;
+    send_bytes(wire, pos);
+}
+
+static void send_config(uint8_t period_ms, uint8_t watchdog_periods, uint8_t flags)
+{
+    uint8_t body[3];
+    body[0] = period_ms;
+    body[1] = watchdog_periods;
+    body[2] = flags;
+    send_frame(PROTO_CONFIG, body, 3);
+}
+
+static void send_pwm(uint8_t sample_seq, int16_t duty_r, int16_t duty_l)
+{
+    uint8_t body[5];
+    body[0] = sample_seq;
+    proto_put_i16(&body[1], duty_r);
+    proto_put_i16(&body[3], duty_l);
+    send_frame(PROTO_PWM, body, 5);
+}
+
+/* Runs single passes until the last byte queued for the MCU has arrived in its USART;
+ * returns that moment (the frame's receipt, give or take one pass). */
+static uint64_t wait_delivered(void)
+{
+    while (emu_wire_pending() != 0u) {
+        step();
+    }
+    return emu_cycles();
+}
+
+static sample_t to_sample(const frame_t *f)
+{
+    sample_t s;
+    s.tick = proto_get_u16(&f->body[0]);
+    s.count_r = proto_get_u16(&f->body[2]);
+    s.count_l = proto_get_u16(&f->body[4]);
+    s.applied_seq = f->body[6];
+    s.status = f->body[7];
+    s.seq = f->seq;
+    s.t = f->t;
+    return s;
+}
+
+/* Next SAMPLE; *ok is false when none came within two periods of the longest setting. */
+static sample_t next_sample(bool *ok)
+{
+    const frame_t *f = wait_frame(PROTO_SAMPLE, 210.0);
+    sample_t none;
+    if (f == NULL || f->len != PROTO_LEN_SAMPLE) {
+        memset(&none, 0, sizeof none);
+        *ok = false;
+        return none;
+    }
+    *ok = true;
+    return to_sample(f);
+}
+
+static info_t to_info(const frame_t *f)
+{
+    info_t i;
+    i.proto = f->body[0];
+    i.fw_version = proto_get_u16(&f->body[1]);
+    i.boot_id = proto_get_u16(&f->body[3]);
+    i.period_ms = f->body[5];
+    i.watchdog_periods = f->body[6];
+    i.flags = f->body[7];
+    i.pwm_max = proto_get_u16(&f->body[8]);
+    i.encoder_cpr = proto_get_u16(&f->body[10]);
+    return i;
+}
+
+/* HELLO → INFO. */
+static bool ask_info(info_t *out)
+{
+    const frame_t *f;
+    send_frame(PROTO_HELLO, NULL, 0);
+    f = wait_frame(PROTO_INFO, 20.0);
+    if (f == NULL || f->len != PROTO_LEN_INFO) {
+        return false;
+    }
+    *out = to_info(f);
+    return true;
+}
+
+/* GET_STATS → STATS. */
+static bool ask_stats(stats_t *out)
+{
+    const frame_t *f;
+    send_frame(PROTO_GET_STATS, NULL, 0);
+    f = wait_frame(PROTO_STATS, 20.0);
+    if (f == NULL || f->len != PROTO_LEN_STATS) {
+        return false;
+    }
+    out->rx_frames = proto_get_u16(&f->body[0]);
+    out->crc_errors = proto_get_u16(&f->body[2]);
+    out->framing_errors = proto_get_u16(&f->body[4]);
+    out->overruns = proto_get_u16(&f->body[6]);
+    out->unknown_type = proto_get_u16(&f->body[8]);
+    out->bad_length = proto_get_u16(&f->body[10]);
+    out->watchdog_trips = proto_get_u16(&f->body[12]);
+    out->late_commands = proto_get_u16(&f->body[14]);
+    return true;
+}
+
+/* CONFIG → INFO, which must show the settings. */
+static bool configure(uint8_t period_ms, uint8_t watchdog_periods, uint8_t flags)
+{
+    const frame_t *f;
+    send_config(period_ms, watchdog_periods, flags);
+    f = wait_frame(PROTO_INFO, 20.0);
+    return f != NULL && f->len == PROTO_LEN_INFO && f->body[5] == period_ms && f->body[6] == watchdog_periods &&
+           f->body[7] == flags;
+}
+
+/* Moves a shaft by `pulses` encoder pulses (4 quarters each), forward positive. */
+static void move_shaft(uint32_t motor, int32_t pulses)
+{
+    shaft[motor] += 4 * (int64_t)pulses;
+    emu_set_encoder(motor, shaft[motor]);
+}
+
+static double volts(uint32_t motor)
+{
+    return emu_motor_voltage(motor);
+}
+
+static bool near(double value, double target, double tol)
+{
+    return value > target - tol && value < target + tol;
+}
+
+/* Runs single passes until a motor's voltage is within 0.05 V of target or max_cycles passed;
+ * returns the cycles that took (max_cycles + 1 on timeout). */
+static uint64_t cycles_until_voltage(uint32_t motor, double target, uint64_t max_cycles)
+{
+    uint64_t start = emu_cycles();
+    while (!near(volts(motor), target, 0.05)) {
+        if (emu_cycles() - start > max_cycles) {
+            return max_cycles + 1u;
+        }
+        step();
+    }
+    return emu_cycles() - start;
+}
+
+static void host_reset(void)
+{
+    proto_decoder_init(&host_rx, PROTO_RX_HOST);
+    host_seq = 0;
+    host_rx_errors = 0;
+    host_bytes = 0;
+    n_frames = 0;
+    cursor = 0;
+    log_overflow = false;
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* Ring buffer (firmware/ring.c), directly.                                                  */
+
+static void test_ring_indices_wrap_after_many_puts_and_gets(void)
+{
+    ring_t r;
+    uint8_t byte = 0;
+    unsigned i;
+    unsigned wraps = 0;
+    uint8_t last_head = 0;
+
+    ring_init(&r);
+    /* 1000 rounds of 1..7 puts then as many gets: the 8-bit indices wrap many times. */
+    for (i = 0; i < 1000u; i++) {
+        unsigned k;
+        unsigned burst = 1u + i % 7u;
+        for (k = 0; k < burst; k++) {
+            REQUIRE(ring_put(&r, (uint8_t)(i * 7u + k)), "put %u of round %u refused", k, i);
+        }
+        CHECK(ring_count(&r) == burst, "count %u after %u puts (round %u)", ring_count(&r), burst, i);
+        for (k = 0; k < burst; k++) {
+            REQUIRE(ring_get(&r, &byte), "get %u of round %u failed", k, i);
+            CHECK(byte == (uint8_t)(i * 7u + k), "round %u: got %u, want %u", i, byte, (uint8_t)(i * 7u + k));
+        }
+        if (r.head < last_head) {
+            wraps++;
+        }
+        last_head = r.head;
+    }
+    CHECK(wraps >= 10u, "the head index wrapped only %u times", wraps);
+    CHECK(ring_count(&r) == 0u, "count %u at the end", ring_count(&r));
+
+    /* Full across the wrap: indices 240..255, 0..15. */
+    ring_init(&r);
+    for (i = 0; i < 240u; i++) {
+        CHECK(ring_put(&r, 0) && ring_get(&r, &byte), "cycling %u", i);
+    }
+    for (i = 0; i < RING_SIZE; i++) {
+        CHECK(ring_put(&r, (uint8_t)(100u + i)), "put %u across the wrap refused", i);
+    }
+    CHECK(ring_count(&r) == RING_SIZE, "count %u across the wrap", ring_count(&r));
+    for (i = 0; i < RING_SIZE; i++) {
+        CHECK(ring_get(&r, &byte) && byte == (uint8_t)(100u + i), "get %u across the wrap: %u", i, byte);
+    }
+}
+
+static void test_ring_full_refuses_33rd_byte_and_keeps_first_32(void)
+{
+    ring_t r;
+    uint8_t byte = 0;
+    unsigned i;
+
+    CHECK(RING_SIZE == 32u, "RING_SIZE is %u", (unsigned)RING_SIZE);
+    ring_init(&r);
+    for (i = 0; i < 32u; i++) {
+        CHECK(ring_put(&r, (uint8_t)(i + 1u)), "put %u refused", i);
+    }
+    CHECK(!ring_put(&r, 0xEE), "the 33rd byte was accepted");
+    CHECK(!ring_put(&r, 0xEF), "the 34th byte was accepted");
+    CHECK(ring_count(&r) == 32u, "count %u when full", ring_count(&r));
+    for (i = 0; i < 32u; i++) {
+        CHECK(ring_get(&r, &byte) && byte == (uint8_t)(i + 1u), "byte %u is %u", i, byte);
+    }
+    CHECK(!ring_get(&r, &byte), "a 33rd byte came out");
+    /* Room again after a get. */
+    CHECK(ring_put(&r, 0x42) && ring_get(&r, &byte) && byte == 0x42, "put after draining");
+}
+
+static void test_ring_get_on_empty_fails(void)
+{
+    ring_t r;
+    uint8_t byte = 0x5A;
+
+    ring_init(&r);
+    CHECK(!ring_get(&r, &byte), "get on a new ring succeeded");
+    CHECK(byte == 0x5A, "a failed get wrote %u", byte);
+    CHECK(ring_put(&r, 7) && ring_get(&r, &byte) && byte == 7, "one byte through");
+    CHECK(!ring_get(&r, &byte), "get on a drained ring succeeded");
+    CHECK(ring_count(&r) == 0u, "count %u", ring_count(&r));
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* Boot, HELLO, CONFIG.                                                                      */
+
+static void test_mcu_sends_nothing_until_spoken_to(void)
+{
+    run_ms(200);
+    CHECK(host_bytes == 0u, "the MCU sent %llu bytes unasked", (unsigned long long)host_bytes);
+    CHECK(volts(0) == 0.0 && volts(1) == 0.0, "motors at %.2f / %.2f V after boot", volts(0), volts(1));
+}
+
+static void test_hello_answers_info_with_every_field(void)
+{
+    info_t info;
+    const frame_t *f;
+    uint8_t ee[EMU_EEPROM_SIZE];
+    uint16_t stored;
+
+    run_ms(1);
+    send_frame(PROTO_HELLO, NULL, 0);
+    f = wait_frame(PROTO_INFO, 20.0);
+    REQUIRE(f != NULL, "no INFO");
+    CHECK(f->len == PROTO_LEN_INFO, "INFO body %u bytes", f->len);
+    CHECK(f->seq == 0u, "the first frame sent has seq %u", f->seq);
+    info = to_info(f);
+    CHECK(info.proto == 1u, "proto %u", info.proto);
+    CHECK(info.fw_version == 0x0100u, "fw_version 0x%04X", info.fw_version);
+    CHECK(info.period_ms == 16u, "period_ms %u", info.period_ms);
+    CHECK(info.watchdog_periods == 6u, "watchdog_periods %u", info.watchdog_periods);
+    CHECK(info.flags == 0u, "flags %u", info.flags);
+    CHECK(info.pwm_max == 1023u, "pwm_max %u", info.pwm_max);
+    CHECK(info.encoder_cpr == 600u, "encoder_cpr %u", info.encoder_cpr);
+    emu_eeprom_save(ee);
+    stored = (uint16_t)(ee[0] | (ee[1] << 8));
+    CHECK(info.boot_id == stored, "boot_id %u, EEPROM counter %u", info.boot_id, stored);
+    CHECK(host_rx_errors == 0u, "host decoder rejected %u frames", (unsigned)host_rx_errors);
+}
+
+static void test_boot_id_starts_at_zero_from_erased_eeprom_and_changes_each_boot(void)
+{
+    uint8_t ee[EMU_EEPROM_SIZE];
+    info_t a, b, c;
+
+    memset(ee, 0xFF, sizeof ee);
+    emu_eeprom_load(ee);
+    emu_reset();
+    REQUIRE(ask_info(&a), "no INFO after the first boot");
+    CHECK(a.boot_id == 0u, "boot_id %u from an erased EEPROM (0xFFFF + 1 = 0)", a.boot_id);
+
+    emu_reset();
+    host_reset();
+    REQUIRE(ask_info(&b), "no INFO after the second boot");
+    CHECK(b.boot_id == 1u, "boot_id %u after the second boot", b.boot_id);
+    CHECK(b.boot_id != a.boot_id, "boot_id did not change");
+
+    emu_reset();
+    host_reset();
+    REQUIRE(ask_info(&c), "no INFO after the third boot");
+    CHECK(c.boot_id == 2u, "boot_id %u after the third boot", c.boot_id);
+    emu_eeprom_save(ee);
+    CHECK(ee[0] == 2u && ee[1] == 0u, "EEPROM counter bytes %02X %02X", ee[0], ee[1]);
+}
+
+static void test_boot_id_continues_from_stored_counter(void)
+{
+    uint8_t ee[EMU_EEPROM_SIZE];
+    info_t info;
+
+    memset(ee, 0xFF, sizeof ee);
+    ee[0] = 0xFF; /* 0x12FF: the increment carries into the high byte */
+    ee[1] = 0x12;
+    emu_eeprom_load(ee);
+    emu_reset();
+    REQUIRE(ask_info(&info), "no INFO");
+    CHECK(info.boot_id == 0x1300u, "boot_id 0x%04X after 0x12FF", info.boot_id);
+    emu_eeprom_save(ee);
+    CHECK(ee[0] == 0x00u && ee[1] == 0x13u, "EEPROM counter bytes %02X %02X", ee[0], ee[1]);
+}
+
+static void test_config_valid_applies_settings_and_answers_info(void)
+{
+    info_t info;
+    static const uint8_t valid[][3] = {{20, 3, 0}, {1, 1, 0}, {100, 255, 0}, {50, 10, 1}, {16, 6, 0}};
+    size_t i;
+
+    for (i = 0; i < sizeof valid / sizeof valid[0]; i++) {
+        forget_frames();
+        CHECK(configure(valid[i][0], valid[i][1], valid[i][2]), "CONFIG %u/%u/%u: no INFO with those settings",
+              valid[i][0], valid[i][1], valid[i][2]);
+        REQUIRE(ask_info(&info), "no INFO to HELLO after CONFIG %u", (unsigned)i);
+        CHECK(info.period_ms == valid[i][0] && info.watchdog_periods == valid[i][1] && info.flags == valid[i][2],
+              "HELLO after CONFIG %u/%u/%u shows %u/%u/%u", valid[i][0], valid[i][1], valid[i][2], info.period_ms,
+              info.watchdog_periods, info.flags);
+    }
+    /* HELLO changes nothing. */
+    REQUIRE(configure(33, 4, 0), "CONFIG 33/4/0");
+    REQUIRE(ask_info(&info) && ask_info(&info), "HELLO");
+    CHECK(info.period_ms == 33u && info.watchdog_periods == 4u && info.flags == 0u, "after two HELLOs: %u/%u/%u",
+          info.period_ms, info.watchdog_periods, info.flags);
+}
+
+static void test_config_invalid_is_nacked_and_changes_nothing(void)
+{
+    static const uint8_t invalid[][3] = {{0, 6, 0}, {101, 6, 0}, {255, 6, 0}, {16, 0, 0},
+                                         {16, 6, 0x02}, {16, 6, 0x80}, {16, 6, 0xFF}};
+    info_t info;
+    size_t i;
+
+    REQUIRE(configure(20, 3, 0), "CONFIG 20/3/0");
+    for (i = 0; i < sizeof invalid / sizeof invalid[0]; i++) {
+        const frame_t *f;
+        size_t first;
+        forget_frames();
+        first = n_frames;
+        send_config(invalid[i][0], invalid[i][1], invalid[i][2]);
+        f = wait_frame(PROTO_NACK, 20.0);
+        CHECK(f != NULL && f->len == 2u && f->body[0] == PROTO_CONFIG && f->body[1] == PROTO_NACK_BAD_VALUE,
+              "CONFIG %u/%u/0x%02X: want NACK(0x02, 2)", invalid[i][0], invalid[i][1], invalid[i][2]);
+        run_ms(5);
+        pump();
+        CHECK(n_frames == first + 1u, "CONFIG %u/%u/0x%02X: %u answers, want just the NACK", invalid[i][0],
+              invalid[i][1], invalid[i][2], (unsigned)(n_frames - first));
+        forget_frames();
+        REQUIRE(ask_info(&info), "no INFO to HELLO");
+        CHECK(info.period_ms == 20u && info.watchdog_periods == 3u && info.flags == 0u,
+              "settings changed by CONFIG %u/%u/0x%02X: now %u/%u/%u", invalid[i][0], invalid[i][1], invalid[i][2],
+              info.period_ms, info.watchdog_periods, info.flags);
+    }
+    /* An invalid CONFIG with the stream bit does not start streaming. */
+    forget_frames();
+    send_config(0, 6, 1);
+    CHECK(wait_frame(PROTO_NACK, 20.0) != NULL, "no NACK");
+    CHECK(wait_frame(PROTO_SAMPLE, 60.0) == NULL, "an invalid CONFIG started streaming");
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* Sample clock and streaming.                                                               */
+
+static void check_sample_spacing(uint8_t period)
+{
+    sample_t s[8];
+    bool ok;
+    size_t i;
+
+    REQUIRE(configure(period, 6, PROTO_FLAG_STREAM), "CONFIG %u/6/1", period);
+    for (i = 0; i < 8u; i++) {
+        s[i] = next_sample(&ok);
+        REQUIRE(ok, "SAMPLE %u missing (period %u)", (unsigned)i, period);
+    }
+    for (i = 1; i < 8u; i++) {
+        double gap = to_ms(s[i].t - s[i - 1].t);
+        CHECK(near(gap, (double)period, 0.1), "period %u: SAMPLEs %u and %u %.4f ms apart", period, (unsigned)i - 1,
+              (unsigned)i, gap);
+        CHECK(s[i].tick == (uint16_t)(s[i - 1].tick + 1u), "tick %u after %u", s[i].tick, s[i - 1].tick);
+        CHECK(s[i].seq == (uint8_t)(s[i - 1].seq + 1u), "seq %u after %u", s[i].seq, s[i - 1].seq);
+    }
+    CHECK(host_rx_errors == 0u, "host decoder rejected %u frames", (unsigned)host_rx_errors);
+}
+
+static void test_streaming_sends_a_sample_every_16ms(void)
+{
+    check_sample_spacing(16);
+}
+
+static void test_streaming_sends_a_sample_every_5ms(void)
+{
+    check_sample_spacing(5);
+}
+
+static void test_tick_numbers_the_ticks_that_occurred_while_streaming(void)
+{
+    bool ok;
+    sample_t s;
+    int i;
+
+    /* Ticks while not streaming are not numbered: the first SAMPLE after boot has tick 0. */
+    run_ms(50);
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(s.tick == 0u, "first SAMPLE after boot has tick %u, want 0", s.tick);
+    CHECK(s.applied_seq == 0u && s.status == 0u, "applied_seq %u, status 0x%02X at boot", s.applied_seq, s.status);
+    for (i = 1; i < 5; i++) {
+        s = next_sample(&ok);
+        CHECK(ok && s.tick == (uint16_t)i, "SAMPLE %d has tick %u", i, s.tick);
+    }
+    /* 100 ms without streaming, then on again: numbering goes on from 5. */
+    REQUIRE(configure(16, 6, 0), "CONFIG stream off");
+    run_ms(100);
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG stream on");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(s.tick == 5u, "first SAMPLE after streaming resumed has tick %u, want 5", s.tick);
+}
+
+static void test_config_restarts_sample_clock_on_receipt(void)
+{
+    bool ok;
+    sample_t s;
+    uint64_t t_rx;
+    unsigned trial;
+
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG 16");
+    for (trial = 0; trial < 12u; trial++) {
+        s = next_sample(&ok);
+        REQUIRE(ok, "no SAMPLE");
+        run_cycles(ms(3.0) + 1637u * trial); /* CONFIG at another phase of the 1 ms time base each time */
+        send_config(10, 6, PROTO_FLAG_STREAM);
+        t_rx = wait_delivered();
+        forget_frames();
+        s = next_sample(&ok);
+        REQUIRE(ok, "no SAMPLE after the second CONFIG");
+        /* The time base restarts too: the tick is one whole period after receipt (give or take
+         * a pass), then the SAMPLE takes its wire time. */
+        CHECK(near(to_ms(s.t - t_rx) - SAMPLE_WIRE_MS, 10.0, 0.1), "trial %u: first tick %.3f ms after the CONFIG",
+              trial, to_ms(s.t - t_rx) - SAMPLE_WIRE_MS);
+    }
+}
+
+static void test_config_stream_off_stops_samples(void)
+{
+    bool ok;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG stream on");
+    (void)next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE while streaming");
+    REQUIRE(configure(10, 6, 0), "CONFIG stream off");
+    run_ms(2); /* a SAMPLE already on the wire may finish */
+    forget_frames();
+    CHECK(wait_frame(PROTO_SAMPLE, 100.0) == NULL, "SAMPLE after streaming was turned off");
+}
+
+static void test_seq_increments_per_frame_of_any_type(void)
+{
+    size_t i;
+    bool ok;
+    info_t info;
+    stats_t st;
+
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    (void)next_sample(&ok);
+    REQUIRE(ask_info(&info), "INFO");
+    REQUIRE(ask_stats(&st), "STATS");
+    send_frame(0x7E, NULL, 0);
+    CHECK(wait_frame(PROTO_NACK, 20.0) != NULL, "NACK");
+    (void)next_sample(&ok);
+    (void)next_sample(&ok);
+    REQUIRE(n_frames >= 7u, "only %u frames", (unsigned)n_frames);
+    for (i = 0; i < n_frames; i++) {
+        CHECK(frames[i].seq == (uint8_t)i, "frame %u (type 0x%02X) has seq %u", (unsigned)i, frames[i].type,
+              frames[i].seq);
+    }
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* PWM.                                                                                      */
+
+static void test_pwm_sign_and_magnitude_set_motor_voltage(void)
+{
+    run_ms(1);
+    send_pwm(0, 512, -1023);
+    run_ms(2);
+    CHECK(near(volts(0), 512.0 / 1023.0 * 24.0, 0.05) && near(volts(0), 12.0, 0.05), "right at %.4f V, want +12.0",
+          volts(0));
+    CHECK(near(volts(1), -24.0, 0.05), "left at %.4f V, want -24.0", volts(1));
+
+    send_pwm(0, -256, 1023);
+    run_ms(2);
+    CHECK(near(volts(0), -256.0 / 1023.0 * 24.0, 0.05), "right at %.4f V, want -6.0", volts(0));
+    CHECK(near(volts(1), 24.0, 0.05), "left at %.4f V, want +24.0", volts(1));
+
+    send_pwm(0, 0, 1);
+    run_ms(2);
+    CHECK(volts(0) == 0.0, "right at %.4f V, want 0", volts(0));
+    CHECK(near(volts(1), 24.0 / 1023.0, 0.001), "left at %.4f V, want +0.0235", volts(1));
+}
+
+static void test_pwm_takes_effect_within_one_pwm_period_and_a_poll(void)
+{
+    const uint64_t bound = PWM_PERIOD_TCY + 2u * PASS_TCY; /* receipt lands mid-pass, then a poll */
+    unsigned trial;
+
+    for (trial = 0; trial < 20u; trial++) {
+        int16_t duty = (int16_t)(trial % 2u ? -100 - 40 * (int)trial : 100 + 40 * (int)trial);
+        double want = duty / 1023.0 * 24.0;
+        uint64_t took;
+
+        run_cycles(1000u + 37u * trial); /* a different phase of the PWM period each time */
+        send_pwm(0, duty, duty);
+        (void)wait_delivered();
+        CHECK(!near(volts(0), want, 0.05), "trial %u: the new duty applied before its frame arrived", trial);
+        took = cycles_until_voltage(0, want, 4000);
+        CHECK(took <= bound, "trial %u: duty %d took %llu cycles (%.1f us) after receipt, bound %llu", trial, duty,
+              (unsigned long long)took, (double)took * 0.2, (unsigned long long)bound);
+        CHECK(near(volts(1), want, 0.05), "trial %u: left at %.3f V with right", trial, volts(1));
+    }
+}
+
+static void test_pwm_clamped_sets_status_bit1_until_in_range_pwm(void)
+{
+    bool ok;
+    sample_t s;
+
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    send_pwm(s.seq, 2000, -2000);
+    run_ms(2);
+    CHECK(near(volts(0), 24.0, 0.05), "right at %.3f V for duty 2000 (clamped to 1023)", volts(0));
+    CHECK(near(volts(1), -24.0, 0.05), "left at %.3f V for duty -2000 (clamped to -1023)", volts(1));
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(s.status & PROTO_STATUS_CLAMPED, "status 0x%02X after a clamped PWM", s.status);
+    CHECK(!(s.status & PROTO_STATUS_LATE), "status 0x%02X: an on-time PWM flagged late", s.status);
+    s = next_sample(&ok); /* bit1 stays until the next PWM */
+    CHECK(ok && (s.status & PROTO_STATUS_CLAMPED), "status 0x%02X two SAMPLEs after a clamped PWM", s.status);
+
+    send_pwm(s.seq, 1023, -1023); /* the limits themselves need no clamping */
+    run_ms(2);
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(!(s.status & PROTO_STATUS_CLAMPED), "status 0x%02X after an in-range PWM", s.status);
+
+    send_pwm(s.seq, 300, 1024); /* one wheel out of range is enough */
+    run_ms(2);
+    s = next_sample(&ok);
+    CHECK(ok && (s.status & PROTO_STATUS_CLAMPED), "status 0x%02X after duty_l 1024", s.status);
+    CHECK(near(volts(1), 24.0, 0.05), "left at %.3f V for 1024", volts(1));
+}
+
+static void test_late_pwm_is_applied_counted_and_flagged(void)
+{
+    bool ok;
+    sample_t s;
+    stats_t st;
+
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    send_pwm((uint8_t)(s.seq - 1u), 400, 400); /* answers an older SAMPLE */
+    run_ms(2);
+    CHECK(near(volts(0), 400.0 / 1023.0 * 24.0, 0.05), "a late PWM was not applied: %.3f V", volts(0));
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(s.status & PROTO_STATUS_LATE, "status 0x%02X after a late PWM", s.status);
+    CHECK(s.applied_seq == (uint8_t)(s.seq - 2u), "applied_seq %u, want the late PWM's sample_seq %u", s.applied_seq,
+          (uint8_t)(s.seq - 2u));
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.late_commands == 1u, "late_commands %u", st.late_commands);
+
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    send_pwm(s.seq, 100, 100); /* on time */
+    run_ms(2);
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(!(s.status & PROTO_STATUS_LATE), "status 0x%02X after an on-time PWM", s.status);
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.late_commands == 1u, "late_commands %u after an on-time PWM", st.late_commands);
+}
+
+static void test_on_time_pwm_is_not_late_and_sets_applied_seq(void)
+{
+    bool ok;
+    sample_t s;
+    stats_t st;
+    int i;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
+    for (i = 0; i < 10; i++) {
+        uint8_t answered;
+        s = next_sample(&ok);
+        REQUIRE(ok, "no SAMPLE %d", i);
+        if (i > 0) {
+            CHECK(s.status == 0u, "SAMPLE %d status 0x%02X in lockstep", i, s.status);
+        }
+        answered = s.seq;
+        send_pwm(answered, (int16_t)(10 * i), (int16_t)(-10 * i));
+        s = next_sample(&ok);
+        REQUIRE(ok, "no SAMPLE after PWM %d", i);
+        CHECK(s.applied_seq == answered, "applied_seq %u, want %u", s.applied_seq, answered);
+        send_pwm(s.seq, (int16_t)(10 * i), (int16_t)(-10 * i));
+    }
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.late_commands == 0u, "late_commands %u in lockstep", st.late_commands);
+}
+
+static void test_pwm_is_never_late_while_not_streaming(void)
+{
+    bool ok;
+    sample_t s;
+    stats_t st;
+
+    run_ms(1);
+    send_pwm(0x55, 200, 200);
+    run_ms(5);
+    send_pwm(0x99, 200, 200);
+    run_ms(5);
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.late_commands == 0u, "late_commands %u while not streaming", st.late_commands);
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(!(s.status & PROTO_STATUS_LATE), "status 0x%02X", s.status);
+    CHECK(s.applied_seq == 0x99u, "applied_seq 0x%02X, want 0x99", s.applied_seq);
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* Encoders.                                                                                 */
+
+/* Counts of the first SAMPLE whose tick comes after now. */
+static bool counts_now(uint16_t *r, uint16_t *l)
+{
+    bool ok;
+    sample_t s;
+
+    forget_frames();
+    run_ms(SAMPLE_WIRE_MS + 0.2); /* a SAMPLE on the wire now was latched before */
+    forget_frames();
+    s = next_sample(&ok);
+    *r = s.count_r;
+    *l = s.count_l;
+    return ok;
+}
+
+static void test_encoder_forward_raises_and_reverse_lowers_counts(void)
+{
+    uint16_t r0, l0, r1, l1, r2, l2;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
+    REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
+    CHECK(r0 == 0u && l0 == 0u, "counts %u/%u at boot with still shafts", r0, l0);
+    move_shaft(0, 150);
+    move_shaft(1, 75);
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    CHECK(r1 == (uint16_t)(r0 + 150u), "count_r %u after 150 pulses forward from %u", r1, r0);
+    CHECK(l1 == (uint16_t)(l0 + 75u), "count_l %u after 75 pulses forward from %u", l1, l0);
+    move_shaft(0, -400);
+    move_shaft(1, -25);
+    REQUIRE(counts_now(&r2, &l2), "no SAMPLE");
+    CHECK((int16_t)(uint16_t)(r2 - r1) == -400, "count_r moved %d for 400 pulses back", (int16_t)(uint16_t)(r2 - r1));
+    CHECK((int16_t)(uint16_t)(l2 - l1) == -25, "count_l moved %d for 25 pulses back", (int16_t)(uint16_t)(l2 - l1));
+    CHECK(r2 == (uint16_t)(0u - 250u), "count_r %u, want 65286 (-250 mod 65536)", r2);
+
+    /* A part pulse (fewer than 4 quarters) is not counted until A rises. */
+    shaft[0] += 2;
+    emu_set_encoder(0, shaft[0]);
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    CHECK(r1 == r2, "half a pulse counted: %u -> %u", r2, r1);
+    shaft[0] += 2;
+    emu_set_encoder(0, shaft[0]);
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    CHECK(r1 == (uint16_t)(r2 + 1u), "the second half of a pulse: %u -> %u", r2, r1);
+}
+
+static void test_encoder_counts_wrap_modulo_65536(void)
+{
+    const uint32_t total = 70000u; /* more than 65536 pulses forward */
+    const uint32_t per_ms = 100u;  /* two steps between two 1 ms reads stay below Timer0's 256 */
+    uint16_t r0, l0, r1, l1;
+    uint32_t moved;
+    bool ok;
+    sample_t prev, s;
+    unsigned samples = 0;
+
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
+    prev = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    for (moved = 0; moved < total; moved += per_ms) {
+        move_shaft(0, (int32_t)per_ms);
+        move_shaft(1, (int32_t)per_ms);
+        run_ms(1);
+        while (cursor < n_frames) {
+            if (frames[cursor].type == PROTO_SAMPLE) {
+                int16_t d;
+                s = to_sample(&frames[cursor]);
+                d = (int16_t)(uint16_t)(s.count_r - prev.count_r);
+                /* 16 ms of 100 pulses per ms, give or take one step at either end */
+                CHECK(d >= 1400 && d <= 1800, "signed increment %d between two SAMPLEs", d);
+                CHECK(s.count_l == s.count_r || (int16_t)(uint16_t)(s.count_l - s.count_r) == (int16_t)(l0 - r0),
+                      "left %u and right %u drifted apart", s.count_l, s.count_r);
+                prev = s;
+                samples++;
+            }
+            cursor++;
+        }
+    }
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    CHECK(r1 == (uint16_t)(r0 + total), "count_r %u, want %u", r1, (uint16_t)(r0 + total));
+    CHECK(l1 == (uint16_t)(l0 + total), "count_l %u, want %u", l1, (uint16_t)(l0 + total));
+    CHECK(samples >= 20u, "only %u SAMPLEs during the drive", samples);
+}
+
+static void test_encoders_right_and_left_are_independent(void)
+{
+    uint16_t r0, l0, r1, l1;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
+    REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
+    move_shaft(0, 123);
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    CHECK(r1 == (uint16_t)(r0 + 123u), "count_r %u, want %u", r1, (uint16_t)(r0 + 123u));
+    CHECK(l1 == l0, "count_l moved %u -> %u with the right shaft", l0, l1);
+    move_shaft(1, -77);
+    REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
+    CHECK(r0 == r1, "count_r moved %u -> %u with the left shaft", r1, r0);
+    CHECK(l0 == (uint16_t)(l1 - 77u), "count_l %u, want %u", l0, (uint16_t)(l1 - 77u));
+}
+
+static void test_sample_reports_counts_latched_at_its_tick(void)
+{
+    /* The right shaft turns at 10 pulses per ms throughout. While a STATS answer holds the
+     * transmitter at a tick, that tick's SAMPLE goes out late, but with the counts of its tick. */
+    const uint64_t tcy_per_pulse = 500; /* 10 pulses per ms */
+    uint64_t t0 = emu_cycles();
+    int64_t moved = 0;
+    sample_t s[8];
+    unsigned n = 0;
+    bool asked = false;
+    bool stats_before_delayed = false;
+    unsigned delayed = 0;
+    unsigned i;
+    uint64_t ask_at = 0;
+
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    forget_frames();
+    while (n < 8u && now_ms() < 500.0) {
+        int64_t due = (int64_t)((emu_cycles() - t0) / tcy_per_pulse);
+        move_shaft(0, (int32_t)(due - moved));
+        moved = due;
+        run_cycles(100);
+        while (cursor < n_frames) {
+            const frame_t *f = &frames[cursor++];
+            if (f->type == PROTO_SAMPLE) {
+                s[n] = to_sample(f);
+                if (n == 3u && !asked) {
+                    /* the next tick is ~14.77 ms after this SAMPLE's end: have STATS start ~14.0 */
+                    ask_at = f->t + ms(13.45);
+                }
+                if (asked && delayed == 0u) {
+                    delayed = n;
+                }
+                n++;
+            } else if (f->type == PROTO_STATS && delayed == 0u) {
+                stats_before_delayed = true;
+            }
+        }
+        if (ask_at != 0u && !asked && emu_cycles() >= ask_at) {
+            send_frame(PROTO_GET_STATS, NULL, 0);
+            asked = true;
+        }
+    }
+    REQUIRE(n == 8u, "only %u SAMPLEs", n);
+    REQUIRE(asked && delayed > 0u && stats_before_delayed, "the STATS answer did not precede SAMPLE %u", delayed);
+    CHECK(to_ms(s[delayed].t - s[delayed - 1].t) > 16.5, "SAMPLE %u not delayed by the STATS (%.3f ms gap)",
+          delayed, to_ms(s[delayed].t - s[delayed - 1].t));
+    for (i = 1; i < n; i++) {
+        int d = (int16_t)(uint16_t)(s[i].count_r - s[i - 1].count_r);
+        CHECK(d >= 158 && d <= 162, "SAMPLE %u: %d counts since the previous one, want 160 (tick %u, %.3f ms gap)",
+              i, d, s[i].tick, to_ms(s[i].t - s[i - 1].t));
+    }
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* Watchdog and STOP.                                                                        */
+
+/* Runs single passes from the PWM's receipt until the right motor stops; returns ms taken. */
+static double ms_until_right_stops(uint64_t t_rx, double limit_ms)
+{
+    while (volts(0) == 0.0 && to_ms(emu_cycles() - t_rx) < 1.0) {
+        step(); /* the duty takes effect at the next PWM period */
+    }
+    if (volts(0) == 0.0) {
+        return 0.0;
+    }
+    while (volts(0) != 0.0 && to_ms(emu_cycles() - t_rx) < limit_ms) {
+        step();
+    }
+    return to_ms(emu_cycles() - t_rx);
+}
+
+static void test_watchdog_stops_motors_after_six_periods(void)
+{
+    uint64_t t_rx;
+    double took;
+    stats_t st;
+
+    run_ms(3);
+    send_pwm(0, 600, -600);
+    t_rx = wait_delivered();
+    run_ms(1);
+    REQUIRE(volts(0) > 10.0 && volts(1) < -10.0, "motors at %.2f / %.2f V", volts(0), volts(1));
+    took = ms_until_right_stops(t_rx, 200.0);
+    CHECK(near(took, 6.0 * 16.0, 1.0), "watchdog stopped the motors %.3f ms after the PWM, want 96 +- 1", took);
+    CHECK(volts(1) == 0.0, "left at %.3f V after the trip", volts(1));
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.watchdog_trips == 1u, "watchdog_trips %u", st.watchdog_trips);
+    /* A trip disarms it: no second trip. */
+    run_ms(300);
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.watchdog_trips == 1u, "watchdog_trips %u 300 ms later", st.watchdog_trips);
+}
+
+static void test_watchdog_timeout_follows_config(void)
+{
+    uint64_t t_rx;
+    double took;
+
+    REQUIRE(configure(7, 3, 0), "CONFIG 7/3/0");
+    send_pwm(0, 300, 300);
+    t_rx = wait_delivered();
+    took = ms_until_right_stops(t_rx, 100.0);
+    CHECK(near(took, 21.0, 1.0), "watchdog after %.3f ms, want 21 +- 1", took);
+}
+
+static void test_watchdog_rearmed_by_each_pwm(void)
+{
+    int i;
+    stats_t st;
+
+    run_ms(1);
+    for (i = 0; i < 10; i++) { /* a PWM every 80 ms: the 96 ms watchdog never runs out */
+        send_pwm(0, 500, 500);
+        run_ms(80);
+        CHECK(volts(0) > 10.0, "motor stopped %d ms into a PWM every 80 ms", 80 * (i + 1));
+    }
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.watchdog_trips == 0u, "watchdog_trips %u", st.watchdog_trips);
+}
+
+static void test_watchdog_sets_status_bit0_and_next_pwm_clears_it(void)
+{
+    bool ok;
+    sample_t s;
+    stats_t st;
+    uint64_t t_rx;
+    double took;
+
+    REQUIRE(configure(10, 3, PROTO_FLAG_STREAM), "CONFIG 10/3/1");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(!(s.status & PROTO_STATUS_WATCHDOG), "status 0x%02X before any PWM", s.status);
+    send_pwm(s.seq, 700, 700);
+    t_rx = wait_delivered();
+    took = ms_until_right_stops(t_rx, 100.0);
+    CHECK(near(took, 30.0, 1.0), "watchdog after %.3f ms while streaming, want 30 +- 1", took);
+    forget_frames();
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE after the trip");
+    CHECK(s.status & PROTO_STATUS_WATCHDOG, "status 0x%02X after a trip", s.status);
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.watchdog_trips == 1u, "watchdog_trips %u", st.watchdog_trips);
+
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(s.status & PROTO_STATUS_WATCHDOG, "bit0 cleared without a PWM: 0x%02X", s.status);
+    send_pwm(s.seq, -700, 700);
+    run_ms(1);
+    CHECK(near(volts(0), -700.0 / 1023.0 * 24.0, 0.05), "the PWM after a trip drives %.3f V", volts(0));
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(!(s.status & PROTO_STATUS_WATCHDOG), "status 0x%02X after the next PWM", s.status);
+}
+
+static void test_stop_disarms_watchdog(void)
+{
+    stats_t st;
+    bool ok;
+    sample_t s;
+
+    REQUIRE(configure(10, 3, PROTO_FLAG_STREAM), "CONFIG 10/3/1");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    send_pwm(s.seq, 500, 500);
+    run_ms(10);
+    forget_frames();
+    send_frame(PROTO_STOP, NULL, 0);
+    run_ms(5);
+    CHECK(volts(0) == 0.0 && volts(1) == 0.0, "STOP left %.3f / %.3f V", volts(0), volts(1));
+    while (cursor < n_frames) {
+        CHECK(frames[cursor].type == PROTO_SAMPLE, "STOP was answered with type 0x%02X", frames[cursor].type);
+        cursor++;
+    }
+    run_ms(200);
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.watchdog_trips == 0u, "watchdog_trips %u after STOP", st.watchdog_trips);
+    forget_frames();
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(!(s.status & PROTO_STATUS_WATCHDOG), "status 0x%02X after STOP", s.status);
+}
+
+static void test_stop_zeroes_both_voltages_at_once(void)
+{
+    static const int16_t duties[][2] = {{800, 800}, {-800, 800}, {800, -800}, {-1023, -1023}};
+    size_t k;
+
+    for (k = 0; k < sizeof duties / sizeof duties[0]; k++) {
+        double vr = duties[k][0] / 1023.0 * 24.0;
+        double vl = duties[k][1] / 1023.0 * 24.0;
+        uint64_t t_rx;
+        bool both_zero = false;
+
+        run_ms(1);
+        send_pwm(0, duties[k][0], duties[k][1]);
+        run_ms(2);
+        REQUIRE(near(volts(0), vr, 0.05) && near(volts(1), vl, 0.05), "case %u: motors at %.2f / %.2f V", (unsigned)k,
+                volts(0), volts(1));
+        run_cycles(97u * (k + 1u)); /* another phase of the PWM period */
+        send_frame(PROTO_STOP, NULL, 0);
+        t_rx = wait_delivered();
+        while (emu_cycles() - t_rx <= PWM_PERIOD_TCY + 2u * PASS_TCY) {
+            double r = volts(0);
+            double l = volts(1);
+            CHECK((r == 0.0) == (l == 0.0), "case %u: one motor stopped before the other (%.2f / %.2f V)", (unsigned)k,
+                  r, l);
+            CHECK(r == 0.0 || near(r, vr, 0.05), "case %u: right at %.2f V during STOP (was %.2f)", (unsigned)k, r, vr);
+            CHECK(l == 0.0 || near(l, vl, 0.05), "case %u: left at %.2f V during STOP (was %.2f)", (unsigned)k, l, vl);
+            if (r == 0.0 && l == 0.0) {
+                both_zero = true;
+                break;
+            }
+            step();
+        }
+        CHECK(both_zero, "case %u: STOP did not zero the motors within a PWM period and a poll", (unsigned)k);
+        run_ms(1);
+        CHECK(volts(0) == 0.0 && volts(1) == 0.0, "case %u: %.2f / %.2f V after STOP", (unsigned)k, volts(0), volts(1));
+    }
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* Receive errors and STATS.                                                                 */
+
+static void send_bad_crc_hello(void)
+{
+    uint8_t payload[4];
+    uint16_t crc;
+
+    payload[0] = PROTO_HELLO;
+    payload[1] = host_seq++;
+    crc = proto_crc16(payload, 2);
+    proto_put_u16(&payload[2], (uint16_t)(crc ^ 0x0100u)); /* corrupt the CRC's high byte */
+    send_payload(payload, 4);
+}
+
+static void test_stats_count_valid_frames_and_each_receive_error(void)
+{
+    static const uint8_t cobs_past_end[] = {0x05, 0x11, 0x22, 0x00};
+    static const uint8_t too_short[] = {0x02, 0x11, 0x00};
+    uint8_t oversize[41];
+    uint8_t body[12];
+    info_t info;
+    stats_t st;
+    const frame_t *f;
+
+    REQUIRE(ask_info(&info), "HELLO"); /* valid 1 */
+    send_bad_crc_hello();               /* crc 1 */
+    run_ms(5);
+    send_bytes(cobs_past_end, sizeof cobs_past_end); /* framing 1 */
+    send_bytes(too_short, sizeof too_short);         /* framing 2 */
+    memset(oversize, 0x33, sizeof oversize);
+    oversize[40] = 0x00;
+    send_bytes(oversize, sizeof oversize); /* framing 3: counted once */
+    run_ms(10);
+    send_frame(0x7E, NULL, 0); /* unknown 1 */
+    f = wait_frame(PROTO_NACK, 20.0);
+    CHECK(f != NULL && f->body[0] == 0x7Eu && f->body[1] == PROTO_NACK_UNKNOWN_TYPE, "NACK for type 0x7E");
+    memset(body, 0, sizeof body);
+    send_frame(PROTO_INFO, body, PROTO_LEN_INFO); /* unknown 2 */
+    f = wait_frame(PROTO_NACK, 20.0);
+    CHECK(f != NULL && f->body[0] == PROTO_INFO && f->body[1] == PROTO_NACK_UNKNOWN_TYPE, "NACK for INFO");
+    send_frame(PROTO_PWM, body, 4); /* bad length 1 */
+    f = wait_frame(PROTO_NACK, 20.0);
+    CHECK(f != NULL && f->body[0] == PROTO_PWM && f->body[1] == PROTO_NACK_BAD_LENGTH, "NACK for a short PWM");
+    REQUIRE(ask_stats(&st), "no STATS"); /* valid 2 */
+    CHECK(st.rx_frames == 2u, "rx_frames %u, want 2 (HELLO, GET_STATS)", st.rx_frames);
+    CHECK(st.crc_errors == 1u, "crc_errors %u", st.crc_errors);
+    CHECK(st.framing_errors == 3u, "framing_errors %u", st.framing_errors);
+    CHECK(st.overruns == 0u, "overruns %u", st.overruns);
+    CHECK(st.unknown_type == 2u, "unknown_type %u", st.unknown_type);
+    CHECK(st.bad_length == 1u, "bad_length %u", st.bad_length);
+    CHECK(st.watchdog_trips == 0u && st.late_commands == 0u, "trips %u, late %u", st.watchdog_trips,
+          st.late_commands);
+    /* Counters are not reset by reading them. */
+    REQUIRE(ask_stats(&st), "no second STATS");
+    CHECK(st.rx_frames == 3u && st.crc_errors == 1u && st.framing_errors == 3u, "second STATS %u/%u/%u",
+          st.rx_frames, st.crc_errors, st.framing_errors);
+}
+
+static void test_unknown_type_gets_nack_reason_3(void)
+{
+    static const uint8_t types[] = {0x00, 0x06, 0x7E, 0x80, PROTO_INFO, PROTO_SAMPLE, PROTO_STATS, PROTO_NACK, 0xFF};
+    uint8_t body[16];
+    size_t i;
+
+    memset(body, 0xA5, sizeof body);
+    for (i = 0; i < sizeof types; i++) {
+        const frame_t *f;
+        int8_t len = proto_body_len(types[i]);
+        send_frame(types[i], body, (uint8_t)(len < 0 ? 0 : len));
+        f = wait_frame(PROTO_NACK, 20.0);
+        CHECK(f != NULL && f->len == 2u && f->body[0] == types[i] && f->body[1] == PROTO_NACK_UNKNOWN_TYPE,
+              "type 0x%02X: want NACK(0x%02X, 3)", types[i], types[i]);
+    }
+}
+
+static void test_bad_length_gets_nack_reason_1(void)
+{
+    static const uint8_t cases[][2] = {
+        {PROTO_PWM, 4}, {PROTO_PWM, 6}, {PROTO_HELLO, 1}, {PROTO_CONFIG, 2}, {PROTO_STOP, 3}, {PROTO_GET_STATS, 28}};
+    uint8_t body[PROTO_MAX_BODY];
+    size_t i;
+    stats_t st;
+
+    memset(body, 0x11, sizeof body);
+    run_ms(1);
+    for (i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const frame_t *f;
+        send_frame(cases[i][0], body, cases[i][1]);
+        f = wait_frame(PROTO_NACK, 20.0);
+        CHECK(f != NULL && f->len == 2u && f->body[0] == cases[i][0] && f->body[1] == PROTO_NACK_BAD_LENGTH,
+              "type 0x%02X with %u body bytes: want NACK(0x%02X, 1)", cases[i][0], cases[i][1], cases[i][0]);
+    }
+    CHECK(volts(0) == 0.0, "a bad-length PWM drove the motor (%.2f V)", volts(0));
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.bad_length == 6u && st.rx_frames == 1u, "bad_length %u, rx_frames %u", st.bad_length, st.rx_frames);
+}
+
+static void test_bad_crc_and_framing_errors_get_no_answer(void)
+{
+    static const uint8_t garbage[] = {0x05, 0x11, 0x22, 0x00, 0x02, 0x11, 0x00, 0x7F, 0x01, 0x01, 0x00};
+    stats_t st;
+
+    run_ms(1);
+    send_bad_crc_hello();
+    send_bytes(garbage, sizeof garbage);
+    run_ms(30);
+    CHECK(host_bytes == 0u, "the MCU answered a bad frame (%llu bytes)", (unsigned long long)host_bytes);
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.crc_errors == 1u, "crc_errors %u", st.crc_errors);
+    CHECK(st.framing_errors == 3u, "framing_errors %u", st.framing_errors);
+    CHECK(st.rx_frames == 1u, "rx_frames %u", st.rx_frames);
+}
+
+static void test_empty_frames_are_not_errors(void)
+{
+    static const uint8_t zeros[] = {0x00, 0x00, 0x00};
+    stats_t st;
+
+    send_bytes(zeros, sizeof zeros);
+    run_ms(2);
+    REQUIRE(ask_stats(&st), "STATS after leading zeros");
+    CHECK(st.framing_errors == 0u && st.rx_frames == 1u, "framing_errors %u, rx_frames %u", st.framing_errors,
+          st.rx_frames);
+}
+
+static void test_receive_error_sets_status_bit3_for_one_sample(void)
+{
+    static const uint8_t garbage[] = {0x05, 0x11, 0x00};
+    bool ok;
+    sample_t s;
+    int which;
+
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    for (which = 0; which < 4; which++) {
+        s = next_sample(&ok);
+        REQUIRE(ok, "no SAMPLE");
+        CHECK(!(s.status & PROTO_STATUS_RX_ERROR), "case %d: status 0x%02X before the error", which, s.status);
+        switch (which) {
+        case 0: send_bytes(garbage, sizeof garbage); break; /* framing */
+        case 1: send_bad_crc_hello(); break;                /* CRC */
+        case 2: send_frame(0x7E, NULL, 0); break;           /* unknown type */
+        default: send_frame(PROTO_PWM, NULL, 0); break;     /* bad length */
+        }
+        s = next_sample(&ok);
+        REQUIRE(ok, "no SAMPLE");
+        CHECK(s.status & PROTO_STATUS_RX_ERROR, "case %d: status 0x%02X in the SAMPLE after the error", which,
+              s.status);
+        s = next_sample(&ok);
+        REQUIRE(ok, "no SAMPLE");
+        CHECK(!(s.status & PROTO_STATUS_RX_ERROR), "case %d: status 0x%02X in the second SAMPLE after", which,
+              s.status);
+    }
+}
+
+/* Three HELLOs back to back (18 bytes, 1.56 ms on the wire). */
+static void send_hello_burst(void)
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        send_frame(PROTO_HELLO, NULL, 0);
+    }
+}
+
+static void test_slow_super_loop_overruns_uart_fifo(void)
+{
+    stats_t st;
+    emu_counters_t c;
+    static const uint8_t flush[] = {0x00};
+
+    emu_set_costs(3000, 30); /* 0.6 ms a pass: ~7 bytes arrive between two interrupts */
+    run_ms(1);
+    send_hello_burst();
+    run_ms(30);
+    emu_get_counters(&c);
+    emu_set_costs(50, 30);
+    CHECK(c.oerr_events > 0u, "the emulator saw no OERR");
+    send_bytes(flush, 1);
+    forget_frames();
+    REQUIRE(ask_stats(&st), "no STATS");
+    CHECK(st.overruns > 0u, "overruns %u with a 0.6 ms super-loop", st.overruns);
+    CHECK(st.rx_frames < 4u, "rx_frames %u: all three HELLOs survived the overrun", st.rx_frames);
+}
+
+static void test_default_super_loop_keeps_up_with_a_burst(void)
+{
+    stats_t st;
+    emu_counters_t c;
+    unsigned infos = 0;
+    size_t i;
+
+    run_ms(1);
+    send_hello_burst();
+    run_ms(30);
+    for (i = 0; i < n_frames; i++) {
+        infos += frames[i].type == PROTO_INFO;
+    }
+    /* The third HELLO arrives while the second's INFO still waits, and the two share one
+     * answer (app.c keeps one pending flag per answer type). */
+    CHECK(infos >= 2u, "%u INFOs for 3 HELLOs", infos);
+    emu_get_counters(&c);
+    CHECK(c.oerr_events == 0u, "the emulator saw %u OERR", (unsigned)c.oerr_events);
+    REQUIRE(ask_stats(&st), "no STATS");
+    CHECK(st.overruns == 0u, "overruns %u at default costs", st.overruns);
+    CHECK(st.rx_frames == 4u, "rx_frames %u", st.rx_frames);
+}
+
+static void test_baud_mismatch_frames_not_understood(void)
+{
+    emu_counters_t c;
+    stats_t st;
+    static const uint8_t flush[] = {0x00};
+
+    emu_set_host_baud(57600);
+    run_ms(1);
+    send_frame(PROTO_HELLO, NULL, 0);
+    CHECK(wait_frame(PROTO_INFO, 40.0) == NULL, "INFO understood at 57600 baud");
+    emu_get_counters(&c);
+    CHECK(c.baud_garbled > 0u, "no byte garbled");
+    /* Back at the right rate, the garbage is flushed and counted. */
+    emu_set_host_baud(115200);
+    send_bytes(flush, 1);
+    REQUIRE(ask_stats(&st), "no STATS at 115200 baud");
+    CHECK(st.rx_frames == 1u, "rx_frames %u", st.rx_frames);
+    CHECK(st.framing_errors + st.crc_errors + st.unknown_type + st.bad_length >= 1,
+          "the garbled HELLO was not counted as an error");
+}
+
+/* ---------------------------------------------------------------------------------------- */
+
+typedef struct {
+    const char *name;
+    void (*fn)(void);
+} test_t;
+
+#define TEST(fn) {#fn, fn}
+
+static const test_t tests[] = {
+    TEST(test_ring_indices_wrap_after_many_puts_and_gets),
+    TEST(test_ring_full_refuses_33rd_byte_and_keeps_first_32),
+    TEST(test_ring_get_on_empty_fails),
+    TEST(test_mcu_sends_nothing_until_spoken_to),
+    TEST(test_hello_answers_info_with_every_field),
+    TEST(test_boot_id_starts_at_zero_from_erased_eeprom_and_changes_each_boot),
+    TEST(test_boot_id_continues_from_stored_counter),
+    TEST(test_config_valid_applies_settings_and_answers_info),
+    TEST(test_config_invalid_is_nacked_and_changes_nothing),
+    TEST(test_streaming_sends_a_sample_every_16ms),
+    TEST(test_streaming_sends_a_sample_every_5ms),
+    TEST(test_tick_numbers_the_ticks_that_occurred_while_streaming),
+    TEST(test_config_restarts_sample_clock_on_receipt),
+    TEST(test_config_stream_off_stops_samples),
+    TEST(test_seq_increments_per_frame_of_any_type),
+    TEST(test_pwm_sign_and_magnitude_set_motor_voltage),
+    TEST(test_pwm_takes_effect_within_one_pwm_period_and_a_poll),
+    TEST(test_pwm_clamped_sets_status_bit1_until_in_range_pwm),
+    TEST(test_late_pwm_is_applied_counted_and_flagged),
+    TEST(test_on_time_pwm_is_not_late_and_sets_applied_seq),
+    TEST(test_pwm_is_never_late_while_not_streaming),
+    TEST(test_encoder_forward_raises_and_reverse_lowers_counts),
+    TEST(test_encoder_counts_wrap_modulo_65536),
+    TEST(test_encoders_right_and_left_are_independent),
+    TEST(test_sample_reports_counts_latched_at_its_tick),
+    TEST(test_watchdog_stops_motors_after_six_periods),
+    TEST(test_watchdog_timeout_follows_config),
+    TEST(test_watchdog_rearmed_by_each_pwm),
+    TEST(test_watchdog_sets_status_bit0_and_next_pwm_clears_it),
+    TEST(test_stop_disarms_watchdog),
+    TEST(test_stop_zeroes_both_voltages_at_once),
+    TEST(test_stats_count_valid_frames_and_each_receive_error),
+    TEST(test_unknown_type_gets_nack_reason_3),
+    TEST(test_bad_length_gets_nack_reason_1),
+    TEST(test_bad_crc_and_framing_errors_get_no_answer),
+    TEST(test_empty_frames_are_not_errors),
+    TEST(test_receive_error_sets_status_bit3_for_one_sample),
+    TEST(test_slow_super_loop_overruns_uart_fifo),
+    TEST(test_default_super_loop_keeps_up_with_a_burst),
+    TEST(test_baud_mismatch_frames_not_understood),
+};
+
+int main(int argc, char **argv)
+{
+    size_t i;
+    int passed = 0;
+    int failed = 0;
+    clock_t start = clock();
+
+    for (i = 0; i < sizeof tests / sizeof tests[0]; i++) {
+        clock_t t0;
+        if (argc > 1 && strstr(tests[i].name, argv[1]) == NULL) {
+            continue; /* `test_firmware WORD` runs the tests whose names contain WORD */
+        }
+        t0 = clock();
+        test_failures = 0;
+        emu_set_costs(50, 30); /* the cost model and the host's baud outlive emu_reset() */
+        emu_set_host_baud(115200);
+        emu_set_supply(24.0);
+        emu_reset();
+        host_reset();
+        tests[i].fn();
+        if (log_overflow) {
+            check_failed(__FILE__, __LINE__, "!log_overflow", "the frame log overflowed");
+        }
+        if (test_failures == 0) {
+            passed++;
+            printf("PASS %s (%.0f ms)\n", tests[i].name, 1000.0 * (double)(clock() - t0) / CLOCKS_PER_SEC);
+        } else {
+            failed++;
+            printf("FAIL %s (%d failed checks)\n", tests[i].name, test_failures);
+        }
+        fflush(stdout);
+    }
+    printf("time: %.2f s CPU\n", (double)(clock() - start) / CLOCKS_PER_SEC);
+    printf("%d passed, %d failed\n", passed, failed);
+    return failed == 0 ? 0 : 1;
+}
