@@ -25,6 +25,10 @@ static volatile uint8_t rx_lost;
 static uint8_t tmr0_last;
 static uint16_t tmr1_last;
 static uint8_t portd_shadow;           /* avoids read-modify-write on the output latch */
+static int16_t reversal_duty[2];       /* a reversed duty waiting for the bridge to idle */
+static volatile uint8_t reversal_wait[2]; /* Timer2 interrupts to wait before applying it */
+
+static void finish_reversals(void);
 
 void hal_init(void)
 {
@@ -33,6 +37,8 @@ void hal_init(void)
     ms_pending = 0;
     rx_lost = 0;
     portd_shadow = 0;
+    reversal_wait[0] = 0;
+    reversal_wait[1] = 0;
 
     WR(ADCON1, 0x06);          /* PORTA and PORTE digital */
     WR(TRISA, 0xFF);           /* RA4/T0CKI: left encoder A */
@@ -83,6 +89,7 @@ void hal_isr(void)
     }
     if (TST(PIR1, TMR2IF)) {
         CLR(PIR1, TMR2IF);
+        finish_reversals();
         ms_acc_tcy += TMR2_PERIOD_TCY;
         if (ms_acc_tcy >= TCY_PER_MS) {
             ms_acc_tcy -= TCY_PER_MS;
@@ -137,19 +144,11 @@ void hal_uart_tx(uint8_t byte)
     WR(TXREG, byte);
 }
 
-void hal_pwm_set(uint8_t motor, int16_t duty)
+static void write_duty(uint8_t motor, uint16_t mag)
 {
-    uint16_t mag = (uint16_t)(duty < 0 ? -duty : duty);
-    uint8_t fwd = motor == HAL_MOTOR_RIGHT ? PORTD_FWD_RIGHT : PORTD_FWD_LEFT;
     uint8_t dc_low = (uint8_t)((mag & 3u) << 4);
     uint8_t dc_high = (uint8_t)(mag >> 2);
 
-    /* The direction pin acts at once but the duty only at the next PWM period: a stop
-     * (duty 0) keeps the direction, so it never reverses the bridge at the old duty. */
-    if (duty != 0) {
-        portd_shadow = (uint8_t)(duty < 0 ? (portd_shadow & (uint8_t)~fwd) : (portd_shadow | fwd));
-        WR(PORTD, portd_shadow);
-    }
     if (motor == HAL_MOTOR_RIGHT) {
         WR(CCPR1L, dc_high);
         WR(CCP1CON, CCP_MODE_PWM | dc_low);
@@ -157,6 +156,69 @@ void hal_pwm_set(uint8_t motor, int16_t duty)
         WR(CCPR2L, dc_high);
         WR(CCP2CON, CCP_MODE_PWM | dc_low);
     }
+}
+
+static uint16_t magnitude(int16_t duty)
+{
+    return (uint16_t)(duty < 0 ? -duty : duty);
+}
+
+static uint8_t direction_pin(uint8_t motor)
+{
+    return motor == HAL_MOTOR_RIGHT ? PORTD_FWD_RIGHT : PORTD_FWD_LEFT;
+}
+
+static void set_direction(uint8_t motor, bool forward)
+{
+    uint8_t pin = direction_pin(motor);
+    portd_shadow = (uint8_t)(forward ? (portd_shadow | pin) : (portd_shadow & (uint8_t)~pin));
+    WR(PORTD, portd_shadow);
+}
+
+/* True unless both the duty in force (CCPRxH, latched) and the one written (CCPRxL) are
+ * below 4/1023: only then can the direction flip at once without a glitch. */
+static bool bridge_driven(uint8_t motor)
+{
+    if (motor == HAL_MOTOR_RIGHT) {
+        return RD(CCPR1H) != 0u || RD(CCPR1L) != 0u;
+    }
+    return RD(CCPR2H) != 0u || RD(CCPR2L) != 0u;
+}
+
+/* Timer2 interrupt: a reversal waiting for its zero duty to have run a whole period. */
+static void finish_reversals(void)
+{
+    uint8_t motor;
+    for (motor = 0; motor < 2u; motor++) {
+        if (reversal_wait[motor] != 0u && --reversal_wait[motor] == 0u) {
+            set_direction(motor, reversal_duty[motor] > 0);
+            write_duty(motor, magnitude(reversal_duty[motor]));
+        }
+    }
+}
+
+void hal_pwm_set(uint8_t motor, int16_t duty)
+{
+    bool forward_now = (portd_shadow & direction_pin(motor)) != 0u;
+
+    CLR(INTCON, GIE);
+    reversal_wait[motor] = 0;
+    /* The direction pin acts at once but a duty only from the next PWM period. A stop keeps
+     * the direction; a reversal zeroes the duty first and lets the Timer2 interrupt set the
+     * direction and the new duty once the zero has held a whole period (the second interrupt
+     * from now: the first may be one already pending), so the bridge never drives the new
+     * direction at the old duty. */
+    if (duty != 0 && (duty > 0) != forward_now && bridge_driven(motor)) {
+        write_duty(motor, 0);
+        reversal_duty[motor] = duty;
+        reversal_wait[motor] = 2;
+    } else {
+        if (duty != 0) {
+            set_direction(motor, duty > 0);
+        }
+        write_duty(motor, magnitude(duty));
+    }
+    SET(INTCON, GIE);
 }
 
 void hal_encoders_read(int16_t *d_right, int16_t *d_left)

@@ -742,9 +742,11 @@ static void test_pwm_sign_and_magnitude_set_motor_voltage(void)
     CHECK(near(volts(1), 24.0 / 1023.0, 0.001), "left at %.4f V, want +0.0235", volts(1));
 }
 
-static void test_pwm_takes_effect_within_one_pwm_period_and_a_poll(void)
+static void test_pwm_reversal_takes_effect_within_three_pwm_periods_and_a_poll(void)
 {
-    const uint64_t bound = PWM_PERIOD_TCY + 2u * PASS_TCY; /* receipt lands mid-pass, then a poll */
+    /* Each trial reverses the motors: the duty goes to 0 for one whole period (the second
+     * Timer2 interrupt applies the new direction), then latches at the next period. */
+    const uint64_t bound = 3u * PWM_PERIOD_TCY + 2u * PASS_TCY;
     unsigned trial;
 
     for (trial = 0; trial < 20u; trial++) {
@@ -1123,7 +1125,7 @@ static void test_watchdog_sets_status_bit0_and_next_pwm_clears_it(void)
     REQUIRE(ok, "no SAMPLE");
     CHECK(s.status & PROTO_STATUS_WATCHDOG, "bit0 cleared without a PWM: 0x%02X", s.status);
     send_pwm(s.seq, -700, 700);
-    run_ms(1);
+    run_ms(2); /* 0.95 ms on the wire, then a reversal of the right motor */
     CHECK(near(volts(0), -700.0 / 1023.0 * 24.0, 0.05), "the PWM after a trip drives %.3f V", volts(0));
     s = next_sample(&ok);
     REQUIRE(ok, "no SAMPLE");
@@ -1156,6 +1158,52 @@ static void test_stop_disarms_watchdog(void)
     s = next_sample(&ok);
     REQUIRE(ok, "no SAMPLE");
     CHECK(!(s.status & PROTO_STATUS_WATCHDOG), "status 0x%02X after STOP", s.status);
+}
+
+static void test_pwm_same_direction_takes_effect_within_one_pwm_period_and_a_poll(void)
+{
+    const uint64_t bound = PWM_PERIOD_TCY + 2u * PASS_TCY; /* receipt lands mid-pass, then a poll */
+    unsigned trial;
+
+    for (trial = 0; trial < 20u; trial++) {
+        int16_t duty = (int16_t)(100 + 40 * (int)trial);
+        double want = duty / 1023.0 * 24.0;
+        uint64_t took;
+
+        run_cycles(1000u + 37u * trial);
+        send_pwm(0, duty, duty);
+        (void)wait_delivered();
+        took = cycles_until_voltage(0, want, 4000);
+        CHECK(took <= bound, "trial %u: duty %d took %llu cycles after receipt, bound %llu", trial, duty,
+              (unsigned long long)took, (unsigned long long)bound);
+    }
+}
+
+static void test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty(void)
+{
+    unsigned trial;
+    double worst = 0.0;
+
+    for (trial = 0; trial < 12u; trial++) {
+        uint64_t start;
+        run_cycles(500u + 41u * trial); /* a different phase of the PWM period each time */
+        send_pwm(0, -1023, 1023);
+        run_ms(3);
+        send_pwm(0, 10, -10);
+        (void)wait_delivered();
+        start = emu_cycles();
+        while (emu_cycles() - start < 4u * PWM_PERIOD_TCY) {
+            if (volts(0) > worst) {
+                worst = volts(0);
+            }
+            if (-volts(1) > worst) {
+                worst = -volts(1);
+            }
+            step();
+        }
+        CHECK(near(volts(0), 10.0 / 1023.0 * 24.0, 0.01), "trial %u: right ends at %.3f V", trial, volts(0));
+    }
+    CHECK(worst <= 10.0 / 1023.0 * 24.0 + 1e-9, "a reversal from full duty drove %.3f V the new way", worst);
 }
 
 static void test_stop_zeroes_both_voltages_at_once(void)
@@ -1450,7 +1498,9 @@ static const test_t tests[] = {
     TEST(test_config_stream_off_stops_samples),
     TEST(test_seq_increments_per_frame_of_any_type),
     TEST(test_pwm_sign_and_magnitude_set_motor_voltage),
-    TEST(test_pwm_takes_effect_within_one_pwm_period_and_a_poll),
+    TEST(test_pwm_reversal_takes_effect_within_three_pwm_periods_and_a_poll),
+    TEST(test_pwm_same_direction_takes_effect_within_one_pwm_period_and_a_poll),
+    TEST(test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty),
     TEST(test_pwm_clamped_sets_status_bit1_until_in_range_pwm),
     TEST(test_late_pwm_is_applied_counted_and_flagged),
     TEST(test_on_time_pwm_is_not_late_and_sets_applied_seq),
