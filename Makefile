@@ -61,6 +61,10 @@ $(BUILD)/test_firmware: firmware/tests/test_firmware.c $(FW_SRC) $(FW_HDR) $(EMU
 	@mkdir -p $(BUILD)
 	$(CC) $(CSTD) $(SAN) $(FW_INC) -o $@ firmware/tests/test_firmware.c $(FW_SRC) $(EMU_SRC)
 
+$(BUILD)/fuzz_firmware: firmware/tests/fuzz_firmware.c $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
+	@mkdir -p $(BUILD)
+	$(CC) $(CSTD) $(SAN) $(FW_INC) -o $@ firmware/tests/fuzz_firmware.c $(FW_SRC) $(EMU_SRC)
+
 firmware: $(IMAGE)
 
 # The flash slot is rewritten only when the image changed.
@@ -70,12 +74,14 @@ $(SLOT): $(IMAGE) $(STAMP)
 flash: $(STAMP) $(IMAGE)
 	$(PY) -m sim_mcu.flash $(IMAGE)
 
-ctest: $(BUILD)/proto_tool $(BUILD)/proto_fuzz $(BUILD)/test_firmware
+ctest: $(BUILD)/proto_tool $(BUILD)/proto_fuzz $(BUILD)/test_firmware $(BUILD)/fuzz_firmware
 	$(BUILD)/proto_fuzz $(FUZZ_N) 1
 	$(BUILD)/test_firmware
+	$(BUILD)/fuzz_firmware 300 1
 
-fuzz: $(BUILD)/proto_fuzz
+fuzz: $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
 	$(BUILD)/proto_fuzz 10000000 $$RANDOM
+	$(BUILD)/fuzz_firmware 20000 $$RANDOM
 
 test: $(STAMP) ctest $(SLOT)
 	$(PY) -m pytest

@@ -42,6 +42,7 @@ static struct {
     uint16_t sample_l;
     bool sample_pending;
     bool sample_sent;            /* a SAMPLE went out since streaming started */
+    bool last_was_sample;        /* the frame sent last was a SAMPLE */
     uint8_t last_sample_seq;
     uint8_t applied_seq;
     uint8_t status;
@@ -130,9 +131,15 @@ static void transmit(void)
         }
         return;
     }
-    if (fw.sample_pending) {
+    /* A SAMPLE goes first, but never twice in a row while an answer waits: at
+     * period_ms = 1 a SAMPLE is always pending and would starve the answers. */
+    if (fw.sample_pending && (fw.pending == 0u || !fw.last_was_sample)) {
         send_sample();
-    } else if (fw.pending & PEND_NACK) {
+        fw.last_was_sample = true;
+        return;
+    }
+    fw.last_was_sample = false;
+    if (fw.pending & PEND_NACK) {
         fw.pending &= (uint8_t)~PEND_NACK;
         tx.body[0] = fw.nack_type;
         tx.body[1] = fw.nack_reason;
@@ -314,6 +321,7 @@ void fw_init(void)
     fw.count_l = 0;
     fw.sample_pending = false;
     fw.sample_sent = false;
+    fw.last_was_sample = false;
     fw.applied_seq = 0;
     fw.status = 0;
     fw.pending = 0;

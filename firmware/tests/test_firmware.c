@@ -1206,6 +1206,19 @@ static void test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty(voi
     CHECK(worst <= 10.0 / 1023.0 * 24.0 + 1e-9, "a reversal from full duty drove %.3f V the new way", worst);
 }
 
+static void test_answers_are_not_starved_by_samples_at_period_1ms(void)
+{
+    stats_t st;
+    unsigned i;
+
+    /* At 1 ms a SAMPLE (1.23 ms on the wire) is always pending when the line frees. */
+    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    for (i = 0; i < 5u; i++) {
+        CHECK(ask_stats(&st), "request %u: no STATS within 20 ms while streaming at 1 ms", i);
+    }
+    CHECK(wait_frame(PROTO_SAMPLE, 5.0) != NULL, "SAMPLEs stopped");
+}
+
 static void test_stop_zeroes_both_voltages_at_once(void)
 {
     static const int16_t duties[][2] = {{800, 800}, {-800, 800}, {800, -800}, {-1023, -1023}};
@@ -1501,6 +1514,7 @@ static const test_t tests[] = {
     TEST(test_pwm_reversal_takes_effect_within_three_pwm_periods_and_a_poll),
     TEST(test_pwm_same_direction_takes_effect_within_one_pwm_period_and_a_poll),
     TEST(test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty),
+    TEST(test_answers_are_not_starved_by_samples_at_period_1ms),
     TEST(test_pwm_clamped_sets_status_bit1_until_in_range_pwm),
     TEST(test_late_pwm_is_applied_counted_and_flagged),
     TEST(test_on_time_pwm_is_not_late_and_sets_applied_seq),
