@@ -107,7 +107,7 @@ class RobotParams:
 def load_robot(path: str | Path = DEFAULT_ROBOT) -> RobotParams:
     """Read and check a robot file (default config/robot.toml)."""
     path = Path(path)
-    top = _Table(_display(path), _read_toml(path))
+    top = TomlTable(display_path(path), read_toml(path))
     body = top.table("robot")
     motor = top.table("motor")
     encoder = top.table("encoder")
@@ -277,7 +277,7 @@ def available_scenarios() -> list[str]:
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Read and check a scenario: a bare name ("circle") means scenarios/<name>.toml, else a path."""
     path = _scenario_path(name_or_path)
-    top = _Table(_display(path), _read_toml(path))
+    top = TomlTable(display_path(path), read_toml(path))
     name = top.string("name")
     seed = top.integer("seed", minimum=0, default=0)
     duration_s = top.number("duration_s", positive=True)
@@ -342,11 +342,11 @@ def _scenario_path(name_or_path: str | Path) -> Path:
     path = SCENARIO_DIR / f"{text}.toml"
     if not path.is_file():
         names = ", ".join(available_scenarios()) or "none"
-        raise ConfigError(f"unknown scenario {text!r}; available in {_display(SCENARIO_DIR)}/: {names}")
+        raise ConfigError(f"unknown scenario {text!r}; available in {display_path(SCENARIO_DIR)}/: {names}")
     return path
 
 
-def _read_reference(table: _Table) -> Reference:
+def _read_reference(table: TomlTable) -> Reference:
     kind = table.string("kind", choices=("circle", "polygon"))
     if kind == "circle":
         return CircleReference(
@@ -370,13 +370,13 @@ def _read_reference(table: _Table) -> Reference:
     )
 
 
-def _read_pose(table: _Table) -> InitialPose:
+def _read_pose(table: TomlTable) -> InitialPose:
     pose = InitialPose(table.number("x_m"), table.number("y_m"), table.number("theta_rad"))
     table.finish()
     return pose
 
 
-def _check_start_pose(table: _Table, reference: Reference, pose: InitialPose) -> None:
+def _check_start_pose(table: TomlTable, reference: Reference, pose: InitialPose) -> None:
     want = reference.start_pose()
     off_position = math.hypot(pose.x_m - want.x_m, pose.y_m - want.y_m)
     off_heading = abs(math.remainder(pose.theta_rad - want.theta_rad, 2.0 * math.pi))
@@ -393,7 +393,7 @@ def _check_start_pose(table: _Table, reference: Reference, pose: InitialPose) ->
 _MISSING: Any = object()
 
 
-def _display(path: Path) -> str:
+def display_path(path: Path) -> str:
     """The path as shown in messages: relative to the repository when inside it."""
     try:
         return path.resolve().relative_to(REPO_ROOT).as_posix()
@@ -401,8 +401,8 @@ def _display(path: Path) -> str:
         return str(path)
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
-    shown = _display(path)
+def read_toml(path: Path) -> dict[str, Any]:
+    shown = display_path(path)
     try:
         data = path.read_bytes()
     except FileNotFoundError:
@@ -425,7 +425,7 @@ def _kind_of(value: Any) -> str:
     return type(value).__name__
 
 
-class _Table:
+class TomlTable:
     """One TOML table being read: typed getters that remember which keys were used."""
 
     def __init__(self, file: str, data: dict[str, Any], prefix: str = "") -> None:
@@ -514,25 +514,25 @@ class _Table:
             )
         return tuple(self._point(f"{key}[{i}]", p) for i, p in enumerate(value))
 
-    def table(self, key: str) -> _Table:
+    def table(self, key: str) -> TomlTable:
         found = self.optional_table(key, required=True)
         assert found is not None
         return found
 
-    def optional_table(self, key: str, *, required: bool = False) -> _Table | None:
+    def optional_table(self, key: str, *, required: bool = False) -> TomlTable | None:
         value = self._get(key, _MISSING if required else None)
         if value is None:
             return None
         if not isinstance(value, dict):
             raise self.error(key, f"must be a table, got {value!r} ({_kind_of(value)})")
-        return _Table(self.file, value, self.field(key))
+        return TomlTable(self.file, value, self.field(key))
 
-    def tables(self, key: str) -> list[_Table]:
+    def tables(self, key: str) -> list[TomlTable]:
         """An optional array of tables ([[key]]); empty when absent."""
         value = self._get(key, [])
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.error(key, f"must be an array of tables ([[{key}]]), got {value!r}")
-        return [_Table(self.file, v, f"{self.field(key)}[{i}]") for i, v in enumerate(value)]
+        return [TomlTable(self.file, v, f"{self.field(key)}[{i}]") for i, v in enumerate(value)]
 
     def finish(self) -> None:
         """Reject keys that were never asked for (typos)."""

@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 from host.params import RobotParams, Scenario
 
-PLANT_KINDS = ("analytic",)
+PLANT_KINDS = ("analytic", "pymunk")
 
 
 @runtime_checkable
@@ -48,11 +48,16 @@ class Plant(Protocol):
 def make_plant(kind: str, robot: RobotParams, scenario: Scenario, **options: object) -> Plant:
     """Build the plant called kind for this robot, starting as the scenario says.
 
-    options are passed to the plant's constructor (e.g. max_substep_s for "analytic").
+    options are passed to the plant's constructor (e.g. max_substep_s for "analytic"; config, a
+    PymunkConfig or the path of a config/pymunk.toml-like file, and max_substep_s for "pymunk").
     Raises ValueError listing the known kinds when kind is not one of them.
     """
     if kind == "analytic":
         from .plant_analytic import AnalyticPlant
 
         return AnalyticPlant.from_scenario(robot, scenario, **options)  # type: ignore[arg-type]
+    if kind == "pymunk":
+        from .plant_pymunk import PymunkPlant
+
+        return PymunkPlant.from_scenario(robot, scenario, **options)  # type: ignore[arg-type]
     raise ValueError(f"unknown plant kind {kind!r}; known kinds: {', '.join(PLANT_KINDS)}")

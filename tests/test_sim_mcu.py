@@ -159,8 +159,8 @@ def test_a_stale_link_is_replaced(tmp_path):
     s.close()
 
 
-def scripted_run(tmp_path, name: str, n: int) -> bytes:
-    s = Sim(tmp_path, "--clock", "lockstep", eeprom=tmp_path / f"{name}.bin")
+def scripted_run(tmp_path, name: str, n: int, plant: str = "analytic") -> bytes:
+    s = Sim(tmp_path, "--clock", "lockstep", "--plant", plant, eeprom=tmp_path / f"{name}.bin")
     host = Host(s.link)
     host.request(p.Hello(), p.Info)
     stream(host)
@@ -175,9 +175,10 @@ def scripted_run(tmp_path, name: str, n: int) -> bytes:
     return bytes(host.received)
 
 
-def test_lockstep_runs_with_the_same_host_give_identical_bytes(tmp_path):
-    first = scripted_run(tmp_path, "a", 300)
-    second = scripted_run(tmp_path, "b", 300)
+@pytest.mark.parametrize("plant", ["analytic", "pymunk"])
+def test_lockstep_runs_with_the_same_host_give_identical_bytes(tmp_path, plant):
+    first = scripted_run(tmp_path, "a", 300, plant)
+    second = scripted_run(tmp_path, "b", 300, plant)
     assert len(first) > 300 * 14
     assert first == second
 
@@ -222,3 +223,15 @@ def test_emulator_refuses_a_corrupted_image(tmp_path):
     cmd = [sys.executable, "-m", "sim_mcu", "--link", str(tmp_path / "robot"), "--slot", str(tmp_path)]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
     assert res.returncode == 2 and "does not match what was flashed" in res.stderr
+
+
+def test_pymunk_plant_drives_the_encoders_through_its_drive_trains(tmp_path):
+    s = Sim(tmp_path, "--clock", "lockstep", "--plant", "pymunk")
+    host = Host(s.link)
+    stream(host)
+    samples = drive(host, 400, 200, 60)
+    host.close()
+    s.close()
+    right = delta(samples[10].count_r, samples[-1].count_r)
+    left = delta(samples[10].count_l, samples[-1].count_l)
+    assert right > 1.5 * left > 1000

@@ -1,0 +1,1103 @@
+"""The rigid-body plant: a pymunk 2D robot with the prototype's non-idealities (issue #4).
+
+The paper's experiment (Section 6) ran on a robot with gear backlash, wheel slippage, actuator dead
+zone and saturation and a caster that distorts turns; the analytic plant (plant_analytic.py) has
+none of them, this one has all, each switchable in config/pymunk.toml (values and the reasons for
+them are there). Encoder truncation and quantisation are the emulated MCU's encoder model's job:
+motor_angles_rad() is the exact motor-shaft angle.
+
+Space (build_robot_space). A top view, no gravity in the plane. One dynamic body, the chassis:
+mass m and moment I (config/robot.toml; I taken about the centre of mass), origin at the axle
+midpoint P, body x along the robot axis, centre of mass x_g ahead of P ([mass]; payload moves it).
+A rectangular collision outline ([chassis]) meets static wall segments and boxes ([walls]). The
+wheels and the caster are not bodies: their floor forces are computed here and applied to the
+chassis (body.force, body.torque) before each pymunk step. Normal loads: W = m·9.81 on three points,
+the caster, whose wheel touches the floor at L_c = pivot − trail ahead of the axle, carries
+W·x_g/L_c, each wheel half of the rest.
+
+Tyre (right wheel at body y = −R, left at +R, both along body x). Slips, m/s:
+    s_long = r·ω_wheel − (ground speed of the contact point along the wheel)
+    s_lat  = −(sideways ground speed of the contact point)
+    F0 = (C_long·s_long, C_lat·s_lat),   F = F0 · μN·tanh(|F0|/μN)/|F0|
+stiff and linear for small slip, |F| → μ·N (friction circle) for large. μ is the scenario's
+floor.mu, or a [[floor.patch]]'s under the contact. [tyre] off: C = rigid_N_s_per_m, no limit.
+
+Caster: pivot at x = −pivot, wheel trailing it by e at angle β to the body axis, massless,
+swivel damping c_s. The floor's sideways force on its wheel and the swivel balance each other,
+e·F = −c_s·β', which with a tyre C_c on the wheel gives
+    F = −c_eff·w (saturating at μ·N_c, tanh),  c_eff = C_c·c_s/(c_s + C_c·e²),  β' = −e·F/c_s
+where w is the sideways speed of the chassis point under the caster wheel: the wheel turns into
+its direction of travel with a time constant ≈ e/speed (0.6 s at 0.05 m/s) and pushes sideways
+meanwhile. Rolling resistance −c_rr·N_c·tanh(u/1 mm/s) acts along the caster wheel.
+
+Drive train, per wheel, in wheel units (motor angle/N; rotor inertia reflected J_R = N²·J_rotor):
+    u_eff = sign(u_s)·max(0, |u_s| − u_dead),  u_s = clamp(u, ±limit_V)      dead zone, saturation
+    motor torque at the wheel = (N·KT/Ra)·u_eff − (N²·KT·Kb/Ra)·ω_motor        (21), no inductance
+    friction (motor side): −τ_c·sign(ω_motor) (exact stick: |torque| <= τ_c holds it at rest)
+                           − b_v·ω_motor
+    gear closed (teeth in contact, or no backlash): (J_R + J_w)·ω' = motor torque + friction − r·F_long
+    gear open (|motor angle/N − wheel angle| < backlash/2): J_R·ω_motor' = motor torque + friction,
+                                                           J_w·ω_wheel' = −r·F_long
+The teeth part when the torque through them would pull, and meet in a plastic impact (the two
+inertias then share one speed, momentum kept). The encoder is on the motor shaft, so after a
+reversal motor_angles_rad() moves while the wheel waits for the dead band. The scenario's
+disturbance τ̄d(t) of (23) is a force −τ̄d1 along the axis at the centre of mass and a torque −τ̄d2.
+Payload events add a point mass at P at their times, as in the analytic plant; the mass, the
+centre of mass, the moment about it and the normal loads follow, the velocities stay.
+
+Integration. step(dt) splits dt at payload events and into n equal substeps of at most
+max_substep_s (0.5 ms); time is t_end = t + dt per call, so t_s is the float sum of the dts. Per
+substep: the contact forces (two wheels × along/sideways, and the caster) are found implicitly
+together with the wheel speeds, from a linear system that holds the tyre curve linearised at the
+current slip, the drive trains' implicit-Euler equations and the chassis' velocity response
+(its mobility 1/m, 1/I at each contact): the stiff parts (tyres up to 1e7 N·s/m, the drive's
+2.8 ms back-EMF time constant, a 2e-4 kg·m² wheel alone in the dead band) are then unconditionally
+stable. Stuck/sliding drives and closed/open gears are guessed from the last substep and revised
+until consistent (about 1.04 solves per substep). The forces go to pymunk, which steps the chassis
+(semi-implicit Euler; its velocity update is the one the solve predicted) and resolves wall contacts.
+No random numbers are drawn; for equal inputs the results are equal floats (pymunk is
+deterministic for identical call sequences; tested).
+
+Pose and velocity are those of the analytic plant: pose() is C as config/robot.toml places it
+(com_offset_m ahead of P, 0 for the paper), not the [mass] centre of mass; velocity() is P's
+speed along the axis and ω.
+
+Measured with `python -m sim_mcu.plant_pymunk` (paper circle scenario with its disturbance, 60 s,
+the voltages of circle_voltages(): the feed-forward for v = 0.05 m/s, ω = 0.05 rad/s, a 0.8 V
+sine on the difference and ±0.5 V noise per 16 ms; step(0.001) calls; poses every 16 ms), the
+ideal pymunk plant (ideal = true) against the analytic plant:
+    substep 0.5 ms:  RMS position difference 7.2e-05 m (largest 1.05e-04 m), RMS heading 3.4e-05 rad
+    substep 0.25 ms: RMS position difference 3.7e-05 m (largest 5.3e-05 m),  RMS heading 1.6e-05 rad
+First order (implicit Euler): halving the substep halves it (the analytic plant is good to 2e-8 m).
+For scale, one encoder pulse is 3.7e-06 m at the rim and the paper's tracking errors are ~1e-2 m.
+Cost per simulated second, step(0.001) calls, same command (one core of the development machine):
+    all non-idealities on: 0.098 s at 0.5 ms substeps, 0.17 s at 0.25 ms
+    ideal:                 0.052 s at 0.5 ms,           0.10 s at 0.25 ms
+so 0.5 ms is the default. Over 30 s of the same open-loop voltages each non-ideality alone moves the end pose by (measured with the centre of mass 4 cm behind
+the axle and a rear caster, before both moved to the front): caster 5 mm and 7 mrad, tyre slip
+1 mm, rotor inertia 0.2 mm, backlash 0.4 mm and 3 mrad, friction 7 cm, dead zone 14 cm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import pymunk
+
+# TomlTable, read_toml and display_path are host/params.py's TOML readers; using them keeps one style of
+# error message ("<file>: <field> must be ..., got ...") for every configuration file.
+from host.params import (
+    REPO_ROOT,
+    Disturbance,
+    InitialPose,
+    PayloadEvent,
+    RobotParams,
+    Scenario,
+    TomlTable,
+    display_path,
+    read_toml,
+)
+
+DEFAULT_CONFIG = REPO_ROOT / "config" / "pymunk.toml"
+GRAVITY_M_S2 = 9.81
+# The longest internal substep allowed: the plant steps at 1 kHz or finer.
+MAX_SUBSTEP_LIMIT_S = 1e-3
+# The non-ideality sections of config/pymunk.toml, each with `enabled`; `ideal` turns all off.
+NON_IDEALITIES = ("mass", "inertia", "backlash", "friction", "dead_zone", "saturation", "tyre", "caster")
+# Speed below which the caster's rolling resistance fades out linearly-smoothly (tanh), m/s.
+_ROLLING_SMOOTHING_M_S = 1e-3
+# How many times one substep may revise its guess of which drives stick or which gears are open.
+_MAX_MODE_PASSES = 6
+
+
+# --- configuration: config/pymunk.toml ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MassSection:
+    enabled: bool = True
+    com_ahead_of_axle_m: float = 0.04  # signed, + ahead of the axle (the paper's d)
+
+
+@dataclass(frozen=True)
+class InertiaSection:
+    enabled: bool = True
+    rotor_kgm2: float = 1.0e-6  # at the motor shaft; × N² at the wheel
+    wheel_kgm2: float = 2.0e-4  # each wheel about its axle
+
+
+@dataclass(frozen=True)
+class BacklashSection:
+    enabled: bool = True
+    wheel_rad: float = 0.02  # total dead band at the wheel
+
+
+@dataclass(frozen=True)
+class FrictionSection:
+    enabled: bool = True
+    coulomb_Nm: float = 0.2  # at the wheel, on the motor side of the backlash
+    viscous_Nms_per_rad: float = 0.02
+
+
+@dataclass(frozen=True)
+class DeadZoneSection:
+    enabled: bool = True
+    voltage_V: float = 0.8
+
+
+@dataclass(frozen=True)
+class SaturationSection:
+    enabled: bool = True
+    limit_V: float = 22.0
+
+
+@dataclass(frozen=True)
+class TyreSection:
+    enabled: bool = True
+    longitudinal_N_s_per_m: float = 10000.0
+    lateral_N_s_per_m: float = 10000.0
+    rigid_N_s_per_m: float = 1.0e7  # both directions, no friction limit, when disabled
+
+
+@dataclass(frozen=True)
+class CasterSection:
+    enabled: bool = True
+    pivot_ahead_of_axle_m: float = 0.20  # signed: + ahead of the axle (a front caster)
+    trail_m: float = 0.03
+    swivel_damping_Nms_per_rad: float = 0.05
+    lateral_N_s_per_m: float = 10000.0
+    rolling_resistance: float = 0.02
+    initial_angle_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class ChassisSection:
+    front_m: float = 0.27
+    rear_m: float = 0.12
+    width_m: float = 0.36
+    wall_friction: float = 0.3
+
+
+@dataclass(frozen=True)
+class FloorPatch:
+    """A rectangle of floor, sides parallel to the axes, with its own friction coefficient."""
+
+    min_m: tuple[float, float]
+    max_m: tuple[float, float]
+    mu: float
+    enabled: bool = True
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        return self.min_m[0] <= x_m <= self.max_m[0] and self.min_m[1] <= y_m <= self.max_m[1]
+
+
+@dataclass(frozen=True)
+class FloorSection:
+    default_mu: float = 0.8  # when the scenario has no [floor]
+    patches: tuple[FloorPatch, ...] = ()
+
+
+@dataclass(frozen=True)
+class WallBox:
+    """A static box obstacle: centre, full size (along its own x and y) and rotation."""
+
+    center_m: tuple[float, float]
+    size_m: tuple[float, float]
+    angle_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class WallsSection:
+    enabled: bool = True
+    thickness_m: float = 0.02
+    segments: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = ()
+    boxes: tuple[WallBox, ...] = ()
+
+
+@dataclass(frozen=True)
+class PymunkConfig:
+    """config/pymunk.toml: the non-idealities, the chassis outline, the floor and the walls."""
+
+    ideal: bool = False
+    max_substep_s: float = 5e-4
+    mass: MassSection = MassSection()
+    inertia: InertiaSection = InertiaSection()
+    backlash: BacklashSection = BacklashSection()
+    friction: FrictionSection = FrictionSection()
+    dead_zone: DeadZoneSection = DeadZoneSection()
+    saturation: SaturationSection = SaturationSection()
+    tyre: TyreSection = TyreSection()
+    caster: CasterSection = CasterSection()
+    chassis: ChassisSection = ChassisSection()
+    floor: FloorSection = FloorSection()
+    walls: WallsSection = WallsSection()
+    source: str = field(default="", compare=False)
+
+    def is_on(self, section: str) -> bool:
+        """Whether the non-ideality section (one of NON_IDEALITIES) is in effect."""
+        if section not in NON_IDEALITIES:
+            raise ValueError(f"unknown non-ideality {section!r}; known: {', '.join(NON_IDEALITIES)}")
+        return not self.ideal and getattr(self, section).enabled
+
+    def only(self, *sections: str) -> PymunkConfig:
+        """A copy with exactly these non-idealities on (ideal = false), the others off."""
+        for name in sections:
+            if name not in NON_IDEALITIES:
+                raise ValueError(f"unknown non-ideality {name!r}; known: {', '.join(NON_IDEALITIES)}")
+        changes = {name: replace(getattr(self, name), enabled=name in sections) for name in NON_IDEALITIES}
+        return replace(self, ideal=False, **changes)
+
+
+def load_pymunk_config(path: str | Path = DEFAULT_CONFIG) -> PymunkConfig:
+    """Read and check config/pymunk.toml (or another file of that form); ConfigError names the field."""
+    path = Path(path)
+    top = TomlTable(display_path(path), read_toml(path))
+    ideal = top.boolean("ideal", default=False)
+    substep = top.number("max_substep_s", positive=True)
+    if substep > MAX_SUBSTEP_LIMIT_S:
+        raise top.error(
+            "max_substep_s", f"must be at most {MAX_SUBSTEP_LIMIT_S!r} s (1 kHz), got {substep!r}"
+        )
+
+    t = top.table("mass")
+    mass = MassSection(t.boolean("enabled"), t.number("com_ahead_of_axle_m"))
+    t.finish()
+    t = top.table("inertia")
+    inertia = InertiaSection(
+        t.boolean("enabled"),
+        t.number("rotor_kgm2", nonnegative=True),
+        t.number("wheel_kgm2", nonnegative=True),
+    )
+    t.finish()
+    t = top.table("backlash")
+    backlash = BacklashSection(t.boolean("enabled"), t.number("wheel_rad", nonnegative=True))
+    t.finish()
+    t = top.table("friction")
+    friction = FrictionSection(
+        t.boolean("enabled"),
+        t.number("coulomb_Nm", nonnegative=True),
+        t.number("viscous_Nms_per_rad", nonnegative=True),
+    )
+    t.finish()
+    t = top.table("dead_zone")
+    dead_zone = DeadZoneSection(t.boolean("enabled"), t.number("voltage_V", nonnegative=True))
+    t.finish()
+    t = top.table("saturation")
+    saturation = SaturationSection(t.boolean("enabled"), t.number("limit_V", positive=True))
+    t.finish()
+    if dead_zone.enabled and saturation.enabled and dead_zone.voltage_V >= saturation.limit_V:
+        raise top.error(
+            "dead_zone.voltage_V",
+            f"must be below saturation.limit_V = {saturation.limit_V!r}, got {dead_zone.voltage_V!r}",
+        )
+    t = top.table("tyre")
+    tyre = TyreSection(
+        t.boolean("enabled"),
+        t.number("longitudinal_N_s_per_m", positive=True),
+        t.number("lateral_N_s_per_m", positive=True),
+        t.number("rigid_N_s_per_m", positive=True),
+    )
+    t.finish()
+    t = top.table("caster")
+    caster = CasterSection(
+        t.boolean("enabled"),
+        t.number("pivot_ahead_of_axle_m"),
+        t.number("trail_m", positive=True),
+        t.number("swivel_damping_Nms_per_rad", positive=True),
+        t.number("lateral_N_s_per_m", positive=True),
+        t.number("rolling_resistance", nonnegative=True),
+        t.number("initial_angle_rad"),
+    )
+    t.finish()
+    # The caster wheel touches the floor trail_m behind its pivot; the robot stands on the
+    # axle and that point only if the centre of mass lies between them.
+    contact = caster.pivot_ahead_of_axle_m - caster.trail_m
+    if contact == 0.0 or not 0.0 <= mass.com_ahead_of_axle_m / contact < 1.0:
+        raise top.error(
+            "mass.com_ahead_of_axle_m",
+            f"must lie between the axle (0) and the caster's contact point "
+            f"(caster.pivot_ahead_of_axle_m − caster.trail_m = {contact:.4g} m), or the robot tips over; "
+            f"got {mass.com_ahead_of_axle_m!r}",
+        )
+    t = top.table("chassis")
+    chassis = ChassisSection(
+        t.number("front_m", positive=True),
+        t.number("rear_m", positive=True),
+        t.number("width_m", positive=True),
+        t.number("wall_friction", nonnegative=True),
+    )
+    t.finish()
+    t = top.table("floor")
+    default_mu = t.number("default_mu", nonnegative=True)
+    patches = []
+    for p in t.tables("patch"):
+        lo, hi = p.point("min_m"), p.point("max_m")
+        if not (lo[0] < hi[0] and lo[1] < hi[1]):
+            raise p.error("max_m", f"must be above and right of min_m = {list(lo)}, got {list(hi)}")
+        patches.append(
+            FloorPatch(lo, hi, p.number("mu", nonnegative=True), p.boolean("enabled", default=True))
+        )
+        p.finish()
+    floor = FloorSection(default_mu, tuple(patches))
+    t.finish()
+    t = top.table("walls")
+    enabled = t.boolean("enabled")
+    thickness = t.number("thickness_m", positive=True)
+    segments = []
+    for s in t.tables("segment"):
+        a, b = s.point("from_m"), s.point("to_m")
+        if a == b:
+            raise s.error("to_m", f"must differ from from_m, got {list(b)} for both")
+        segments.append((a, b))
+        s.finish()
+    boxes = []
+    for b in t.tables("box"):
+        size = b.point("size_m")
+        if min(size) <= 0.0:
+            raise b.error("size_m", f"must be two positive numbers, got {list(size)}")
+        boxes.append(WallBox(b.point("center_m"), size, b.number("angle_rad", default=0.0)))
+        b.finish()
+    walls = WallsSection(enabled, thickness, tuple(segments), tuple(boxes))
+    t.finish()
+    top.finish()
+    return PymunkConfig(
+        ideal=ideal,
+        max_substep_s=substep,
+        mass=mass,
+        inertia=inertia,
+        backlash=backlash,
+        friction=friction,
+        dead_zone=dead_zone,
+        saturation=saturation,
+        tyre=tyre,
+        caster=caster,
+        chassis=chassis,
+        floor=floor,
+        walls=walls,
+        source=top.file,
+    )
+
+
+# --- the values in effect ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Effective:
+    """The plant's parameters after the switches: a disabled non-ideality has its ideal value."""
+
+    com_x_m: float  # chassis centre of mass, body x (ahead of P), without payload
+    rotor_at_wheel_kgm2: float  # N² × rotor inertia
+    wheel_kgm2: float
+    backlash_rad: float
+    coulomb_Nm: float
+    viscous_Nms_per_rad: float
+    dead_V: float
+    limit_V: float
+    tyre_slips: bool
+    c_long: float  # N per m/s
+    c_lat: float
+    caster: bool
+    caster_pivot_m: float
+    caster_trail_m: float
+    caster_swivel: float
+    caster_c_lat: float
+    caster_rolling: float
+
+
+def _effective(robot: RobotParams, cfg: PymunkConfig) -> _Effective:
+    on = cfg.is_on
+    rigid = cfg.tyre.rigid_N_s_per_m
+    return _Effective(
+        com_x_m=cfg.mass.com_ahead_of_axle_m if on("mass") else robot.com_offset_m,
+        rotor_at_wheel_kgm2=robot.gear_ratio**2 * cfg.inertia.rotor_kgm2 if on("inertia") else 0.0,
+        wheel_kgm2=cfg.inertia.wheel_kgm2 if on("inertia") else 0.0,
+        backlash_rad=cfg.backlash.wheel_rad if on("backlash") else 0.0,
+        coulomb_Nm=cfg.friction.coulomb_Nm if on("friction") else 0.0,
+        viscous_Nms_per_rad=cfg.friction.viscous_Nms_per_rad if on("friction") else 0.0,
+        dead_V=cfg.dead_zone.voltage_V if on("dead_zone") else 0.0,
+        limit_V=min(cfg.saturation.limit_V, robot.supply_V) if on("saturation") else robot.supply_V,
+        tyre_slips=on("tyre"),
+        c_long=cfg.tyre.longitudinal_N_s_per_m if on("tyre") else rigid,
+        c_lat=cfg.tyre.lateral_N_s_per_m if on("tyre") else rigid,
+        caster=on("caster"),
+        caster_pivot_m=cfg.caster.pivot_ahead_of_axle_m,
+        caster_trail_m=cfg.caster.trail_m,
+        caster_swivel=cfg.caster.swivel_damping_Nms_per_rad,
+        caster_c_lat=cfg.caster.lateral_N_s_per_m,
+        caster_rolling=cfg.caster.rolling_resistance,
+    )
+
+
+# --- the pymunk space -----------------------------------------------------------------------------
+
+
+class RobotSpace(NamedTuple):
+    """What build_robot_space returns: the space and the handles the plant steps and reads."""
+
+    space: pymunk.Space
+    chassis: pymunk.Body  # origin at the axle midpoint P, body x along the robot axis
+    outline: pymunk.Poly  # the chassis collision shape
+    walls: tuple[pymunk.Shape, ...]
+
+
+def build_robot_space(
+    cfg: PymunkConfig, mass_kg: float, moment_kgm2: float, com_x_m: float, pose_p: tuple[float, float, float]
+) -> RobotSpace:
+    """A top-view pymunk space (no gravity in the plane) with the chassis at pose_p and the walls.
+
+    The chassis body's origin is the axle midpoint P (body.position is P, body.angle the heading);
+    its centre of gravity is com_x_m ahead of P; mass_kg and moment_kgm2 (about the centre of
+    gravity) are set on the body, the collision shape carries no mass. The wheels and the caster
+    are not pymunk bodies: their forces are applied to the chassis by the plant.
+    """
+    space = pymunk.Space()
+    space.gravity = (0.0, 0.0)
+    space.damping = 1.0
+    space.collision_slop = 5e-4  # m of allowed overlap (pymunk's default, 0.1, is for pixels)
+    body = pymunk.Body(mass_kg, moment_kgm2)
+    body.center_of_gravity = (com_x_m, 0.0)
+    x, y, theta = pose_p
+    body.angle = theta  # before the position: setting the angle rotates about the centre of gravity
+    body.position = (x, y)
+    ch = cfg.chassis
+    half_w = 0.5 * ch.width_m
+    outline = pymunk.Poly(
+        body, [(ch.front_m, -half_w), (ch.front_m, half_w), (-ch.rear_m, half_w), (-ch.rear_m, -half_w)]
+    )
+    outline.friction = ch.wall_friction
+    outline.elasticity = 0.0
+    space.add(body, outline)
+    walls: list[pymunk.Shape] = []
+    if cfg.walls.enabled:
+        radius = 0.5 * cfg.walls.thickness_m
+        for a, b in cfg.walls.segments:
+            walls.append(pymunk.Segment(space.static_body, a, b, radius))
+        for box in cfg.walls.boxes:
+            c, s = math.cos(box.angle_rad), math.sin(box.angle_rad)
+            hx, hy = 0.5 * box.size_m[0], 0.5 * box.size_m[1]
+            corners = [(sx * hx, sy * hy) for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
+            cx, cy = box.center_m
+            walls.append(
+                pymunk.Poly(space.static_body, [(cx + c * u - s * v, cy + s * u + c * v) for u, v in corners])
+            )
+        for shape in walls:
+            shape.friction = ch.wall_friction
+            shape.elasticity = 0.0
+        space.add(*walls)
+    return RobotSpace(space, body, outline, tuple(walls))
+
+
+# --- the tyre -----------------------------------------------------------------------------------------
+
+
+def tyre_force(
+    slip_long_m_s: float, slip_lat_m_s: float, c_long: float, c_lat: float, limit_N: float
+) -> tuple[float, float, float, float, float, float]:
+    """Contact force of one wheel and its Jacobian: (Fx, Fy, dFx/dsx, dFx/dsy, dFy/dsx, dFy/dsy).
+
+    F = F0·μN·tanh(|F0|/μN)/|F0| with F0 = (c_long·sx, c_lat·sy): linear (stiff) for small slip,
+    |F| → μN (limit_N) for large, along F0 (friction circle). Slips in m/s, forces in N.
+    """
+    ux, uy = c_long * slip_long_m_s, c_lat * slip_lat_m_s
+    if limit_N <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    k = math.hypot(ux, uy)
+    z = k / limit_N
+    if z < 1e-4:
+        # series: φ = tanh(z)/z ≈ 1 − z²/3, φ'(k)/k ≈ −2/(3 μN²)
+        phi = 1.0 - z * z / 3.0
+        g = -2.0 / (3.0 * limit_N * limit_N)
+    else:
+        th = math.tanh(z)
+        phi = th / z
+        g = (1.0 - th * th - phi) / (k * k)  # φ'(k)/k, φ'(k) = (sech²z − φ)/k
+    gx, gy = g * ux, g * uy
+    return (
+        phi * ux,
+        phi * uy,
+        (phi + gx * ux) * c_long,
+        gx * uy * c_lat,
+        gy * ux * c_long,
+        (phi + gy * uy) * c_lat,
+    )
+
+
+def _solve(a: list[list[float]], b: list[float]) -> list[float]:
+    """x with a·x = b, Gaussian elimination with partial pivoting (a and b are overwritten)."""
+    n = len(b)
+    for col in range(n):
+        piv = max(range(col, n), key=lambda i: abs(a[i][col]))
+        if piv != col:
+            a[col], a[piv] = a[piv], a[col]
+            b[col], b[piv] = b[piv], b[col]
+        row = a[col]
+        inv = 1.0 / row[col]
+        for i in range(col + 1, n):
+            other = a[i]
+            f = other[col] * inv
+            if f:
+                for j in range(col + 1, n):
+                    other[j] -= f * row[j]
+                b[i] -= f * b[col]
+    x = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        row = a[i]
+        acc = b[i]
+        for j in range(i + 1, n):
+            acc -= row[j] * x[j]
+        x[i] = acc / row[i]
+    return x
+
+
+# --- the plant --------------------------------------------------------------------------------------
+
+
+class PymunkPlant:
+    """A pymunk chassis on two motor-driven tyred wheels and a caster; implements sim_mcu.plant.Plant."""
+
+    def __init__(
+        self,
+        robot: RobotParams,
+        config: PymunkConfig | None = None,
+        initial_pose: InitialPose | tuple[float, float, float] = (0.0, 0.0, 0.0),
+        disturbance: Disturbance | None = None,
+        payload: Iterable[PayloadEvent] = (),
+        floor_mu: float | None = None,
+        *,
+        max_substep_s: float | None = None,
+    ) -> None:
+        self.robot = robot
+        self.config = cfg = config if config is not None else load_pymunk_config()
+        self.params = p = _effective(robot, cfg)
+        self.floor_mu = cfg.floor.default_mu if floor_mu is None else float(floor_mu)
+        if not (math.isfinite(self.floor_mu) and self.floor_mu >= 0.0):
+            raise ValueError(f"floor_mu must be a non-negative number, got {floor_mu!r}")
+        self._patches = tuple(patch for patch in cfg.floor.patches if patch.enabled)
+        self.max_substep_s = cfg.max_substep_s if max_substep_s is None else max_substep_s
+        if not (math.isfinite(self.max_substep_s) and 0.0 < self.max_substep_s <= MAX_SUBSTEP_LIMIT_S):
+            raise ValueError(
+                f"max_substep_s must be in (0, {MAX_SUBSTEP_LIMIT_S}] s, got {self.max_substep_s!r}"
+            )
+
+        self._events: list[PayloadEvent] = sorted(payload, key=lambda e: e.t_s)
+        self._next_event = 0
+        mass = robot.mass_kg
+        for event in self._events:
+            if not math.isfinite(event.t_s) or event.t_s < 0.0:
+                raise ValueError(f"payload event time must be >= 0 s, got {event.t_s!r}")
+            mass += event.added_mass_kg
+            if mass <= 0.0:
+                raise ValueError(f"payload events make the mass {mass!r} kg; it must stay positive")
+        dist = disturbance or Disturbance()
+        self._dist_amp, self._dist_freq = dist.amplitude, dist.frequency_rad_s
+
+        # The reported pose is that of the host's C (config/robot.toml's d ahead of P), as in the
+        # analytic plant; the chassis body's origin is P.
+        pose = initial_pose.as_tuple() if isinstance(initial_pose, InitialPose) else tuple(initial_pose)
+        x, y, theta = (float(c) for c in pose)
+        d = robot.com_offset_m
+        self._payload_kg = 0.0
+        m, moment, com_x = self._mass_properties()
+        self.handles = build_robot_space(
+            cfg, m, moment, com_x, (x - d * math.cos(theta), y - d * math.sin(theta), theta)
+        )
+        self._body = self.handles.chassis
+        self._space = self.handles.space
+        self._set_mass(m, moment, com_x)
+
+        # Per drive (index 0 right, 1 left), in wheel units (motor angle / N):
+        self._w = [0.0, 0.0]  # wheel speed, rad/s
+        self._wm = [0.0, 0.0]  # motor speed / N
+        self._th_w = [0.0, 0.0]  # wheel angle
+        self._phi_m = [0.0, 0.0]  # motor angle / N
+        # gear: +1 / −1 teeth in contact driving forward / backward, 0 open (in the dead band);
+        # with no backlash the gear is rigid and _side stays 0 with _engaged True.
+        self._engaged = [p.backlash_rad == 0.0] * 2
+        self._side = [0, 0]
+        self._sigma = [0, 0]  # sign of the drive's friction while engaged; 0 = stuck (Coulomb)
+        self._beta = cfg.caster.initial_angle_rad  # caster wheel angle to the body x axis
+        self._t = 0.0
+        self._u_check = robot.supply_V * (1.0 + 1e-9)
+        self._apply_due_events()
+
+    @classmethod
+    def from_scenario(
+        cls,
+        robot: RobotParams,
+        scenario: Scenario,
+        config: PymunkConfig | str | Path | None = None,
+        **options: Any,
+    ) -> PymunkPlant:
+        """A plant starting as the scenario says; its floor.mu is the floor friction."""
+        if config is not None and not isinstance(config, PymunkConfig):
+            config = load_pymunk_config(config)
+        mu = scenario.floor.mu if scenario.floor is not None else None
+        return cls(
+            robot, config, scenario.robot_initial_pose, scenario.disturbance, scenario.payload, mu, **options
+        )
+
+    # --- Plant interface -------------------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float:
+        """Plant time in seconds, 0 at construction."""
+        return self._t
+
+    @property
+    def mass_kg(self) -> float:
+        """The robot's mass now, payload included."""
+        return self._mass
+
+    def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
+        """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
+        if not (math.isfinite(dt_s) and dt_s >= 0.0):
+            raise ValueError(f"dt_s must be a non-negative number, got {dt_s!r}")
+        limit = self._u_check
+        if not (-limit <= u_r_V <= limit and -limit <= u_l_V <= limit):
+            raise ValueError(
+                f"motor voltages must be within ±{self.robot.supply_V} V, got ({u_r_V!r}, {u_l_V!r})"
+            )
+        drive = (self._drive_torque(u_r_V), self._drive_torque(u_l_V))
+        t_end = self._t + dt_s
+        events = self._events
+        while True:
+            t_stop = t_end
+            if self._next_event < len(events) and events[self._next_event].t_s < t_end:
+                t_stop = events[self._next_event].t_s
+            span = t_stop - self._t
+            if span > 0.0:
+                n = math.ceil(span / self.max_substep_s * (1.0 - 1e-12))
+                h = span / n
+                t0 = self._t
+                for i in range(n):
+                    self._substep(h, t0 + (i + 0.5) * h, drive)
+            self._t = t_stop
+            self._apply_due_events()
+            if t_stop >= t_end:
+                return
+
+    def motor_angles_rad(self) -> tuple[float, float]:
+        """Cumulative motor-shaft angles (right, left), the encoder side of the gear and its backlash."""
+        n = self.robot.gear_ratio
+        return (n * self._phi_m[0], n * self._phi_m[1])
+
+    def pose(self) -> tuple[float, float, float]:
+        """(x_m, y_m, theta_rad) of C as config/robot.toml places it (d ahead of P); theta unwrapped."""
+        body = self._body
+        x, y = body.position
+        th = body.angle
+        d = self.robot.com_offset_m
+        return (x + d * math.cos(th), y + d * math.sin(th), th)
+
+    def velocity(self) -> tuple[float, float]:
+        """(v_m_s, omega_rad_s): the axle midpoint's speed along the robot axis and the turn rate."""
+        body = self._body
+        vx, vy = body.velocity
+        th = body.angle
+        return (math.cos(th) * vx + math.sin(th) * vy, body.angular_velocity)
+
+    # --- extra read-outs for tests and logs --------------------------------------------------------
+
+    def wheel_angles_rad(self) -> tuple[float, float]:
+        """Cumulative wheel angles (right, left): the far side of the gear from the encoder."""
+        return (self._th_w[0], self._th_w[1])
+
+    def gear_gap_rad(self) -> tuple[float, float]:
+        """Motor angle / N − wheel angle (right, left): within ±backlash/2, + when driving forward."""
+        return (self._phi_m[0] - self._th_w[0], self._phi_m[1] - self._th_w[1])
+
+    def slip_m_s(self) -> tuple[float, float]:
+        """Rim speed − ground speed of the contact point along the wheel (right, left), m/s."""
+        ux, _, om = self._body_velocity()
+        big_r = self.robot.half_axle_m
+        r = self.robot.wheel_radius_m
+        return (r * self._w[0] - (ux + om * big_r), r * self._w[1] - (ux - om * big_r))
+
+    @property
+    def caster_angle_rad(self) -> float:
+        """Caster wheel angle to the robot axis (0 = trailing straight behind its pivot)."""
+        return self._beta
+
+    # --- internals -------------------------------------------------------------------------------
+
+    def _drive_torque(self, u_V: float) -> float:
+        """Wheel torque at standstill, N·KT·u_eff/Ra, after saturation and dead zone."""
+        p = self.params
+        u = max(-p.limit_V, min(p.limit_V, u_V))
+        mag = abs(u) - p.dead_V
+        if mag <= 0.0:
+            return 0.0
+        return self.robot.torque_gain * math.copysign(mag, u)
+
+    def _mass_properties(self) -> tuple[float, float, float]:
+        """(mass, moment about the centre of gravity, centre of gravity x) with the payload at P."""
+        m0, x0, i0 = self.robot.mass_kg, self.params.com_x_m, self.robot.inertia_kgm2
+        m = m0 + self._payload_kg
+        xg = m0 * x0 / m
+        moment = i0 + m0 * (x0 - xg) ** 2 + self._payload_kg * xg**2
+        return m, moment, xg
+
+    def _set_mass(self, mass: float, moment: float, com_x: float) -> None:
+        body = self._body
+        pos = body.position
+        vel = body.velocity_at_local_point((com_x, 0.0))
+        body.mass = mass
+        body.moment = moment
+        body.center_of_gravity = (com_x, 0.0)
+        body.position = pos
+        body.velocity = vel
+        self._mass, self._moment, self._xg = mass, moment, com_x
+        p = self.params
+        weight = mass * GRAVITY_M_S2
+        contact = p.caster_pivot_m - p.caster_trail_m  # caster contact, + ahead of the axle
+        self._load_caster = weight * max(0.0, com_x / contact)
+        self._load_wheel = 0.5 * (weight - self._load_caster)
+
+    def _apply_due_events(self) -> None:
+        events = self._events
+        changed = False
+        while self._next_event < len(events) and events[self._next_event].t_s <= self._t:
+            self._payload_kg += events[self._next_event].added_mass_kg
+            self._next_event += 1
+            changed = True
+        if changed:
+            m, moment, xg = self._mass_properties()
+            if moment <= 0.0:
+                raise ValueError("payload events make the moment of inertia non-positive")
+            self._set_mass(m, moment, xg)
+
+    def _body_velocity(self) -> tuple[float, float, float]:
+        """(ux, uy, ω): the centre of gravity's velocity in body axes and the turn rate."""
+        body = self._body
+        vx, vy = body.velocity
+        th = body.angle
+        c, s = math.cos(th), math.sin(th)
+        return (c * vx + s * vy, -s * vx + c * vy, body.angular_velocity)
+
+    def _mu_at(self, bx: float, by: float) -> float:
+        """Floor friction under the body point (bx, by) (body axes, from P)."""
+        if not self._patches:
+            return self.floor_mu
+        body = self._body
+        px, py = body.position
+        th = body.angle
+        c, s = math.cos(th), math.sin(th)
+        x, y = px + c * bx - s * by, py + s * bx + c * by
+        mu = self.floor_mu
+        for patch in self._patches:
+            if patch.contains(x, y):
+                mu = patch.mu
+        return mu
+
+    def _substep(self, h: float, t_mid: float, drive: tuple[float, float]) -> None:
+        """One implicit step of the wheels, tyres and caster, then one pymunk step of length h."""
+        p = self.params
+        robot = self.robot
+        body = self._body
+        r = robot.wheel_radius_m
+        big_r = robot.half_axle_m
+        xg, m, moment = self._xg, self._mass, self._moment
+        inv_m, inv_i = 1.0 / m, 1.0 / moment
+        th = body.angle
+        c, s = math.cos(th), math.sin(th)
+        vx, vy = body.velocity
+        om = body.angular_velocity
+        ux, uy = c * vx + s * vy, -s * vx + c * vy
+
+        # Explicit forces in body axes (gx, gy) and torque about the centre of gravity (gt):
+        # the scenario's τ̄d of (23) (a force against the robot axis and a torque against ω) ...
+        dist = self._dist_amp * math.sin(self._dist_freq * t_mid) if self._dist_amp else 0.0
+        gx, gy, gt = -dist, 0.0, -dist
+        # ... and the caster's rolling resistance along its wheel.
+        caster = p.caster and self._load_caster > 0.0
+        if caster:
+            cb, sb = math.cos(self._beta), math.sin(self._beta)
+            e = p.caster_trail_m
+            pcx, pcy = p.caster_pivot_m - e * cb, -e * sb  # contact point, body axes from P
+            vcx, vcy = ux - om * pcy, uy + om * (pcx - xg)
+            roll = (
+                -p.caster_rolling
+                * self._load_caster
+                * math.tanh((cb * vcx + sb * vcy) / _ROLLING_SMOOTHING_M_S)
+            )
+            gx += roll * cb
+            gy += roll * sb
+            gt += (pcx - xg) * roll * sb - pcy * roll * cb
+
+        # Contact directions: rows (ex, ey, z = r × e about the centre of gravity) of
+        # right long, right lat, left long, left lat [, caster lat]; force k along row k.
+        rows = [(1.0, 0.0, big_r), (0.0, 1.0, -xg), (1.0, 0.0, -big_r), (0.0, 1.0, -xg)]
+        # rigid-body velocity of each contact point along its direction
+        vel = [ux + om * big_r, uy - om * xg, ux - om * big_r, uy - om * xg]
+        if caster:
+            rows.append((-sb, cb, (pcx - xg) * cb + pcy * sb))
+            vel.append(-sb * vcx + cb * vcy)
+        n = len(rows)
+        # mobility: velocity change along row j per unit impulse along row k
+        weighted = [(ex * inv_m, ey * inv_m, z * inv_i) for ex, ey, z in rows]
+        hw = [[h * (ej[0] * wk[0] + ej[1] * wk[1] + ej[2] * wk[2]) for wk in weighted] for ej in rows]
+        # contact velocities after the explicit forces alone
+        gw = (gx * inv_m, gy * inv_m, gt * inv_i)
+        pred = [vel[j] + h * (rows[j][0] * gw[0] + rows[j][1] * gw[1] + rows[j][2] * gw[2]) for j in range(n)]
+
+        # tyre linearisations (F ≈ b + J·slip) about the slips at the start of the substep
+        w_now = self._w
+        massless = [not self._engaged[i] and p.wheel_kgm2 == 0.0 for i in (0, 1)]
+        limits = [
+            self._mu_at(0.0, -big_r) * self._load_wheel if p.tyre_slips else math.inf,
+            self._mu_at(0.0, big_r) * self._load_wheel if p.tyre_slips else math.inf,
+        ]
+
+        def linearise(i: int) -> tuple[float, float, float, float, float, float]:
+            # a free-rolling massless wheel has no longitudinal slip
+            s_long = 0.0 if massless[i] else r * w_now[i] - vel[2 * i]
+            s_lat = -vel[2 * i + 1]
+            if not p.tyre_slips:
+                return (0.0, 0.0, p.c_long, 0.0, 0.0, p.c_lat)
+            fx, fy, jxx, jxy, jyx, jyy = tyre_force(s_long, s_lat, p.c_long, p.c_lat, limits[i])
+            return (fx - jxx * s_long - jxy * s_lat, fy - jyx * s_long - jyy * s_lat, jxx, jxy, jyx, jyy)
+
+        tyre = [linearise(0), linearise(1)]
+        if caster:
+            # massless caster with swivel damping cs: the floor's sideways force on its wheel,
+            # F = −c_eff·(sideways speed of the chassis point at the contact), saturating at μN
+            cs = p.caster_swivel
+            c_eff = p.caster_c_lat * cs / (cs + p.caster_c_lat * e * e)
+            limit_c = self._mu_at(pcx, pcy) * self._load_caster
+            if limit_c > 0.0:
+                th_z = math.tanh(-c_eff * vel[4] / limit_c)
+                k_c = c_eff * (1.0 - th_z * th_z)
+                b_c = limit_c * th_z + k_c * vel[4]
+            else:
+                k_c = b_c = 0.0
+
+        je = p.rotor_at_wheel_kgm2 + p.wheel_kgm2
+        jw = p.wheel_kgm2
+        damp = robot.damping + p.viscous_Nms_per_rad
+        tau_c = p.coulomb_Nm
+        for _ in range(_MAX_MODE_PASSES):
+            # each drive: wheel speed = (A − r·F_long)/K, i.e. rim slip = q − p·F_long − ground speed
+            coef = []
+            for i in (0, 1):
+                if self._engaged[i]:
+                    if tau_c > 0.0 and self._sigma[i] == 0:
+                        coef.append((0.0, 0.0, 0.0, 0.0))  # stuck: wheel speed 0
+                        continue
+                    k_i = je / h + damp
+                    a_i = je * w_now[i] / h + drive[i] - tau_c * self._sigma[i]
+                elif jw > 0.0:
+                    k_i = jw / h
+                    a_i = jw * w_now[i] / h
+                else:
+                    coef.append((0.0, 0.0, 0.0, 0.0))  # massless free wheel: F_long = 0
+                    continue
+                coef.append((r * r / k_i, r * a_i / k_i, k_i, a_i))
+            mat = [[0.0] * n for _ in range(n)]
+            rhs = [0.0] * n
+            for i in (0, 1):
+                la, lb = 2 * i, 2 * i + 1
+                b_l, b_t, jll, jlt, jtl, jtt = tyre[i]
+                p_i, q_i = coef[i][0], coef[i][1]
+                ma, mb = hw[la], hw[lb]
+                row_a, row_b = mat[la], mat[lb]
+                for k in range(n):
+                    mak = ma[k] + (p_i if k == la else 0.0)
+                    row_a[k] = jll * mak + jlt * mb[k]
+                    row_b[k] = jtl * mak + jtt * mb[k]
+                row_a[la] += 1.0
+                row_b[lb] += 1.0
+                rhs[la] = b_l + jll * (q_i - pred[la]) - jlt * pred[lb]
+                rhs[lb] = b_t + jtl * (q_i - pred[la]) - jtt * pred[lb]
+                if massless[i]:
+                    mat[la] = [1.0 if k == la else 0.0 for k in range(n)]
+                    rhs[la] = 0.0
+            if caster:
+                mat[4] = [k_c * v for v in hw[4]]
+                mat[4][4] += 1.0
+                rhs[4] = b_c - k_c * pred[4]
+            force = _solve(mat, rhs)
+            # the linearisation may overshoot the friction circle within a substep: clip
+            for i in (0, 1):
+                f_l, f_t = force[2 * i], force[2 * i + 1]
+                mag = math.hypot(f_l, f_t)
+                if mag > limits[i]:
+                    force[2 * i], force[2 * i + 1] = f_l * limits[i] / mag, f_t * limits[i] / mag
+            if caster and abs(force[4]) > limit_c:
+                force[4] = math.copysign(limit_c, force[4])
+            # new wheel speeds, and whether the guessed modes (stuck / sliding, gear closed / open) hold
+            w_new = [0.0, 0.0]
+            consistent = True
+            for i in (0, 1):
+                f_l = force[2 * i]
+                k_i, a_i = coef[i][2], coef[i][3]
+                if massless[i]:
+                    w_new[i] = (pred[2 * i] + sum(hw[2 * i][k] * force[k] for k in range(n))) / r
+                    continue
+                w_new[i] = (a_i - r * f_l) / k_i if k_i else 0.0
+                if not self._engaged[i]:
+                    continue
+                if tau_c > 0.0:
+                    if self._sigma[i] == 0:
+                        need = je * w_now[i] / h + drive[i] - r * f_l  # torque friction must hold
+                        if abs(need) > tau_c:
+                            self._sigma[i] = 1 if need > 0.0 else -1
+                            consistent = False
+                    elif w_new[i] * self._sigma[i] < 0.0:
+                        self._sigma[i] = 0
+                        consistent = False
+                if self._side[i]:
+                    gear_torque = jw * (w_new[i] - w_now[i]) / h + r * f_l
+                    if gear_torque * self._side[i] < 0.0:  # the teeth would pull: they part
+                        self._engaged[i] = False
+                        self._side[i] = 0
+                        if jw == 0.0:
+                            massless[i] = True
+                            tyre[i] = linearise(i)
+                        consistent = False
+            if consistent:
+                break
+
+        fx_b = force[0] + force[2] + gx
+        fy_b = force[1] + force[3] + gy
+        torque = gt + sum(rows[k][2] * force[k] for k in range(4))
+        if caster:
+            fx_b += rows[4][0] * force[4]
+            fy_b += rows[4][1] * force[4]
+            torque += rows[4][2] * force[4]
+            # swivel: c_s·β' balances the trail's moment of the sideways force
+            self._beta += h * (-e * force[4] / p.caster_swivel)
+        body.force = (c * fx_b - s * fy_b, s * fx_b + c * fy_b)
+        body.torque = torque
+        self._space.step(h)
+
+        # drive trains
+        half_gap = 0.5 * p.backlash_rad
+        for i in (0, 1):
+            self._w[i] = w_new[i]
+            self._th_w[i] += h * w_new[i]
+            if self._engaged[i]:
+                self._wm[i] = w_new[i]
+                self._phi_m[i] += h * w_new[i]
+                continue
+            # open gear: the motor runs on its own (implicit Euler, exact Coulomb stick)
+            jr = p.rotor_at_wheel_kgm2
+            k_m = jr / h + damp
+            a_m = jr * self._wm[i] / h + drive[i]
+            if a_m > tau_c:
+                wm = (a_m - tau_c) / k_m
+            elif a_m < -tau_c:
+                wm = (a_m + tau_c) / k_m
+            else:
+                wm = 0.0
+            self._wm[i] = wm
+            self._phi_m[i] += h * wm
+            gap = self._phi_m[i] - self._th_w[i]
+            if abs(gap) >= half_gap:
+                # the teeth meet: a plastic impact, the two inertias then share one speed
+                side = 1 if gap > 0.0 else -1
+                self._th_w[i] = self._phi_m[i] - side * half_gap
+                total = jr + jw
+                common = (jr * wm + jw * self._w[i]) / total if total > 0.0 else self._w[i]
+                self._w[i] = self._wm[i] = common
+                self._engaged[i] = True
+                self._side[i] = side
+                self._sigma[i] = (common > 0.0) - (common < 0.0)
+
+
+# --- agreement with the analytic plant and speed: python -m sim_mcu.plant_pymunk ------------------
+
+
+def circle_voltages(
+    robot: RobotParams, seconds: float, hold_s: float = 0.016, seed: int = 0
+) -> list[tuple[float, float]]:
+    """Voltages (right, left), each held hold_s, for the paper circle (v = 0.05 m/s, ω = 0.05 rad/s).
+
+    The steady-state feed-forward u = N·Kb·(v ± R·ω)/r of (23), plus a 0.8 V sine of period 7 s on
+    the difference and a uniform ±0.5 V on each wheel per hold drawn from default_rng(seed).
+    """
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    k = robot.gear_ratio * robot.kb_V_s_per_rad / robot.wheel_radius_m
+    v, w, big_r = 0.05, 0.05, robot.half_axle_m
+    out = []
+    for j in range(round(seconds / hold_s)):
+        wave = 0.8 * math.sin(2.0 * math.pi * j * hold_s / 7.0)
+        nr, nl = rng.uniform(-0.5, 0.5, 2)
+        out.append((k * (v + big_r * w) + wave + float(nr), k * (v - big_r * w) - wave + float(nl)))
+    return out
+
+
+def compare_with_analytic(
+    robot: RobotParams,
+    scenario: Scenario,
+    voltages: Sequence[tuple[float, float]],
+    hold_s: float = 0.016,
+    config: PymunkConfig | None = None,
+    step_s: float = 0.001,
+) -> tuple[float, float, float]:
+    """Drive the analytic and the ideal pymunk plant alike; (RMS position diff m, RMS θ diff rad, max pos).
+
+    Both start from the scenario (its disturbance and payload apply); each voltage pair is held for
+    hold_s in calls of step(step_s); the poses are compared at the end of each hold.
+    """
+    from .plant_analytic import AnalyticPlant
+
+    cfg = replace(config or load_pymunk_config(), ideal=True)
+    ana = AnalyticPlant.from_scenario(robot, scenario)
+    pym = PymunkPlant.from_scenario(robot, scenario, cfg)
+    calls = round(hold_s / step_s)
+    sq_pos = sq_th = worst = 0.0
+    for u_r, u_l in voltages:
+        for _ in range(calls):
+            ana.step(step_s, u_r, u_l)
+            pym.step(step_s, u_r, u_l)
+        xa, ya, tha = ana.pose()
+        xp, yp, thp = pym.pose()
+        d2 = (xa - xp) ** 2 + (ya - yp) ** 2
+        sq_pos += d2
+        sq_th += (tha - thp) ** 2
+        worst = max(worst, math.sqrt(d2))
+    count = len(voltages)
+    return math.sqrt(sq_pos / count), math.sqrt(sq_th / count), worst
+
+
+def main() -> None:
+    import time
+
+    from host.params import load_robot, load_scenario
+
+    robot = load_robot()
+    scenario = load_scenario("circle")
+    seconds = 60.0
+    voltages = circle_voltages(robot, seconds, seed=scenario.seed)
+    base = load_pymunk_config()
+    print(f"ideal pymunk plant vs analytic plant, paper circle scenario, {seconds:g} s, step(0.001):")
+    for substep in (5e-4, 2.5e-4):
+        start = time.perf_counter()
+        pos, th, worst = compare_with_analytic(
+            robot, scenario, voltages, config=replace(base, max_substep_s=substep)
+        )
+        took = time.perf_counter() - start
+        print(
+            f"  substep {substep * 1e3:g} ms: RMS position difference {pos:.2e} m (largest {worst:.2e} m), "
+            f"RMS heading difference {th:.2e} rad  [{took:.1f} s for both plants]"
+        )
+    for label, cfg in (("all non-idealities on", base), ("ideal", replace(base, ideal=True))):
+        for substep in (5e-4, 2.5e-4):
+            plant = PymunkPlant.from_scenario(robot, scenario, replace(cfg, max_substep_s=substep))
+            sim_s = 10.0
+            start = time.perf_counter()
+            for u_r, u_l in voltages[: round(sim_s / 0.016)]:
+                for _ in range(16):
+                    plant.step(0.001, u_r, u_l)
+            cost = (time.perf_counter() - start) / sim_s
+            print(f"speed, {label}, substep {substep * 1e3:g} ms: {cost:.3f} s per simulated second")
+
+
+if __name__ == "__main__":
+    main()

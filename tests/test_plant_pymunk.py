@@ -1,0 +1,353 @@
+"""Behaviour of the rigid-body plant (sim_mcu/plant_pymunk.py) and of config/pymunk.toml."""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from host.params import ConfigError, Disturbance, PayloadEvent, load_robot, load_scenario
+from sim_mcu.plant import Plant, make_plant
+from sim_mcu.plant_pymunk import (
+    DEFAULT_CONFIG,
+    NON_IDEALITIES,
+    FloorPatch,
+    FloorSection,
+    PymunkConfig,
+    PymunkPlant,
+    WallsSection,
+    circle_voltages,
+    compare_with_analytic,
+    load_pymunk_config,
+)
+
+ROBOT = load_robot()
+CONFIG = load_pymunk_config()
+CONFIG_TEXT = DEFAULT_CONFIG.read_text(encoding="utf-8")
+N, R_WHEEL, R_HALF = ROBOT.gear_ratio, ROBOT.wheel_radius_m, ROBOT.half_axle_m
+G = 9.81
+
+
+def run(plant: PymunkPlant, seconds: float, u_r: float, u_l: float, dt: float = 0.001) -> None:
+    for _ in range(round(seconds / dt)):
+        plant.step(dt, u_r, u_l)
+
+
+def rim_slip_m(plant: PymunkPlant) -> float:
+    """How much further the right rim has rolled than the robot has moved (straight runs from 0)."""
+    x, y, _ = plant.pose()
+    return R_WHEEL * plant.wheel_angles_rad()[0] - math.hypot(x, y)
+
+
+# --- basic motion ----------------------------------------------------------------------------------
+
+
+def test_equal_voltages_drive_a_straight_line_along_the_heading():
+    plant = PymunkPlant(ROBOT, CONFIG, (0.5, -0.2, 0.7))
+    run(plant, 1.0, 6.0, 6.0)
+    x, y, th = plant.pose()
+    assert th == pytest.approx(0.7, abs=1e-12)
+    assert abs(plant.velocity()[1]) < 1e-12
+    assert math.hypot(x - 0.5, y + 0.2) > 0.02
+    assert math.atan2(y + 0.2, x - 0.5) == pytest.approx(0.7, abs=1e-9)
+    assert plant.motor_angles_rad()[0] == pytest.approx(plant.motor_angles_rad()[1], abs=1e-9)
+
+
+def test_opposite_voltages_spin_in_place_counter_clockwise_when_the_right_wheel_goes_forward():
+    plant = PymunkPlant(ROBOT, CONFIG, (1.0, 2.0, 0.3))
+    run(plant, 1.0, 6.0, -6.0)
+    x, y, th = plant.pose()
+    assert th > 0.3 + 0.1
+    assert math.hypot(x - 1.0, y - 2.0) < 2e-3  # the axle midpoint stays put (within the tyres' give)
+    right, left = plant.motor_angles_rad()
+    assert right > 0.0 > left
+
+
+def test_left_wheel_forward_turns_clockwise():
+    plant = PymunkPlant(ROBOT, CONFIG)
+    run(plant, 0.5, -6.0, 6.0)
+    assert plant.pose()[2] < -0.02
+
+
+def test_without_non_idealities_equal_voltages_settle_at_r_u_over_N_Kb():
+    plant = PymunkPlant(ROBOT, replace(CONFIG, ideal=True))
+    run(plant, 0.1, 12.0, 12.0)
+    assert plant.velocity()[0] == pytest.approx(R_WHEEL * 12.0 / (N * ROBOT.kb_V_s_per_rad), rel=1e-3)
+
+
+# --- the non-idealities ----------------------------------------------------------------------------
+
+
+def test_wheels_stick_below_the_friction_limit_and_slip_above_it():
+    # tyre only: at standstill each wheel pushes with torque_gain·u / r; the limit is μ·m·g/2
+    limit_N = 0.8 * ROBOT.mass_kg * G / 2.0
+    below_V = 0.5 * limit_N * R_WHEEL / ROBOT.torque_gain
+    stick = PymunkPlant(ROBOT, CONFIG.only("tyre"), floor_mu=0.8)
+    run(stick, 0.05, below_V, below_V)
+    assert abs(rim_slip_m(stick)) < 5e-5
+    assert max(abs(s) for s in stick.slip_m_s()) < 1e-4
+
+    slip = PymunkPlant(ROBOT, CONFIG.only("tyre"), floor_mu=0.8)
+    run(slip, 0.005, 24.0, 24.0)  # 7 × the limit
+    v1 = slip.velocity()[0]
+    run(slip, 0.005, 24.0, 24.0)
+    # while slipping the floor gives μ·N per wheel: the robot accelerates at μ·g
+    assert (slip.velocity()[0] - v1) / 0.005 == pytest.approx(0.8 * G, rel=0.02)
+    assert min(slip.slip_m_s()) > 0.05
+    assert rim_slip_m(slip) > 5e-4  # 10 ms ago both were at rest
+
+
+def test_a_low_friction_patch_increases_slip():
+    def slip_on(patches: tuple[FloorPatch, ...]) -> tuple[float, float]:
+        cfg = replace(CONFIG.only("tyre"), floor=FloorSection(0.8, patches))
+        plant = PymunkPlant(ROBOT, cfg, (0.0, 0.0, 0.0), floor_mu=0.8)
+        run(plant, 0.1, 3.0, 3.0)  # 31 N per wheel at standstill: below 0.8·m·g/2 = 35 N
+        return rim_slip_m(plant), plant.pose()[0]
+
+    dry_slip, dry_x = slip_on(())
+    wet_slip, wet_x = slip_on((FloorPatch((-1.0, -1.0), (1.0, 1.0), 0.05),))
+    elsewhere_slip, _ = slip_on((FloorPatch((5.0, 5.0), (6.0, 6.0), 0.05),))
+    assert dry_slip < 5e-5
+    assert wet_slip > 10 * dry_slip and wet_slip > 2e-4
+    assert wet_x < dry_x
+    assert elsewhere_slip == dry_slip
+
+
+def test_backlash_lets_the_motor_turn_while_the_wheel_waits():
+    band = CONFIG.backlash.wheel_rad
+    plant = PymunkPlant(ROBOT, CONFIG)
+    # from rest, in the middle of the band: the motor crosses half of it before the wheel moves
+    while plant.gear_gap_rad()[0] < 0.5 * band:
+        plant.step(0.001, 4.0, 4.0)
+        if plant.gear_gap_rad()[0] < 0.5 * band:
+            assert plant.wheel_angles_rad()[0] == 0.0
+            assert plant.motor_angles_rad()[0] > 0.0
+    run(plant, 0.3, 4.0, 4.0)
+    assert plant.gear_gap_rad() == pytest.approx((0.5 * band, 0.5 * band), abs=1e-12)
+
+    # reversal: the motor (and its encoder) runs backwards while the wheel still rolls forwards
+    motor0 = plant.motor_angles_rad()[0] / N
+    wheel0 = plant.wheel_angles_rad()[0]
+    steps = 0
+    while plant.gear_gap_rad()[0] > -0.5 * band + 1e-12:
+        plant.step(0.001, -4.0, -4.0)
+        steps += 1
+        assert steps < 200
+    motor_moved = plant.motor_angles_rad()[0] / N - motor0
+    wheel_moved = plant.wheel_angles_rad()[0] - wheel0
+    assert motor_moved < -0.3 * band
+    assert wheel_moved > 0.3 * band
+    assert motor_moved - wheel_moved == pytest.approx(-band, abs=1e-9)
+    assert steps > 10  # the band takes time to cross
+
+    rigid = PymunkPlant(ROBOT, replace(CONFIG, backlash=replace(CONFIG.backlash, enabled=False)))
+    run(rigid, 0.2, 4.0, 4.0)
+    run(rigid, 0.05, -4.0, -4.0)
+    assert rigid.motor_angles_rad()[0] / N == pytest.approx(rigid.wheel_angles_rad()[0], abs=1e-12)
+
+
+def test_voltage_below_the_dead_zone_gives_no_motion():
+    below = 0.9 * CONFIG.dead_zone.voltage_V
+    plant = PymunkPlant(ROBOT, CONFIG, (0.1, 0.2, 0.3))
+    run(plant, 0.5, below, -below)
+    assert plant.pose() == pytest.approx((0.1, 0.2, 0.3), abs=1e-12)
+    assert plant.motor_angles_rad() == (0.0, 0.0)
+    # the same voltage moves the robot once the dead zone is switched off
+    live = PymunkPlant(ROBOT, replace(CONFIG, dead_zone=replace(CONFIG.dead_zone, enabled=False)))
+    run(live, 0.5, below, below)
+    assert live.motor_angles_rad()[0] > 1.0
+
+
+def test_saturation_caps_the_motor_voltage():
+    capped = [PymunkPlant(ROBOT, CONFIG.only("saturation")) for _ in range(2)]
+    run(capped[0], 0.05, 24.0, 24.0)
+    run(capped[1], 0.05, CONFIG.saturation.limit_V, CONFIG.saturation.limit_V)
+    assert capped[0].pose() == capped[1].pose()
+    free = PymunkPlant(ROBOT, replace(CONFIG, ideal=True))
+    run(free, 0.05, 24.0, 24.0)
+    assert free.pose()[0] > capped[0].pose()[0]
+
+
+def test_payload_reduces_the_acceleration_for_the_same_voltage():
+    # without non-idealities, from rest, the acceleration is inversely proportional to the mass
+    light = PymunkPlant(ROBOT, replace(CONFIG, ideal=True))
+    heavy = PymunkPlant(ROBOT, replace(CONFIG, ideal=True), payload=[PayloadEvent(0.0, 1.5)])
+    assert heavy.mass_kg == ROBOT.mass_kg + 1.5
+    light.step(5e-5, 12.0, 12.0)
+    heavy.step(5e-5, 12.0, 12.0)
+    assert heavy.velocity()[0] / light.velocity()[0] == pytest.approx(9.0 / 10.5, rel=0.01)
+    # With them all on, below the slip limit (6 V), the heavier robot still gains speed more
+    # slowly, though less so: the rotor inertia reflected through N² outweighs the chassis.
+    # (At 12 V the wheels slip at first, and the payload at the axle, by loading the wheels
+    # more than the caster, gives the heavier robot more traction.)
+    light = PymunkPlant(ROBOT, CONFIG)
+    heavy = PymunkPlant(ROBOT, CONFIG, payload=[PayloadEvent(0.0, 1.5)])
+    run(light, 0.05, 6.0, 6.0)
+    run(heavy, 0.05, 6.0, 6.0)
+    assert heavy.velocity()[0] < light.velocity()[0] - 5e-5
+
+
+def test_payload_event_inside_a_step_takes_effect_at_its_own_time():
+    plant = PymunkPlant(ROBOT, CONFIG, payload=[PayloadEvent(0.0105, 1.5)])
+    plant.step(0.010, 12.0, 12.0)
+    assert plant.mass_kg == ROBOT.mass_kg
+    plant.step(0.001, 12.0, 12.0)
+    assert plant.mass_kg == ROBOT.mass_kg + 1.5
+    assert plant.t_s == 0.011
+
+
+def test_caster_lines_up_behind_its_pivot_with_a_lag_of_about_trail_over_speed():
+    cfg = replace(CONFIG.only("mass", "caster"), caster=replace(CONFIG.caster, initial_angle_rad=1.0))
+    plant = PymunkPlant(ROBOT, cfg)
+    u = 0.05 * N * ROBOT.kb_V_s_per_rad / R_WHEEL  # 0.05 m/s
+    tau = CONFIG.caster.trail_m / 0.05
+    run(plant, tau, u, u)
+    assert 0.2 < plant.caster_angle_rad < 0.6  # about e⁻¹ of the way
+    run(plant, 5 * tau, u, u)
+    assert abs(plant.caster_angle_rad) < 0.02
+    # and while it swung round it pushed the robot off its heading, a little
+    assert 1e-4 < abs(plant.pose()[2]) < 0.05
+
+
+def test_wall_stops_the_robot_while_its_wheels_spin():
+    wall = WallsSection(True, 0.02, (((0.3, -1.0), (0.3, 1.0)),))
+    plant = PymunkPlant(ROBOT, replace(CONFIG, walls=wall))
+    run(plant, 2.0, 24.0, 24.0)  # free running it would be 9 cm further on
+    x, y, th = plant.pose()
+    front = x + CONFIG.chassis.front_m
+    assert front == pytest.approx(0.3 - 0.01, abs=2e-3)
+    assert abs(plant.velocity()[0]) < 1e-3
+    assert min(plant.slip_m_s()) > 0.05
+    free = PymunkPlant(ROBOT, CONFIG)
+    run(free, 2.0, 24.0, 24.0)
+    assert free.pose()[0] > x + 0.05
+
+
+# --- agreement, determinism, time ------------------------------------------------------------------
+
+
+def test_without_non_idealities_it_agrees_with_the_analytic_plant_on_the_paper_circle():
+    # the figure in the module docstring: `python -m sim_mcu.plant_pymunk`
+    scenario = load_scenario("circle")
+    voltages = circle_voltages(ROBOT, 60.0, seed=scenario.seed)
+    rms_position, rms_heading, _ = compare_with_analytic(ROBOT, scenario, voltages, config=CONFIG)
+    assert rms_position < 1.0e-4  # measured 7.2e-5 m
+    assert rms_heading < 5.0e-5  # measured 3.4e-5 rad
+
+
+def test_same_inputs_give_identical_floats():
+    rng = random.Random(7)
+    voltages = [(rng.uniform(-20, 20), rng.uniform(-20, 20)) for _ in range(40)]
+    scenario = replace(load_scenario("circle"), payload=(PayloadEvent(0.3, 1.5),))
+    states = []
+    for _ in range(2):
+        plant = make_plant("pymunk", ROBOT, scenario)
+        trace = []
+        for u_r, u_l in voltages:
+            plant.step(0.016, u_r, u_l)
+            trace.append(
+                (*plant.pose(), *plant.velocity(), *plant.motor_angles_rad(), plant.caster_angle_rad)
+            )
+        states.append(trace)
+    assert states[0] == states[1]
+
+
+def test_plant_time_is_the_sum_of_the_steps():
+    plant = PymunkPlant(ROBOT, CONFIG)
+    rng = random.Random(3)
+    total = 0.0
+    for _ in range(300):
+        dt = rng.uniform(1e-5, 3e-3)
+        plant.step(dt, 5.0, 4.0)
+        total += dt
+    assert plant.t_s == total
+
+
+def test_make_plant_starts_the_pymunk_plant_as_the_scenario_says():
+    scenario = replace(load_scenario("circle"), disturbance=Disturbance())
+    plant = make_plant("pymunk", ROBOT, scenario)
+    assert isinstance(plant, Plant)
+    assert plant.pose() == pytest.approx(scenario.robot_initial_pose.as_tuple(), abs=1e-12)
+    assert plant.velocity() == (0.0, 0.0)
+    assert plant.floor_mu == scenario.floor.mu
+    plant.step(0.5, 0.0, 0.0)
+    assert plant.t_s == 0.5
+    assert plant.velocity() == (0.0, 0.0)  # nothing pushes it
+
+
+def test_step_rejects_voltages_beyond_the_supply_and_negative_time():
+    plant = PymunkPlant(ROBOT, CONFIG)
+    with pytest.raises(ValueError, match="within ±24.0 V"):
+        plant.step(0.001, 24.5, 0.0)
+    with pytest.raises(ValueError, match="within"):
+        plant.step(0.001, 0.0, math.nan)
+    with pytest.raises(ValueError, match="dt_s"):
+        plant.step(-0.001, 0.0, 0.0)
+
+
+# --- config/pymunk.toml ----------------------------------------------------------------------------
+
+
+def test_config_file_loads_with_every_non_ideality_on_and_ideal_turns_them_all_off():
+    assert CONFIG.source == "config/pymunk.toml"
+    assert CONFIG.ideal is False
+    assert all(CONFIG.is_on(name) for name in NON_IDEALITIES)
+    ideal = replace(CONFIG, ideal=True)
+    assert not any(ideal.is_on(name) for name in NON_IDEALITIES)
+    params = PymunkPlant(ROBOT, ideal).params
+    assert (params.rotor_at_wheel_kgm2, params.wheel_kgm2, params.backlash_rad) == (0.0, 0.0, 0.0)
+    assert (params.coulomb_Nm, params.dead_V, params.limit_V) == (0.0, 0.0, ROBOT.supply_V)
+    assert (params.tyre_slips, params.caster, params.com_x_m) == (False, False, ROBOT.com_offset_m)
+
+
+def config_error(tmp_path: Path, old: str, new: str) -> str:
+    assert old in CONFIG_TEXT, old
+    path = tmp_path / "pymunk.toml"
+    path.write_text(CONFIG_TEXT.replace(old, new, 1), encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        load_pymunk_config(path)
+    assert str(info.value).startswith(f"{path}: ")
+    return str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("wheel_rad = 0.02", "wheel_rad = -1", "backlash.wheel_rad must be a non-negative number, got -1"),
+        ("rotor_kgm2 = 1.0e-6", 'rotor_kgm2 = "big"', "inertia.rotor_kgm2 must be a non-negative number"),
+        ("max_substep_s = 0.0005", "max_substep_s = 0.002", "max_substep_s must be at most 0.001 s"),
+        ("ideal = false", "ideal = 1", "ideal must be true or false, got 1"),
+        ("default_mu = 0.8", "default_mu = 0,8", "TOML syntax error"),
+        ("voltage_V = 0.8", "voltage_V = 30.0", "dead_zone.voltage_V must be below saturation.limit_V"),
+        ("com_ahead_of_axle_m = 0.04", "com_ahead_of_axle_m = -0.05", "mass.com_ahead_of_axle_m must lie"),
+        (
+            "trail_m = 0.03",
+            "trail_mm = 0.03",
+            "caster.trail_m is missing (there is an unknown key caster.trail_mm",
+        ),
+        ("mu = 0.15", "mu = 0.15\nmuu = 1", "unknown key floor.patch[0].muu; did you mean 'mu'?"),
+        (
+            "max_m = [0.3, 1.3]",
+            "max_m = [-0.5, 1.3]",
+            "floor.patch[0].max_m must be above and right of min_m",
+        ),
+        ("to_m = [5.5, -2.0]", "to_m = [-2.0, -2.0]", "walls.segment[0].to_m must differ from from_m"),
+    ],
+)
+def test_config_errors_name_the_file_and_the_field(tmp_path, old, new, message):
+    assert message in config_error(tmp_path, old, new)
+
+
+def test_a_missing_config_file_is_named():
+    with pytest.raises(ConfigError, match="nowhere.toml: file not found"):
+        load_pymunk_config(Path("nowhere.toml"))
+
+
+def test_a_config_built_in_code_defaults_to_the_values_of_the_shipped_file():
+    assert replace(CONFIG, source="") == PymunkConfig(
+        floor=FloorSection(0.8, CONFIG.floor.patches),
+        walls=replace(WallsSection(), segments=CONFIG.walls.segments),
+    )
