@@ -12,6 +12,7 @@ from host.params import (
     SCENARIO_DIR,
     CircleReference,
     ConfigError,
+    PayloadEvent,
     PolygonReference,
     available_scenarios,
     load_robot,
@@ -109,6 +110,13 @@ def test_square_scenario_runs_a_3_m_square_counter_clockwise_from_3_0():
     assert ref.start_pose().as_tuple() == (3.0, 0.0, math.pi / 2)
     assert sc.robot_initial_pose.as_tuple() == (3.2, 0.0, math.pi / 2)
     assert (sc.payload, sc.duration_s) == ((), 250.0)
+
+
+def test_experiment_scenario_adds_2_kg_at_95_s_without_injected_disturbance():
+    sc = load_scenario("experiment")
+    assert sc.payload == (PayloadEvent(95.0, 2.0),)
+    assert (sc.duration_s, sc.disturbance.amplitude) == (180.0, 0.0)
+    assert sc.robot_initial_pose.as_tuple() == load_scenario("circle").robot_initial_pose.as_tuple()
 
 
 def test_a_bare_name_and_a_path_load_the_same_scenario():
