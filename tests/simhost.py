@@ -45,6 +45,7 @@ class Host:
         self.decoder = p.Decoder("host")
         self.seq = 0
         self.received = bytearray()
+        self._pending: list[tuple[int, p.Message]] = []
         self.port.write(b"\x00")
 
     def send(self, msg: p.Message) -> None:
@@ -54,25 +55,30 @@ class Host:
     def send_raw(self, data: bytes) -> None:
         self.port.write(data)
 
+    def _read(self) -> None:
+        data = self.port.read(max(1, self.port.in_waiting))
+        self.received += data
+        self._pending += self.decoder.feed(data)
+
     def frames(self, timeout_s: float = 0.2) -> list[tuple[int, p.Message]]:
-        """Frames arriving within timeout_s."""
-        out: list[tuple[int, p.Message]] = []
+        """Frames arriving within timeout_s (and any already read)."""
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            data = self.port.read(max(1, self.port.in_waiting))
-            self.received += data
-            out += self.decoder.feed(data)
+            self._read()
+        out, self._pending = self._pending, []
         return out
 
     def wait_for(self, kind: type, timeout_s: float = 5.0) -> tuple[int, p.Message]:
+        """The next frame of this kind; frames of other kinds before it are skipped."""
         end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            data = self.port.read(max(1, self.port.in_waiting))
-            self.received += data
-            for frame in self.decoder.feed(data):
+        while True:
+            while self._pending:
+                frame = self._pending.pop(0)
                 if isinstance(frame[1], kind):
                     return frame
-        raise AssertionError(f"no {kind.__name__} within {timeout_s} s")
+            if time.monotonic() > end:
+                raise AssertionError(f"no {kind.__name__} within {timeout_s} s")
+            self._read()
 
     def request(self, msg: p.Message, kind: type) -> p.Message:
         self.send(msg)

@@ -166,10 +166,11 @@ def scripted_run(tmp_path, name: str, n: int, plant: str = "analytic") -> bytes:
     stream(host)
     for i in range(n):
         seq, sample = host.wait_for(p.Sample)
+        if i == n - 1:
+            host.send(p.Stop())  # the last answer; the host says nothing more
+            break
         duty = 600 if i < n // 2 else -200
         host.send(p.Pwm(seq, duty, duty // 2 + (sample.count_r % 7)))
-    host.send(p.Stop())
-    host.request(p.GetStats(), p.Stats)
     host.close()
     s.close()
     return bytes(host.received)
