@@ -170,6 +170,31 @@ class Disturbance:
 
 
 @dataclass(frozen=True)
+class Push:
+    """From t_s for duration_s, an extra force_N along the robot axis (+ forward, at the centre
+    of mass) and torque_Nm about the vertical (+ counter-clockwise) act on the robot: a bump or
+    a kick. Added to the disturbance; the host does not know of it."""
+
+    t_s: float
+    duration_s: float
+    force_N: float = 0.0
+    torque_Nm: float = 0.0
+
+    def active(self, t_s: float) -> bool:
+        return self.t_s <= t_s < self.t_s + self.duration_s
+
+
+def push_totals(pushes: tuple[Push, ...], t_s: float) -> tuple[float, float]:
+    """(force_N, torque_Nm) of the pushes active at t_s."""
+    force = torque = 0.0
+    for push in pushes:
+        if push.active(t_s):
+            force += push.force_N
+            torque += push.torque_Nm
+    return force, torque
+
+
+@dataclass(frozen=True)
 class PayloadEvent:
     """At t_s the robot's mass changes by added_mass_kg (negative removes mass); I is unchanged."""
 
@@ -265,6 +290,7 @@ class Scenario:
     robot_initial_pose: InitialPose
     disturbance: Disturbance = Disturbance()
     payload: tuple[PayloadEvent, ...] = ()  # sorted by time
+    pushes: tuple[Push, ...] = ()  # sorted by time
     floor: Floor | None = None
     source: str = field(default="", compare=False)  # the file it was loaded from
 
@@ -312,6 +338,22 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         event_table.finish()
     events.sort(key=lambda e: e.t_s)
 
+    pushes = []
+    for push_table in top.tables("push"):
+        t_s = push_table.number("t_s", nonnegative=True)
+        if t_s > duration_s:
+            raise push_table.error("t_s", f"must not exceed duration_s = {duration_s!r}, got {t_s!r}")
+        pushes.append(
+            Push(
+                t_s=t_s,
+                duration_s=push_table.number("duration_s", positive=True),
+                force_N=push_table.number("force_N", default=0.0),
+                torque_Nm=push_table.number("torque_Nm", default=0.0),
+            )
+        )
+        push_table.finish()
+    pushes.sort(key=lambda e: e.t_s)
+
     floor = None
     floor_table = top.optional_table("floor")
     if floor_table is not None:
@@ -328,6 +370,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         robot_initial_pose=robot_initial_pose,
         disturbance=disturbance,
         payload=tuple(events),
+        pushes=tuple(pushes),
         floor=floor,
         source=top.file,
     )

@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 
-from host.params import Disturbance, InitialPose, PayloadEvent, RobotParams, Scenario
+from host.params import Disturbance, InitialPose, PayloadEvent, Push, RobotParams, Scenario, push_totals
 
 DEFAULT_MAX_SUBSTEP_S = 1e-3
 # The default substep is at most this fraction of the translational time constant.
@@ -61,6 +61,7 @@ class AnalyticPlant:
         initial_pose: InitialPose | tuple[float, float, float] = (0.0, 0.0, 0.0),
         disturbance: Disturbance | None = None,
         payload: Iterable[PayloadEvent] = (),
+        pushes: Iterable[Push] = (),
         *,
         max_substep_s: float | None = None,
     ) -> None:
@@ -73,6 +74,9 @@ class AnalyticPlant:
         self._mass = robot.mass_kg
         self._events: list[PayloadEvent] = sorted(payload, key=lambda e: e.t_s)
         self._next_event = 0
+        self._pushes = tuple(pushes)
+        # Push starts and ends: step() splits there, so each push acts over exactly its span.
+        self._push_edges = sorted({e for p in self._pushes for e in (p.t_s, p.t_s + p.duration_s)})
         dist = disturbance or Disturbance()
         self._dist_amp = dist.amplitude
         self._dist_freq = dist.frequency_rad_s
@@ -111,7 +115,14 @@ class AnalyticPlant:
     @classmethod
     def from_scenario(cls, robot: RobotParams, scenario: Scenario, **options: float | None) -> AnalyticPlant:
         """A plant starting at the scenario's robot pose, with its disturbance and payload events."""
-        return cls(robot, scenario.robot_initial_pose, scenario.disturbance, scenario.payload, **options)
+        return cls(
+            robot,
+            scenario.robot_initial_pose,
+            scenario.disturbance,
+            scenario.payload,
+            scenario.pushes,
+            **options,
+        )
 
     def _time_constants(self, mass_kg: float) -> tuple[float, float]:
         robot = self.robot
@@ -148,10 +159,15 @@ class AnalyticPlant:
             t_stop = t_end
             if self._next_event < len(events) and events[self._next_event].t_s < t_end:
                 t_stop = events[self._next_event].t_s
+            for edge in self._push_edges:
+                if self._t < edge < t_stop:
+                    t_stop = edge
+                    break
             span = t_stop - self._t
             if span > 0.0:
                 n = math.ceil(span / self.max_substep_s * (1.0 - 1e-12))
-                self._integrate(span / n, n, u_r_V, u_l_V)
+                push = push_totals(self._pushes, self._t + 0.5 * span) if self._pushes else (0.0, 0.0)
+                self._integrate(span / n, n, u_r_V, u_l_V, push)
             self._t = t_stop
             self._apply_due_events()
             if t_stop >= t_end:
@@ -189,14 +205,14 @@ class AnalyticPlant:
             self._mass += events[self._next_event].added_mass_kg
             self._next_event += 1
 
-    def _integrate(self, h: float, n: int, u_r: float, u_l: float) -> None:
-        """n RK4 substeps of length h from self._t, voltages and mass constant (no event inside)."""
+    def _integrate(self, h: float, n: int, u_r: float, u_l: float, push: tuple[float, float]) -> None:
+        """n RK4 substeps of length h from self._t; voltages, mass and pushes constant (no event inside)."""
         m = self._mass
         j = self.robot.inertia_kgm2 - m * self.robot.com_offset_m**2
         d = self.robot.com_offset_m
         # v' = av − kv v − dv sin(wf t),  ω' = aw − kw ω − dw sin(wf t)
-        av = self._force_per_V * (u_r + u_l) / m
-        aw = self._torque_per_V * (u_r - u_l) / j
+        av = (self._force_per_V * (u_r + u_l) + push[0]) / m
+        aw = (self._torque_per_V * (u_r - u_l) + push[1]) / j
         kv = self._damp_v / m
         kw = self._damp_w / j
         dv = self._dist_amp / m

@@ -95,10 +95,12 @@ from host.params import (
     Disturbance,
     InitialPose,
     PayloadEvent,
+    Push,
     RobotParams,
     Scenario,
     TomlTable,
     display_path,
+    push_totals,
     read_toml,
 )
 
@@ -567,6 +569,7 @@ class PymunkPlant:
         disturbance: Disturbance | None = None,
         payload: Iterable[PayloadEvent] = (),
         floor_mu: float | None = None,
+        pushes: Iterable[Push] = (),
         *,
         max_substep_s: float | None = None,
     ) -> None:
@@ -594,6 +597,8 @@ class PymunkPlant:
                 raise ValueError(f"payload events make the mass {mass!r} kg; it must stay positive")
         dist = disturbance or Disturbance()
         self._dist_amp, self._dist_freq = dist.amplitude, dist.frequency_rad_s
+        self._pushes = tuple(pushes)
+        self._push_edges = sorted({e for q in self._pushes for e in (q.t_s, q.t_s + q.duration_s)})
 
         # The reported pose is that of the host's C (config/robot.toml's d ahead of P), as in the
         # analytic plant; the chassis body's origin is P.
@@ -637,7 +642,14 @@ class PymunkPlant:
             config = load_pymunk_config(config)
         mu = scenario.floor.mu if scenario.floor is not None else None
         return cls(
-            robot, config, scenario.robot_initial_pose, scenario.disturbance, scenario.payload, mu, **options
+            robot,
+            config,
+            scenario.robot_initial_pose,
+            scenario.disturbance,
+            scenario.payload,
+            mu,
+            scenario.pushes,
+            **options,
         )
 
     # --- Plant interface -------------------------------------------------------------------------
@@ -653,7 +665,8 @@ class PymunkPlant:
         return self._mass
 
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
-        """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
+        """Advance by dt_s with the motor voltages (right, left) held; splits at payload events
+        and at the starts and ends of pushes."""
         if not (math.isfinite(dt_s) and dt_s >= 0.0):
             raise ValueError(f"dt_s must be a non-negative number, got {dt_s!r}")
         limit = self._u_check
@@ -668,6 +681,10 @@ class PymunkPlant:
             t_stop = t_end
             if self._next_event < len(events) and events[self._next_event].t_s < t_end:
                 t_stop = events[self._next_event].t_s
+            for edge in self._push_edges:
+                if self._t < edge < t_stop:
+                    t_stop = edge
+                    break
             span = t_stop - self._t
             if span > 0.0:
                 n = math.ceil(span / self.max_substep_s * (1.0 - 1e-12))
@@ -812,6 +829,11 @@ class PymunkPlant:
         # the scenario's τ̄d of (23) (a force against the robot axis and a torque against ω) ...
         dist = self._dist_amp * math.sin(self._dist_freq * t_mid) if self._dist_amp else 0.0
         gx, gy, gt = -dist, 0.0, -dist
+        # ... the scenario's pushes (step() splits at their edges, so t_mid is inside or out) ...
+        if self._pushes:
+            push_f, push_t = push_totals(self._pushes, t_mid)
+            gx += push_f
+            gt += push_t
         # ... and the caster's rolling resistance along its wheel.
         caster = p.caster and self._load_caster > 0.0
         if caster:

@@ -14,9 +14,11 @@ from host.params import (
     ConfigError,
     PayloadEvent,
     PolygonReference,
+    Push,
     available_scenarios,
     load_robot,
     load_scenario,
+    push_totals,
 )
 
 ROBOT_TEXT = DEFAULT_ROBOT.read_text(encoding="utf-8")
@@ -271,3 +273,17 @@ def test_open_polygon_needs_only_two_vertices(tmp_path):
     path = write(tmp_path, SQUARE_TEXT, "closed = true", "closed = false")
     sc = load_scenario(path)
     assert sc.reference.closed is False and sc.reference.length_m == 9.0
+
+
+def test_pushes_are_read_sorted_with_defaults(tmp_path):
+    text = CIRCLE_TEXT + "\n[[push]]\nt_s = 30.0\nduration_s = 0.5\ntorque_Nm = 2.0\n"
+    text += "\n[[push]]\nt_s = 10.0\nduration_s = 1.0\nforce_N = -20.0\n"
+    sc = load_scenario(write(tmp_path, text))
+    assert sc.pushes == (Push(10.0, 1.0, force_N=-20.0), Push(30.0, 0.5, torque_Nm=2.0))
+    assert push_totals(sc.pushes, 10.5) == (-20.0, 0.0) and push_totals(sc.pushes, 11.0) == (0.0, 0.0)
+
+
+def test_a_push_without_a_positive_duration_is_refused(tmp_path):
+    text = CIRCLE_TEXT + "\n[[push]]\nt_s = 3.0\nduration_s = 0.0\n"
+    with pytest.raises(ConfigError, match=r"push.*duration_s must be a positive number"):
+        load_scenario(write(tmp_path, text))

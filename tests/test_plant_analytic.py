@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import pytest
 
-from host.params import Disturbance, PayloadEvent, load_robot, load_scenario
+from host.params import Disturbance, PayloadEvent, Push, load_robot, load_scenario
 from sim_mcu.plant import Plant, make_plant
 from sim_mcu.plant_analytic import AnalyticPlant
 
@@ -232,3 +232,23 @@ def test_a_substep_too_long_for_rk4_stability_is_refused():
 def test_a_payload_event_that_makes_the_mass_non_positive_is_refused():
     with pytest.raises(ValueError, match="must stay positive"):
         AnalyticPlant(ROBOT, payload=[PayloadEvent(1.0, -9.0)])
+
+
+def test_push_moves_the_robot_and_acts_exactly_over_its_span():
+    pushes = [Push(0.0105, 0.2, force_N=50.0, torque_Nm=2.0)]
+    coarse = AnalyticPlant(ROBOT, pushes=pushes)
+    fine = AnalyticPlant(ROBOT, pushes=pushes)
+    for _ in range(400):
+        coarse.step(0.001, 0.0, 0.0)
+    for _ in range(1000):
+        fine.step(0.0004, 0.0, 0.0)
+    x, _, th = coarse.pose()
+    assert x > 1e-3 and th > 1e-3  # forward and counter-clockwise
+    assert coarse.pose() == pytest.approx(fine.pose(), abs=1e-9)
+    # a force on a robot whose motors are shorted settles at F / (2 N² KT Kb / (Ra r²))
+    during = AnalyticPlant(ROBOT, pushes=[Push(0.0, 1.0, force_N=50.0)])
+    for _ in range(300):
+        during.step(0.001, 0.0, 0.0)
+    assert during.velocity()[0] == pytest.approx(
+        50.0 * ROBOT.wheel_radius_m**2 / (2 * ROBOT.damping), rel=1e-3
+    )

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from host.params import ConfigError, Disturbance, PayloadEvent, load_robot, load_scenario
+from host.params import ConfigError, Disturbance, PayloadEvent, Push, load_robot, load_scenario
 from sim_mcu.plant import Plant, make_plant
 from sim_mcu.plant_pymunk import (
     DEFAULT_CONFIG,
@@ -351,3 +351,14 @@ def test_a_config_built_in_code_defaults_to_the_values_of_the_shipped_file():
         floor=FloorSection(0.8, CONFIG.floor.patches),
         walls=replace(WallsSection(), segments=CONFIG.walls.segments),
     )
+
+
+def test_push_turns_and_shoves_the_robot_only_while_it_acts():
+    plant = PymunkPlant(ROBOT, CONFIG, pushes=[Push(0.05, 0.3, force_N=40.0, torque_Nm=3.0)])
+    run(plant, 0.05, 0.0, 0.0)
+    assert plant.pose()[2] == pytest.approx(0.0, abs=1e-9)  # nothing before the push
+    run(plant, 0.3, 0.0, 0.0)
+    x, _, th = plant.pose()
+    assert x > 1e-4 and th > 1e-3
+    run(plant, 1.0, 0.0, 0.0)
+    assert abs(plant.velocity()[1]) < 1e-3  # it comes to rest after the push
