@@ -102,7 +102,7 @@ def check_streaming_is_periodic(link: RobotLink) -> None:
     link.configure(16, 6, stream=True)
     seqs, ticks = [], []
     for _ in range(20):
-        seq, sample = link.next_sample()
+        seq, sample = link.receive(p.Sample, 0.5)  # every SAMPLE, in order (none skipped)
         seqs.append(seq)
         ticks.append(sample.tick)
         link.pwm(seq, 0, 0)
@@ -116,7 +116,10 @@ def check_streaming_is_periodic(link: RobotLink) -> None:
 
 
 def check_clamp_and_late_status(link: RobotLink) -> None:
+    # Requests while streaming go right after an answer, so a lockstep emulator is not kept
+    # waiting for one.
     seq, _ = link.next_sample()
+    link.pwm(seq, 0, 0)
     late_before = link.stats().late_commands
     seq, _ = link.next_sample()
     link.pwm(seq, 5000, -5000)
@@ -126,23 +129,26 @@ def check_clamp_and_late_status(link: RobotLink) -> None:
     seq, sample = link.next_sample()
     link.pwm((seq + 128) % 256, 0, 0)  # answers no SAMPLE that was sent
     seq, sample = link.next_sample()
+    link.pwm(seq, 0, 0)
     expect(sample.status & p.STATUS_LATE, f"status {sample.status:#x} after a late PWM")
     expect(not sample.status & p.STATUS_CLAMPED, "clamp flag not cleared by an in-range PWM")
-    link.pwm(seq, 0, 0)
-    expect(link.stats().late_commands == (late_before + 1) % 65536, "late_commands did not count")
+    # At least the deliberate one: on a real-time link a slow host adds late answers of its own.
+    expect((link.stats().late_commands - late_before) % 65536 >= 1, "late_commands did not count")
 
 
 def check_watchdog_trips(link: RobotLink) -> None:
     info = link.configure(16, 3, stream=True)
-    trips = link.stats().watchdog_trips
     seq, _ = link.next_sample()
     link.pwm(seq, 0, 0)
-    for _ in range(info.watchdog_periods + 4):
-        _, sample = link.next_sample()
-        if sample.status & p.STATUS_WATCHDOG:
-            break
-    expect(sample.status & p.STATUS_WATCHDOG, "no watchdog stop after the host went quiet")
-    expect(link.stats().watchdog_trips == (trips + 1) % 65536, "watchdog_trips did not count")
+    trips = link.stats().watchdog_trips
+    # Then silence: a lockstep emulator follows the wall clock after 1 s without an answer.
+    end = time.monotonic() + 3.0 + info.watchdog_periods * info.period_ms / 1000.0
+    tripped = False
+    while not tripped and time.monotonic() < end:
+        _, sample = link.next_sample(timeout_s=3.0)
+        tripped = bool(sample.status & p.STATUS_WATCHDOG)
+    expect(tripped, "no watchdog stop after the host went quiet")
+    expect((link.stats().watchdog_trips - trips) % 65536 >= 1, "watchdog_trips did not count")
 
 
 CHECKS: list[Callable[[RobotLink], None]] = [
@@ -179,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
             except (CheckFailed, LinkError) as exc:
                 failed += 1
                 print(f"FAIL {name}: {exc}")
+                if check is check_hello:
+                    print("conformance: the device does not speak protocol v1; the other checks were not run")
+                    return 1
         try:
             link.stop()
             link.configure(16, 6, stream=False)

@@ -15,6 +15,8 @@ import serial
 import protocol as p
 
 DEFAULT_BAUD = 115200
+MAX_PENDING = 256  # frames kept unread before the oldest are dropped
+ANSWER_TIMEOUT_S = 2.0  # a lockstep emulator may hold a request up to 1 s behind a SAMPLE
 
 
 class LinkError(Exception):
@@ -33,6 +35,7 @@ class RobotLink:
         self._pending: list[tuple[int, p.Message]] = []
         self.info: p.Info | None = None
         self.nacks: list[p.Nack] = []
+        self.skipped_samples = 0
         self._write(b"\x00")  # flush whatever a receiver holds (SPEC §2.1)
 
     def close(self) -> None:
@@ -76,18 +79,20 @@ class RobotLink:
             data = self._port.read(max(1, self._port.in_waiting))
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"{self.port_name}: read failed: {exc}") from None
-        self._pending += self.decoder.feed(data)
+        for frame in self.decoder.feed(data):
+            if isinstance(frame[1], p.Nack):
+                self.nacks.append(frame[1])
+            self._pending.append(frame)
+        del self._pending[:-MAX_PENDING]
 
     def receive(self, kind: type | tuple[type, ...], timeout_s: float) -> tuple[int, p.Message]:
-        """The next frame of this kind, skipping others (a NACK is kept in ``nacks``)."""
+        """The oldest received frame of this kind; frames of other kinds stay queued."""
         end = time.monotonic() + timeout_s
         while True:
-            while self._pending:
-                seq, msg = self._pending.pop(0)
-                if isinstance(msg, p.Nack):
-                    self.nacks.append(msg)
-                if isinstance(msg, kind):
-                    return seq, msg
+            for i, frame in enumerate(self._pending):
+                if isinstance(frame[1], kind):
+                    del self._pending[i]
+                    return frame
             if time.monotonic() > end:
                 kinds = kind if isinstance(kind, tuple) else (kind,)
                 raise LinkError(
@@ -96,9 +101,11 @@ class RobotLink:
                 )
             self._read()
 
-    def request(self, msg: p.Message, answer: type, timeout_s: float = 1.0) -> p.Message:
+    def request(self, msg: p.Message, answer: type, timeout_s: float = ANSWER_TIMEOUT_S) -> p.Message:
         """Send msg and return its answer; a NACK in between raises LinkError."""
         self.nacks.clear()
+        # An unread answer of this kind from before cannot be the answer to this request.
+        self._pending = [f for f in self._pending if not isinstance(f[1], (answer, p.Nack))]
         self.send(msg)
         _, got = self.receive((answer, p.Nack), timeout_s)
         if isinstance(got, p.Nack) and answer is not p.Nack:
@@ -108,7 +115,7 @@ class RobotLink:
             )
         return got
 
-    def hello(self, timeout_s: float = 1.0) -> p.Info:
+    def hello(self, timeout_s: float = ANSWER_TIMEOUT_S) -> p.Info:
         self.info = self.request(p.Hello(), p.Info, timeout_s)
         return self.info
 
@@ -118,7 +125,15 @@ class RobotLink:
         return self.info
 
     def next_sample(self, timeout_s: float = 0.5) -> tuple[int, p.Sample]:
-        return self.receive(p.Sample, timeout_s)
+        """The newest SAMPLE: older ones still queued are dropped (counted in skipped_samples),
+        since a control loop answers the latest measurement."""
+        frame = self.receive(p.Sample, timeout_s)
+        newer = [f for f in self._pending if isinstance(f[1], p.Sample)]
+        if newer:
+            self._pending = [f for f in self._pending if not isinstance(f[1], p.Sample)]
+            self.skipped_samples += len(newer)
+            frame = newer[-1]
+        return frame
 
     def stats(self) -> p.Stats:
         return self.request(p.GetStats(), p.Stats)

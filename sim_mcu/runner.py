@@ -1,14 +1,15 @@
 """The emulator's main loop: moves bytes between the pty and the MCU's wire and paces
 virtual time.
 
-- realtime: virtual time follows the wall clock. When the emulator falls more than
-  MAX_LAG_S behind (a busy machine), that is counted as an overrun and the clock slips
-  rather than racing to catch up.
+- realtime: virtual time follows the wall clock, catching up after the scheduling hiccups of
+  a busy machine. When it falls more than MAX_LAG_S behind, that is counted as an overrun and
+  the clock slips rather than racing to catch up.
 - lockstep: after each SAMPLE has left the UART, virtual time waits until the host's answer
   (a PWM or a STOP) has fully arrived, then goes on as fast as the machine allows; the answer
-  still takes its wire time. While streaming is off, or once an answer is more than
-  ANSWER_TIMEOUT_S of wall time late (the host is gone), virtual time follows the wall clock
-  so the firmware's watchdog still protects.
+  still takes its wire time. While streaming is off, and from the moment an answer is more
+  than ANSWER_TIMEOUT_S of wall time late or nobody has the port open (the host is gone)
+  until the next PWM or STOP, virtual time follows the wall clock so the firmware's watchdog
+  still protects.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from .mcu import TCY_HZ
 from .pty_link import PtyLink
 
 CHUNK_CYCLES = TCY_HZ // 1000  # the plant is stepped at least every 1 ms of virtual time
-MAX_LAG_S = 0.010
+MAX_LAG_S = 0.200  # catch up on scheduling hiccups up to this; slip beyond
 ANSWER_TIMEOUT_S = 1.0
 IDLE_WAIT_S = 0.005
 
@@ -62,6 +63,7 @@ class Runner:
         self._from_mcu = Decoder("host")
         self._streaming = False
         self._waiting_since: float | None = None  # wall time the current SAMPLE went out
+        self._host_gone = False  # an answer timed out: wall clock until the next PWM or STOP
 
     def stop(self) -> None:
         self._stop = True
@@ -73,15 +75,17 @@ class Runner:
             self._pump_host()
             now = time.monotonic()
             vt = self.machine.t_s
-            if self.lockstep and self._streaming:
-                if self._waiting_since is not None and now - self._waiting_since <= ANSWER_TIMEOUT_S:
-                    self.link.readable(IDLE_WAIT_S)
-                    anchor = now - vt
-                    continue
+            if self.lockstep and self._streaming and not self._host_gone:
                 if self._waiting_since is None:
                     self._advance()
                     anchor = time.monotonic() - self.machine.t_s
                     continue
+                if now - self._waiting_since <= ANSWER_TIMEOUT_S and self.link.listening():
+                    self.link.readable(IDLE_WAIT_S)
+                    anchor = now - vt
+                    continue
+                self._host_gone = True  # follow the wall clock so the watchdog protects
+                self._waiting_since = None
             lag = (now - anchor) - vt
             if lag < 0.0:
                 self.link.readable(min(-lag, IDLE_WAIT_S))
@@ -107,6 +111,7 @@ class Runner:
             for _, msg in self._from_host.feed(data):
                 if isinstance(msg, (Pwm, Stop)):
                     self._waiting_since = None
+                    self._host_gone = False
         self._backlog += data
         if self._backlog:
             taken = self.machine.mcu.host_send(self._backlog)
@@ -122,7 +127,7 @@ class Runner:
             if isinstance(msg, Sample):
                 self._streaming = True
                 self.machine.start_scenario()
-                if self.lockstep:
+                if self.lockstep and not self._host_gone:
                     self._waiting_since = time.monotonic()
             elif isinstance(msg, Info):
                 self._streaming = bool(msg.flags & FLAG_STREAM)

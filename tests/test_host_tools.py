@@ -20,8 +20,11 @@ def sim(tmp_path):
     s.close()
 
 
-def test_conformance_passes_against_the_emulator(sim):
+@pytest.mark.parametrize("clock", ["realtime", "lockstep"])
+def test_conformance_passes_against_the_emulator(tmp_path, clock):
+    sim = Sim(tmp_path, "--clock", clock)
     res = run("-m", "host.conformance", "--port", str(sim.link))
+    sim.close()
     assert res.returncode == 0, res.stdout
     assert "FAIL" not in res.stdout
     assert res.stdout.strip().endswith("10 passed, 0 failed")

@@ -236,3 +236,19 @@ def test_pymunk_plant_drives_the_encoders_through_its_drive_trains(tmp_path):
     right = delta(samples[10].count_r, samples[-1].count_r)
     left = delta(samples[10].count_l, samples[-1].count_l)
     assert right > 1.5 * left > 1000
+
+
+def test_lockstep_follows_the_wall_clock_once_the_host_goes_quiet(lockstep):
+    host = Host(lockstep.link)
+    stream(host, 16, 6)
+    drive(host, 500, 500, 5)  # then silence, with the port still open
+    samples = [m for _, m in host.frames(3.0) if isinstance(m, p.Sample)]
+    # After 1 s without an answer virtual time runs at wall speed (~60 SAMPLEs/s) until the
+    # host speaks again; one SAMPLE per timed-out wait would give 3.
+    assert len(samples) > 20
+    assert samples[-1].status & p.STATUS_WATCHDOG
+    seq, _ = host.wait_for(p.Sample)
+    host.send(p.Pwm(seq, 0, 0))  # the host is back; SAMPLEs sent before its PWM arrived may follow
+    later = [host.wait_for(p.Sample)[1] for _ in range(5)]
+    applied = [s for s in later if s.applied_seq == seq]
+    assert applied and all(s.status & p.STATUS_WATCHDOG == 0 for s in applied)
