@@ -14,9 +14,10 @@ from pathlib import Path
 
 from host.params import ConfigError, load_robot, load_scenario
 
+from .eeprom_file import EepromError, EepromFile
 from .flash import DEFAULT_SLOT, FlashError, flashed_image
 from .machine import Machine
-from .mcu import EEPROM_SIZE, Mcu
+from .mcu import Mcu
 from .plant import PLANT_KINDS, make_plant
 from .pty_link import LinkError, PtyLink
 from .runner import Runner
@@ -39,23 +40,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--baud", type=int, default=115200, help="the host side's line rate (default 115200)")
     p.add_argument("--scenario", default="circle", help="scenario name in scenarios/ or a .toml path")
     p.add_argument("--slot", type=Path, default=DEFAULT_SLOT, help="flash slot folder (default build/flash)")
-    p.add_argument("--eeprom", type=Path, help="data EEPROM image file (default SLOT/eeprom.bin)")
+    p.add_argument("--eeprom", type=Path, help="data EEPROM image file (default LINK.eeprom)")
     p.add_argument("--robot", type=Path, help="robot parameter file (default config/robot.toml)")
     return p
-
-
-def _read_eeprom(path: Path) -> bytes | None:
-    if not path.exists():
-        return None  # a new chip: erased
-    data = path.read_bytes()
-    if len(data) != EEPROM_SIZE:
-        raise UsageError(f"{path}: an EEPROM image is {EEPROM_SIZE} bytes, this one has {len(data)}")
-    return data
 
 
 def main(argv: list[str] | None = None) -> int:
     try:
         args = _parser().parse_args(argv)
+        if not args.link.parent.is_dir():
+            raise UsageError(f"--link {args.link}: folder {args.link.parent} does not exist")
         if not 300 <= args.baud <= 4_000_000:
             raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
         if args.plant not in PLANT_KINDS:
@@ -63,28 +57,32 @@ def main(argv: list[str] | None = None) -> int:
         robot = load_robot(args.robot) if args.robot else load_robot()
         scenario = load_scenario(args.scenario)
         image = flashed_image(args.slot)
-        eeprom_path = args.eeprom or args.slot / "eeprom.bin"
-        if not eeprom_path.parent.is_dir():
-            raise UsageError(f"--eeprom {eeprom_path}: folder {eeprom_path.parent} does not exist")
-        mcu = Mcu(image, _read_eeprom(eeprom_path))
+        eeprom = EepromFile(args.eeprom or args.link.with_name(args.link.name + ".eeprom"))
+    except (UsageError, ConfigError, FlashError, EepromError, ValueError, OSError) as exc:
+        print(f"sim_mcu: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        mcu = Mcu(image, eeprom.initial)
         plant = make_plant(args.plant, robot, scenario)
         link = PtyLink(args.link)
-    except (UsageError, ConfigError, FlashError, LinkError, ValueError, OSError) as exc:
+    except (LinkError, ValueError, OSError) as exc:
+        eeprom.close()
         print(f"sim_mcu: error: {exc}", file=sys.stderr)
         return 2
 
-    mcu.set_host_baud(args.baud)
-    mcu.reset()
-    eeprom_path.write_bytes(mcu.eeprom())  # the boot counter, as the firmware wrote it
-    runner = Runner(Machine(mcu, plant, robot), link, args.clock)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: runner.stop())
-    print(f"READY {args.link} -> {link.pty_name}", flush=True)
     try:
+        mcu.set_host_baud(args.baud)
+        mcu.reset()
+        eeprom.write(mcu.eeprom())  # the boot counter, as the firmware wrote it
+        runner = Runner(Machine(mcu, plant, robot), link, args.clock)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: runner.stop())
+        print(f"READY {args.link} -> {link.pty_name}", flush=True)
         summary = runner.run()
     finally:
         link.close()
-        eeprom_path.write_bytes(mcu.eeprom())
+        eeprom.write(mcu.eeprom())
+        eeprom.close()
     print(summary.line(), flush=True)
     return 0
 

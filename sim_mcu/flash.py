@@ -16,11 +16,14 @@ import hashlib
 import json
 import os
 import shutil
+import struct
 import sys
 import tempfile
 from pathlib import Path
 
 from host.params import REPO_ROOT
+
+from .mcu import REQUIRED_SYMBOLS
 
 DEFAULT_SLOT = REPO_ROOT / "build" / "flash"
 IMAGE_NAME = "firmware.img"
@@ -32,10 +35,29 @@ class FlashError(Exception):
     """Nothing usable is flashed, or an image cannot be flashed."""
 
 
+def _check_elf(path: Path, data: bytes) -> None:
+    """Refuse what is not a whole 64-bit little-endian ELF shared object: loading a truncated
+    library faults the loader instead of failing cleanly."""
+    if len(data) < 64 or data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
+        raise FlashError(f"{path}: not an emulation image (not a 64-bit little-endian ELF file)")
+    e_type = struct.unpack_from("<H", data, 16)[0]
+    phoff, shoff = struct.unpack_from("<QQ", data, 32)
+    phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", data, 54)
+    if e_type != 3:  # ET_DYN
+        raise FlashError(f"{path}: not an emulation image (not a shared object)")
+    if phoff + phentsize * phnum > len(data) or shoff + shentsize * shnum > len(data):
+        raise FlashError(f"{path}: image truncated ({len(data)} bytes)")
+    for i in range(phnum):
+        p_offset, _, _, p_filesz = struct.unpack_from("<QQQQ", data, phoff + i * phentsize + 8)
+        if p_offset + p_filesz > len(data):
+            raise FlashError(f"{path}: image truncated ({len(data)} bytes)")
+
+
 def check_image(path: Path) -> None:
     """Raise FlashError unless path is an emulation image this emulator can boot."""
     if not path.is_file():
         raise FlashError(f"{path}: no such image (run `make firmware`)")
+    _check_elf(path, path.read_bytes())
     # Load a private copy: a shared library stays mapped, and its state must not leak.
     with tempfile.TemporaryDirectory() as tmp:
         copy = Path(tmp) / IMAGE_NAME
@@ -45,8 +67,11 @@ def check_image(path: Path) -> None:
             abi = lib.emu_abi_version()
         except (OSError, AttributeError) as exc:
             raise FlashError(f"{path}: not an emulation image ({exc})") from None
+        missing = [name for name in REQUIRED_SYMBOLS if not hasattr(lib, name)]
     if abi != ABI_VERSION:
         raise FlashError(f"{path}: image ABI {abi}, this emulator needs {ABI_VERSION}")
+    if missing:
+        raise FlashError(f"{path}: not an emulation image (missing {', '.join(missing)})")
 
 
 def sha256(path: Path) -> str:

@@ -48,6 +48,9 @@ _SIGNATURES = {
 }
 
 
+REQUIRED_SYMBOLS = tuple(_SIGNATURES)
+
+
 class Mcu:
     """One emulated microcontroller. Call reset() to boot the firmware."""
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -252,3 +253,76 @@ def test_lockstep_follows_the_wall_clock_once_the_host_goes_quiet(lockstep):
     later = [host.wait_for(p.Sample)[1] for _ in range(5)]
     applied = [s for s in later if s.applied_seq == seq]
     assert applied and all(s.status & p.STATUS_WATCHDOG == 0 for s in applied)
+
+
+def test_two_emulators_run_at_once_each_with_its_own_state(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    first, second = Sim(tmp_path / "a", "--clock", "lockstep"), Sim(tmp_path / "b", "--clock", "lockstep")
+    hosts = [Host(first.link), Host(second.link)]
+    for host in hosts:
+        stream(host)
+    for _ in range(30):  # interleaved: each answers its own emulator
+        for host, duty in zip(hosts, (400, -400), strict=True):
+            seq, _ = host.wait_for(p.Sample)
+            host.send(p.Pwm(seq, duty, duty))
+    counts = [host.wait_for(p.Sample)[1].count_r for host in hosts]
+    for host in hosts:
+        host.close()
+    first.close()
+    second.close()
+    assert delta(0, counts[0]) > 1000 and delta(0, counts[1]) < -1000
+
+
+def run_cli(tmp_path, *args: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "sim_mcu", "--link", str(tmp_path / "robot"), *args]
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+
+
+def test_a_second_emulator_on_the_same_link_is_refused(tmp_path):
+    s = Sim(tmp_path, eeprom=tmp_path / "robot.eeprom")
+    res = run_cli(tmp_path)
+    assert res.returncode == 2 and "another emulator is using it" in res.stderr
+    host = Host(s.link)  # the first one still owns the link
+    assert host.request(p.Hello(), p.Info).proto_version == 1
+    host.close()
+    s.close()
+
+
+def test_the_link_is_left_alone_if_it_was_repointed(tmp_path):
+    s = Sim(tmp_path)
+    s.link.unlink()
+    s.link.symlink_to("/dev/null")
+    s.close()
+    assert s.link.is_symlink() and os.readlink(s.link) == "/dev/null"
+
+
+@pytest.mark.parametrize(
+    "setup, args, message",
+    [
+        (None, ["--baud", "abc"], "--baud"),
+        ("short", ["--eeprom", "{tmp}/short.bin"], "an EEPROM image is 256 bytes, this one has 10"),
+        ("dir", ["--eeprom", "{tmp}/folder"], "is a folder"),
+        ("toml", ["--scenario", "{tmp}/broken.toml"], "broken.toml: TOML syntax error"),
+    ],
+)
+def test_bad_files_and_values_get_one_line_naming_them(tmp_path, setup, args, message):
+    if setup == "short":
+        (tmp_path / "short.bin").write_bytes(b"\0" * 10)
+    elif setup == "dir":
+        (tmp_path / "folder").mkdir()
+    elif setup == "toml":
+        (tmp_path / "broken.toml").write_text("name = = 3\n")
+    res = run_cli(tmp_path, *[a.replace("{tmp}", str(tmp_path)) for a in args])
+    assert res.returncode == 2, res.stderr
+    assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "robot").is_symlink()  # nothing left behind
+
+
+def test_a_truncated_image_is_refused_by_the_programmer(tmp_path):
+    image = tmp_path / "firmware.img"
+    image.write_bytes((REPO / "build" / "firmware.img").read_bytes()[:5000])
+    cmd = [sys.executable, "-m", "sim_mcu.flash", str(image), "--slot", str(tmp_path / "slot")]
+    res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert res.returncode == 2 and "image truncated" in res.stderr
+    assert not (tmp_path / "slot" / "firmware.img").exists()
