@@ -12,6 +12,8 @@ import argparse
 import math
 import sys
 
+import protocol as p
+
 from .link import DEFAULT_BAUD, LinkError, RobotLink, count_delta
 from .params import ConfigError, load_robot
 
@@ -24,38 +26,62 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--period-ms", type=int, default=16)
     args = ap.parse_args(argv)
+    for duty in args.duty:
+        if not -32768 <= duty <= 32767:
+            ap.error(f"--duty must be -32768..32767 (the MCU clamps to its pwm_max), got {duty}")
+    if not 1 <= args.period_ms <= 100:
+        ap.error(f"--period-ms must be 1..100, got {args.period_ms}")
+    if not args.seconds > 0:
+        ap.error(f"--seconds must be positive, got {args.seconds}")
     try:
         robot = load_robot()
         with RobotLink(args.port, args.baud) as link:
             info = link.hello()
             print(f"INFO  {info}")
-            link.configure(args.period_ms, 6, stream=True)
-            seq, first = link.next_sample()
-            last, n = first, 1
-            travel = [0, 0]  # counts, summed per sample: a 16-bit count wraps within seconds
-            while n * args.period_ms / 1000.0 < args.seconds:
-                link.pwm(seq, *args.duty)
-                seq, sample = link.next_sample()
-                travel[0] += count_delta(last.count_r, sample.count_r)
-                travel[1] += count_delta(last.count_l, sample.count_l)
-                last, n = sample, n + 1
-            link.stop()
+            try:
+                measured = drive(link, args)
+            finally:
+                link.stop()  # whatever happened, the motors stop
             link.configure(args.period_ms, 6, stream=False)
             stats = link.stats()
     except (LinkError, ConfigError) as exc:
         print(f"probe: error: {exc}", file=sys.stderr)
         return 2
-    span_s = (last.tick - first.tick) * args.period_ms / 1000.0
+    first, last, n, travel = measured
+    span_s = count_delta_ticks(first.tick, last.tick) * args.period_ms / 1000.0
     rad_per_count = 2.0 * math.pi / (info.encoder_cpr * robot.gear_ratio)
-    for side, counts in (("right", travel[0]), ("left", travel[1])):
+    for side, counts, duty in (("right", travel[0], args.duty[0]), ("left", travel[1], args.duty[1])):
         speed = counts * rad_per_count / span_s if span_s > 0 else 0.0
-        print(f"wheel {side:5s}: {speed:+.3f} rad/s = {speed * robot.wheel_radius_m:+.4f} m/s at duty")
+        print(
+            f"wheel {side:5s}: {speed:+.3f} rad/s = {speed * robot.wheel_radius_m:+.4f} m/s at duty {duty:+d}"
+        )
     print(
         f"samples {n} over {span_s:.3f} s, lost frames {link.decoder.stats.lost_frames}, "
         f"receive errors {link.decoder.stats.errors}"
     )
     print(f"STATS {stats}")
     return 0
+
+
+def count_delta_ticks(before: int, after: int) -> int:
+    """Ticks between two SAMPLEs (tick wraps at 65536)."""
+    return (after - before) % 0x10000
+
+
+def drive(link: RobotLink, args: argparse.Namespace) -> tuple[p.Sample, p.Sample, int, list[int]]:
+    """Stream for args.seconds answering each SAMPLE with args.duty; returns the first and last
+    SAMPLE, their number and the counts travelled per wheel."""
+    link.configure(args.period_ms, 6, stream=True)
+    seq, first = link.next_sample()
+    last, n = first, 1
+    travel = [0, 0]  # counts, summed per sample: a 16-bit count wraps within seconds
+    while n * args.period_ms / 1000.0 < args.seconds:
+        link.pwm(seq, *args.duty)
+        seq, sample = link.next_sample()
+        travel[0] += count_delta(last.count_r, sample.count_r)
+        travel[1] += count_delta(last.count_l, sample.count_l)
+        last, n = sample, n + 1
+    return first, last, n, travel
 
 
 if __name__ == "__main__":

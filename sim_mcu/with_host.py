@@ -38,6 +38,9 @@ def main(argv: list[str] | None = None) -> int:
         print(ready, flush=True)
         try:
             code = subprocess.call([arg.replace("{port}", str(link)) for arg in command])
+        except OSError as exc:
+            print(f"with_host: cannot run {command[0]}: {exc.strerror}", file=sys.stderr)
+            code = 2
         finally:
             emu.send_signal(signal.SIGINT)
             print(emu.communicate(timeout=30)[0].strip(), flush=True)

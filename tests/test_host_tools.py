@@ -78,3 +78,9 @@ def test_with_host_runs_a_command_against_a_fresh_emulator_and_passes_its_exit_c
     assert any(line.startswith("STATS ") for line in lines)
     res = run("-m", "sim_mcu.with_host", "--", sys.executable, "-c", "raise SystemExit(3)")
     assert res.returncode == 3
+
+
+def test_probe_refuses_out_of_range_arguments_without_a_traceback():
+    for args in (["--duty", "40000", "0"], ["--period-ms", "300"]):
+        res = run("-m", "host.probe", "--port", "loop://", *args)
+        assert res.returncode == 2 and "must be" in res.stderr and "Traceback" not in res.stderr
