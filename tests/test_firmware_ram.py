@@ -157,3 +157,27 @@ def test_every_firmware_source_is_checked() -> None:
     sources = {str(p.relative_to(REPO)) for p in (REPO / "firmware").glob("*.[ch]")}
     unchecked = sources - set(NO_SFR_FILES) - {"firmware/hal.c", "firmware/pic16f877.h"}
     assert not unchecked, f"firmware files not scanned for register names: {sorted(unchecked)}"
+
+
+def test_firmware_with_its_locals_fits_in_368_bytes_on_an_8bit_target(tmp_path: Path) -> None:
+    """Debian's sdcc has no PIC port, but its hc08 port is an 8-bit target that, like XC8 on a
+    PIC16, places parameters and locals statically: its memory map is an upper bound that the
+    gcc symbol sizes above leave out. `.ci/run` installs sdcc."""
+    if shutil.which("sdcc") is None:
+        pytest.skip("sdcc is not installed (apt-get install sdcc; .ci/run does)")
+    sources = (*FIRMWARE_SOURCES, "firmware/tests/ram_map_main.c")
+    include = ["-I" + str(REPO / d) for d in ("firmware", "protocol/c", "sim_mcu/csrc")]
+    for source in sources:
+        cmd = ["sdcc", "-mhc08", "--std-c99", "-c", *include, "-o", f"{tmp_path}/", str(REPO / source)]
+        subprocess.run(cmd, check=True, capture_output=True)
+    rels = [str(tmp_path / (Path(s).stem + ".rel")) for s in reversed(sources)]  # main first
+    subprocess.run(["sdcc", "-mhc08", "-o", str(tmp_path / "fw.ihx"), *rels], check=True, capture_output=True)
+    areas = {}
+    for line in (tmp_path / "fw.map").read_text().splitlines():
+        m = re.match(r"^(DSEG|OSEG|XSEG|BSEG)\s+\S+\s+\S+\s+=\s+(\d+)\. bytes", line)
+        if m:
+            areas[m.group(1)] = int(m.group(2))
+    total = sum(areas.values())
+    print(f"\nsdcc -mhc08 memory map: {areas}, {total} bytes of {GPR_BYTES}")
+    assert "XSEG" in areas and total > 100, f"unexpected map: {areas}"
+    assert total <= GPR_BYTES, f"{total} bytes of data, locals included, exceed {GPR_BYTES}: {areas}"
