@@ -7,9 +7,11 @@ A plant owns only its physical time; the emulator owns virtual time and calls st
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable
 from typing import Protocol, runtime_checkable
 
-from host.params import RobotParams, Scenario
+from host.params import PayloadEvent, Push, RobotParams, Scenario, push_totals
 
 PLANT_KINDS = ("analytic", "pymunk")
 
@@ -61,3 +63,48 @@ def make_plant(kind: str, robot: RobotParams, scenario: Scenario, **options: obj
 
         return PymunkPlant.from_scenario(robot, scenario, **options)  # type: ignore[arg-type]
     raise ValueError(f"unknown plant kind {kind!r}; known kinds: {', '.join(PLANT_KINDS)}")
+
+
+class Timeline:
+    """A scenario's timed events as a plant meets them: payload changes (instants) and pushes
+    (spans). A plant integrates piece by piece, so that nothing changes inside a piece."""
+
+    def __init__(self, payload: Iterable[PayloadEvent] = (), pushes: Iterable[Push] = ()) -> None:
+        self.payload = sorted(payload, key=lambda e: e.t_s)
+        for event in self.payload:
+            if not math.isfinite(event.t_s) or event.t_s < 0.0:
+                raise ValueError(f"payload event time must be >= 0 s, got {event.t_s!r}")
+        self.pushes = tuple(pushes)
+        self._edges = sorted({e for q in self.pushes for e in (q.t_s, q.t_s + q.duration_s)})
+        self._next = 0
+
+    def piece_end(self, t_s: float, t_end_s: float) -> float:
+        """Where the piece from t_s towards t_end_s ends: the next payload event or push edge."""
+        stop = t_end_s
+        if self._next < len(self.payload) and self.payload[self._next].t_s < stop:
+            stop = self.payload[self._next].t_s
+        for edge in self._edges:
+            if t_s < edge < stop:
+                return edge
+        return stop
+
+    def take_payload(self, t_s: float) -> float:
+        """Mass added by the events due at t_s that were not taken yet, kg."""
+        added = 0.0
+        while self._next < len(self.payload) and self.payload[self._next].t_s <= t_s:
+            added += self.payload[self._next].added_mass_kg
+            self._next += 1
+        return added
+
+    def push(self, t_s: float) -> tuple[float, float]:
+        """(force_N, torque_Nm) of the pushes acting at t_s."""
+        return push_totals(self.pushes, t_s) if self.pushes else (0.0, 0.0)
+
+
+def check_step(dt_s: float, u_r_V: float, u_l_V: float, supply_V: float) -> None:
+    """Raise ValueError unless dt_s >= 0 and both voltages are within the supply."""
+    if not (math.isfinite(dt_s) and dt_s >= 0.0):
+        raise ValueError(f"dt_s must be a non-negative number, got {dt_s!r}")
+    limit = supply_V * (1.0 + 1e-9)
+    if not (-limit <= u_r_V <= limit and -limit <= u_l_V <= limit):
+        raise ValueError(f"motor voltages must be within ±{supply_V} V, got ({u_r_V!r}, {u_l_V!r})")

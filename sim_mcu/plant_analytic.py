@@ -43,7 +43,9 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 
-from host.params import Disturbance, InitialPose, PayloadEvent, Push, RobotParams, Scenario, push_totals
+from host.params import Disturbance, InitialPose, PayloadEvent, Push, RobotParams, Scenario
+
+from .plant import Timeline, check_step
 
 DEFAULT_MAX_SUBSTEP_S = 1e-3
 # The default substep is at most this fraction of the translational time constant.
@@ -72,19 +74,13 @@ class AnalyticPlant:
         self._s = self._v = self._w = 0.0
         self._t = 0.0
         self._mass = robot.mass_kg
-        self._events: list[PayloadEvent] = sorted(payload, key=lambda e: e.t_s)
-        self._next_event = 0
-        self._pushes = tuple(pushes)
-        # Push starts and ends: step() splits there, so each push acts over exactly its span.
-        self._push_edges = sorted({e for p in self._pushes for e in (p.t_s, p.t_s + p.duration_s)})
+        self._timeline = Timeline(payload, pushes)
         dist = disturbance or Disturbance()
         self._dist_amp = dist.amplitude
         self._dist_freq = dist.frequency_rad_s
 
         masses = [robot.mass_kg]
-        for event in self._events:
-            if not math.isfinite(event.t_s) or event.t_s < 0.0:
-                raise ValueError(f"payload event time must be >= 0 s, got {event.t_s!r}")
+        for event in self._timeline.payload:
             masses.append(masses[-1] + event.added_mass_kg)
         if min(masses) <= 0.0:
             raise ValueError(f"payload events make the mass {min(masses)!r} kg; it must stay positive")
@@ -109,7 +105,6 @@ class AnalyticPlant:
         self._torque_per_V = robot.torque_gain * big_r / r
         self._damp_v = 2.0 * robot.damping / r**2
         self._damp_w = 2.0 * robot.damping * big_r**2 / r**2
-        self._u_limit = robot.supply_V * (1.0 + 1e-9)
         self._apply_due_events()
 
     @classmethod
@@ -146,28 +141,15 @@ class AnalyticPlant:
 
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
-        if not (math.isfinite(dt_s) and dt_s >= 0.0):
-            raise ValueError(f"dt_s must be a non-negative number, got {dt_s!r}")
-        limit = self._u_limit
-        if not (-limit <= u_r_V <= limit and -limit <= u_l_V <= limit):
-            raise ValueError(
-                f"motor voltages must be within ±{self.robot.supply_V} V, got ({u_r_V!r}, {u_l_V!r})"
-            )
+        check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
         t_end = self._t + dt_s
-        events = self._events
+        timeline = self._timeline
         while True:
-            t_stop = t_end
-            if self._next_event < len(events) and events[self._next_event].t_s < t_end:
-                t_stop = events[self._next_event].t_s
-            for edge in self._push_edges:
-                if self._t < edge < t_stop:
-                    t_stop = edge
-                    break
+            t_stop = timeline.piece_end(self._t, t_end)
             span = t_stop - self._t
             if span > 0.0:
                 n = math.ceil(span / self.max_substep_s * (1.0 - 1e-12))
-                push = push_totals(self._pushes, self._t + 0.5 * span) if self._pushes else (0.0, 0.0)
-                self._integrate(span / n, n, u_r_V, u_l_V, push)
+                self._integrate(span / n, n, u_r_V, u_l_V, timeline.push(self._t + 0.5 * span))
             self._t = t_stop
             self._apply_due_events()
             if t_stop >= t_end:
@@ -200,10 +182,7 @@ class AnalyticPlant:
     # --- internals -------------------------------------------------------------------------------
 
     def _apply_due_events(self) -> None:
-        events = self._events
-        while self._next_event < len(events) and events[self._next_event].t_s <= self._t:
-            self._mass += events[self._next_event].added_mass_kg
-            self._next_event += 1
+        self._mass += self._timeline.take_payload(self._t)
 
     def _integrate(self, h: float, n: int, u_r: float, u_l: float, push: tuple[float, float]) -> None:
         """n RK4 substeps of length h from self._t; voltages, mass and pushes constant (no event inside)."""

@@ -100,9 +100,10 @@ from host.params import (
     Scenario,
     TomlTable,
     display_path,
-    push_totals,
     read_toml,
 )
+
+from .plant import Timeline, check_step
 
 DEFAULT_CONFIG = REPO_ROOT / "config" / "pymunk.toml"
 GRAVITY_M_S2 = 9.81
@@ -586,19 +587,14 @@ class PymunkPlant:
                 f"max_substep_s must be in (0, {MAX_SUBSTEP_LIMIT_S}] s, got {self.max_substep_s!r}"
             )
 
-        self._events: list[PayloadEvent] = sorted(payload, key=lambda e: e.t_s)
-        self._next_event = 0
+        self._timeline = Timeline(payload, pushes)
         mass = robot.mass_kg
-        for event in self._events:
-            if not math.isfinite(event.t_s) or event.t_s < 0.0:
-                raise ValueError(f"payload event time must be >= 0 s, got {event.t_s!r}")
+        for event in self._timeline.payload:
             mass += event.added_mass_kg
             if mass <= 0.0:
                 raise ValueError(f"payload events make the mass {mass!r} kg; it must stay positive")
         dist = disturbance or Disturbance()
         self._dist_amp, self._dist_freq = dist.amplitude, dist.frequency_rad_s
-        self._pushes = tuple(pushes)
-        self._push_edges = sorted({e for q in self._pushes for e in (q.t_s, q.t_s + q.duration_s)})
 
         # The reported pose is that of the host's C (config/robot.toml's d ahead of P), as in the
         # analytic plant; the chassis body's origin is P.
@@ -626,7 +622,6 @@ class PymunkPlant:
         self._sigma = [0, 0]  # sign of the drive's friction while engaged; 0 = stuck (Coulomb)
         self._beta = cfg.caster.initial_angle_rad  # caster wheel angle to the body x axis
         self._t = 0.0
-        self._u_check = robot.supply_V * (1.0 + 1e-9)
         self._apply_due_events()
 
     @classmethod
@@ -667,24 +662,11 @@ class PymunkPlant:
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events
         and at the starts and ends of pushes."""
-        if not (math.isfinite(dt_s) and dt_s >= 0.0):
-            raise ValueError(f"dt_s must be a non-negative number, got {dt_s!r}")
-        limit = self._u_check
-        if not (-limit <= u_r_V <= limit and -limit <= u_l_V <= limit):
-            raise ValueError(
-                f"motor voltages must be within ±{self.robot.supply_V} V, got ({u_r_V!r}, {u_l_V!r})"
-            )
+        check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
         drive = (self._drive_torque(u_r_V), self._drive_torque(u_l_V))
         t_end = self._t + dt_s
-        events = self._events
         while True:
-            t_stop = t_end
-            if self._next_event < len(events) and events[self._next_event].t_s < t_end:
-                t_stop = events[self._next_event].t_s
-            for edge in self._push_edges:
-                if self._t < edge < t_stop:
-                    t_stop = edge
-                    break
+            t_stop = self._timeline.piece_end(self._t, t_end)
             span = t_stop - self._t
             if span > 0.0:
                 n = math.ceil(span / self.max_substep_s * (1.0 - 1e-12))
@@ -775,13 +757,9 @@ class PymunkPlant:
         self._load_wheel = 0.5 * (weight - self._load_caster)
 
     def _apply_due_events(self) -> None:
-        events = self._events
-        changed = False
-        while self._next_event < len(events) and events[self._next_event].t_s <= self._t:
-            self._payload_kg += events[self._next_event].added_mass_kg
-            self._next_event += 1
-            changed = True
-        if changed:
+        added = self._timeline.take_payload(self._t)
+        if added:
+            self._payload_kg += added
             m, moment, xg = self._mass_properties()
             if moment <= 0.0:
                 raise ValueError("payload events make the moment of inertia non-positive")
@@ -830,10 +808,9 @@ class PymunkPlant:
         dist = self._dist_amp * math.sin(self._dist_freq * t_mid) if self._dist_amp else 0.0
         gx, gy, gt = -dist, 0.0, -dist
         # ... the scenario's pushes (step() splits at their edges, so t_mid is inside or out) ...
-        if self._pushes:
-            push_f, push_t = push_totals(self._pushes, t_mid)
-            gx += push_f
-            gt += push_t
+        push_f, push_t = self._timeline.push(t_mid)
+        gx += push_f
+        gt += push_t
         # ... and the caster's rolling resistance along its wheel.
         caster = p.caster and self._load_caster > 0.0
         if caster:
