@@ -23,12 +23,11 @@ from pathlib import Path
 
 from host.params import REPO_ROOT
 
-from .mcu import REQUIRED_SYMBOLS
+from .mcu import ABI_VERSION, REQUIRED_SYMBOLS
 
 DEFAULT_SLOT = REPO_ROOT / "build" / "flash"
 IMAGE_NAME = "firmware.img"
 META_NAME = "firmware.json"
-ABI_VERSION = 1  # EMU_ABI_VERSION in sim_mcu/csrc/emu_api.h
 
 
 class FlashError(Exception):

@@ -11,6 +11,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+# Restated from csrc/emu_api.h; an image of another ABI version is refused (flash.py).
+ABI_VERSION = 1
 TCY_HZ = 5_000_000  # 20 MHz crystal / 4
 EEPROM_SIZE = 256
 EV_TX_BYTE = 0x01

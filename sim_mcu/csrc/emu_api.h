@@ -6,6 +6,8 @@
 
 #include <stdint.h>
 
+/* sim_mcu/mcu.py restates the constants and signatures below for ctypes: bump the ABI
+ * version whenever one of them changes, and the emulator refuses images of another version. */
 #define EMU_ABI_VERSION 1
 #define EMU_EEPROM_SIZE 256u
 #define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
