@@ -36,6 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="python -m sim_mcu", description=__doc__.split("\n\n")[0])
     p.add_argument("--link", type=Path, required=True, help="symlink to create for the pty, e.g. /tmp/robot")
     p.add_argument("--plant", default="analytic", help=f"simulated robot: {', '.join(PLANT_KINDS)}")
+    p.add_argument(
+        "--plant-config", type=Path, help="non-idealities of --plant pymunk (default config/pymunk.toml)"
+    )
     p.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"))
     p.add_argument("--baud", type=int, default=115200, help="the host side's line rate (default 115200)")
     p.add_argument("--scenario", default="circle", help="scenario name in scenarios/ or a .toml path")
@@ -54,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
         if args.plant not in PLANT_KINDS:
             raise UsageError(f"unknown plant {args.plant!r}; known plants: {', '.join(PLANT_KINDS)}")
+        if args.plant_config is not None and args.plant != "pymunk":
+            raise UsageError("--plant-config applies to --plant pymunk only")
         robot = load_robot(args.robot) if args.robot else load_robot()
         scenario = load_scenario(args.scenario)
         image = flashed_image(args.slot)
@@ -63,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         mcu = Mcu(image, eeprom.initial)
-        plant = make_plant(args.plant, robot, scenario)
+        options = {"config": args.plant_config} if args.plant_config else {}
+        plant = make_plant(args.plant, robot, scenario, **options)
         link = PtyLink(args.link)
     except (LinkError, ValueError, OSError) as exc:
         eeprom.close()

@@ -108,3 +108,10 @@ def check_step(dt_s: float, u_r_V: float, u_l_V: float, supply_V: float) -> None
     limit = supply_V * (1.0 + 1e-9)
     if not (-limit <= u_r_V <= limit and -limit <= u_l_V <= limit):
         raise ValueError(f"motor voltages must be within ±{supply_V} V, got ({u_r_V!r}, {u_l_V!r})")
+
+
+def substeps(span_s: float, max_substep_s: float) -> int:
+    """How many equal substeps of at most max_substep_s cover span_s. The tolerance absorbs
+    the rounding of t_end − t, which grows with plant time: without it a 1 ms step late in a
+    run would take three 0.33 ms substeps instead of two of 0.5 ms."""
+    return max(1, math.ceil(span_s / max_substep_s - 1e-6))

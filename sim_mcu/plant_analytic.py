@@ -45,7 +45,7 @@ from collections.abc import Iterable, Sequence
 
 from host.params import Disturbance, InitialPose, PayloadEvent, Push, RobotParams, Scenario
 
-from .plant import Timeline, check_step
+from .plant import Timeline, check_step, substeps
 
 DEFAULT_MAX_SUBSTEP_S = 1e-3
 # The default substep is at most this fraction of the translational time constant.
@@ -148,7 +148,7 @@ class AnalyticPlant:
             t_stop = timeline.piece_end(self._t, t_end)
             span = t_stop - self._t
             if span > 0.0:
-                n = math.ceil(span / self.max_substep_s * (1.0 - 1e-12))
+                n = substeps(span, self.max_substep_s)
                 self._integrate(span / n, n, u_r_V, u_l_V, timeline.push(self._t + 0.5 * span))
             self._t = t_stop
             self._apply_due_events()

@@ -22,7 +22,7 @@ Tyre (right wheel at body y = −R, left at +R, both along body x). Slips, m/s:
 stiff and linear for small slip, |F| → μ·N (friction circle) for large. μ is the scenario's
 floor.mu, or a [[floor.patch]]'s under the contact. [tyre] off: C = rigid_N_s_per_m, no limit.
 
-Caster: pivot at x = −pivot, wheel trailing it by e at angle β to the body axis, massless,
+Caster: pivot at x = +pivot (ahead of the axle), wheel trailing it by e at angle β to the body axis, massless,
 swivel damping c_s. The floor's sideways force on its wheel and the swivel balance each other,
 e·F = −c_s·β', which with a tyre C_c on the wheel gives
     F = −c_eff·w (saturating at μ·N_c, tanh),  c_eff = C_c·c_s/(c_s + C_c·e²),  β' = −e·F/c_s
@@ -62,20 +62,26 @@ Pose and velocity are those of the analytic plant: pose() is C as config/robot.t
 (com_offset_m ahead of P, 0 for the paper), not the [mass] centre of mass; velocity() is P's
 speed along the axis and ω.
 
-Measured with `python -m sim_mcu.plant_pymunk` (paper circle scenario with its disturbance, 60 s,
-the voltages of circle_voltages(): the feed-forward for v = 0.05 m/s, ω = 0.05 rad/s, a 0.8 V
-sine on the difference and ±0.5 V noise per 16 ms; step(0.001) calls; poses every 16 ms), the
-ideal pymunk plant (ideal = true) against the analytic plant:
-    substep 0.5 ms:  RMS position difference 7.2e-05 m (largest 1.05e-04 m), RMS heading 3.4e-05 rad
-    substep 0.25 ms: RMS position difference 3.7e-05 m (largest 5.3e-05 m),  RMS heading 1.6e-05 rad
+Measured with `python -m sim_mcu.plant_pymunk` (paper circle scenario with its disturbance and
+its +1.5 kg at 60 s, 90 s, the voltages of circle_voltages(): the feed-forward for v = 0.05 m/s,
+ω = 0.05 rad/s, a 0.8 V sine on the difference and ±0.5 V noise per 16 ms; step(0.001) calls;
+poses every 16 ms), the ideal pymunk plant (ideal = true) against the analytic plant:
+    substep 0.5 ms:  RMS position difference 8.1e-05 m (largest 1.03e-04 m), RMS heading 2.9e-05 rad
+    substep 0.25 ms: RMS position difference 4.1e-05 m (largest 5.2e-05 m),  RMS heading 1.5e-05 rad
 First order (implicit Euler): halving the substep halves it (the analytic plant is good to 2e-8 m).
 For scale, one encoder pulse is 3.7e-06 m at the rim and the paper's tracking errors are ~1e-2 m.
 Cost per simulated second, step(0.001) calls, same command (one core of the development machine):
-    all non-idealities on: 0.098 s at 0.5 ms substeps, 0.17 s at 0.25 ms
-    ideal:                 0.052 s at 0.5 ms,           0.10 s at 0.25 ms
-so 0.5 ms is the default. Over 30 s of the same open-loop voltages each non-ideality alone moves the end pose by (measured with the centre of mass 4 cm behind
-the axle and a rear caster, before both moved to the front): caster 5 mm and 7 mrad, tyre slip
-1 mm, rotor inertia 0.2 mm, backlash 0.4 mm and 3 mrad, friction 7 cm, dead zone 14 cm.
+    all non-idealities on: 0.079 s at 0.5 ms substeps, 0.16 s at 0.25 ms
+    ideal:                 0.054 s at 0.5 ms,           0.10 s at 0.25 ms
+so 0.5 ms is the default.
+
+Known limits. The tyre force is proportional to slip speed (a damper, not a bristle spring), so
+under a steady load below the friction limit a wheel creeps instead of sticking: a 5 N push at
+0 V creeps at 0.25 mm/s. The tooth impact is applied after the implicit solve, so a tyre much
+stiffer than the default chatters with backlash on (refused: MAX_TYRE_STIFFNESS_X_SUBSTEP). A
+caster at exactly 0 rad stays leading on a reversal from a dead-straight run (an unstable
+balance nothing tips over). Walls, boxes and floor patches are fixed in config/pymunk.toml,
+not timed in the scenario.
 """
 
 from __future__ import annotations
@@ -103,12 +109,16 @@ from host.params import (
     read_toml,
 )
 
-from .plant import Timeline, check_step
+from .plant import Timeline, check_step, substeps
 
 DEFAULT_CONFIG = REPO_ROOT / "config" / "pymunk.toml"
 GRAVITY_M_S2 = 9.81
 # The longest internal substep allowed: the plant steps at 1 kHz or finer.
 MAX_SUBSTEP_LIMIT_S = 1e-3
+# With backlash on, the tooth impact (applied after the implicit tyre solve) chatters when
+# tyre stiffness × substep exceeds this: measured at 0.5 ms, 1e4 N·s/m flips the sign of the
+# speed change in 1.9 % of substeps (benign), 5e4 in 40 % (a limit cycle).
+MAX_TYRE_STIFFNESS_X_SUBSTEP = 10.0
 # The non-ideality sections of config/pymunk.toml, each with `enabled`; `ideal` turns all off.
 NON_IDEALITIES = ("mass", "inertia", "backlash", "friction", "dead_zone", "saturation", "tyre", "caster")
 # Speed below which the caster's rolling resistance fades out linearly-smoothly (tanh), m/s.
@@ -412,8 +422,25 @@ class _Effective:
 
 
 def _effective(robot: RobotParams, cfg: PymunkConfig) -> _Effective:
+    """The parameters in force; raises ValueError for combinations the model cannot run."""
     on = cfg.is_on
     rigid = cfg.tyre.rigid_N_s_per_m
+    if on("saturation") and cfg.saturation.limit_V > robot.supply_V:
+        raise ValueError(
+            f"saturation.limit_V = {cfg.saturation.limit_V!r} V exceeds the supply, {robot.supply_V!r} V"
+        )
+    if on("caster") and not on("mass"):
+        raise ValueError(
+            "the caster needs [mass] on: it carries load, and so has any effect, only when the "
+            "centre of mass is ahead of the axle (config/robot.toml puts it on the axle)"
+        )
+    stiffest = max(cfg.tyre.longitudinal_N_s_per_m, cfg.tyre.lateral_N_s_per_m)
+    if on("backlash") and on("tyre") and stiffest * cfg.max_substep_s > MAX_TYRE_STIFFNESS_X_SUBSTEP:
+        raise ValueError(
+            f"with backlash on, a tyre stiffness of {stiffest!r} N·s/m at {cfg.max_substep_s!r} s substeps "
+            f"makes the gear contact chatter (stiffness × substep must be at most "
+            f"{MAX_TYRE_STIFFNESS_X_SUBSTEP!r}): lower the stiffness or max_substep_s"
+        )
     return _Effective(
         com_x_m=cfg.mass.com_ahead_of_axle_m if on("mass") else robot.com_offset_m,
         rotor_at_wheel_kgm2=robot.gear_ratio**2 * cfg.inertia.rotor_kgm2 if on("inertia") else 0.0,
@@ -669,7 +696,7 @@ class PymunkPlant:
             t_stop = self._timeline.piece_end(self._t, t_end)
             span = t_stop - self._t
             if span > 0.0:
-                n = math.ceil(span / self.max_substep_s * (1.0 - 1e-12))
+                n = substeps(span, self.max_substep_s)
                 h = span / n
                 t0 = self._t
                 for i in range(n):
@@ -1072,7 +1099,7 @@ def main() -> None:
 
     robot = load_robot()
     scenario = load_scenario("circle")
-    seconds = 60.0
+    seconds = 90.0  # past the payload event at 60 s
     voltages = circle_voltages(robot, seconds, seed=scenario.seed)
     base = load_pymunk_config()
     print(f"ideal pymunk plant vs analytic plant, paper circle scenario, {seconds:g} s, step(0.001):")

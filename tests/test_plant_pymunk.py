@@ -232,7 +232,7 @@ def test_wall_stops_the_robot_while_its_wheels_spin():
 def test_without_non_idealities_it_agrees_with_the_analytic_plant_on_the_paper_circle():
     # the figure in the module docstring: `python -m sim_mcu.plant_pymunk`
     scenario = load_scenario("circle")
-    voltages = circle_voltages(ROBOT, 60.0, seed=scenario.seed)
+    voltages = circle_voltages(ROBOT, 90.0, seed=scenario.seed)  # past the +1.5 kg at 60 s
     rms_position, rms_heading, _ = compare_with_analytic(ROBOT, scenario, voltages, config=CONFIG)
     assert rms_position < 1.0e-4  # measured 7.2e-5 m
     assert rms_heading < 5.0e-5  # measured 3.4e-5 rad
@@ -362,3 +362,66 @@ def test_push_turns_and_shoves_the_robot_only_while_it_acts():
     assert x > 1e-4 and th > 1e-3
     run(plant, 1.0, 0.0, 0.0)
     assert abs(plant.velocity()[1]) < 1e-3  # it comes to rest after the push
+
+
+def steady_speed(cfg, u: float, seconds: float = 1.5) -> float:
+    """Forward speed after seconds at u on both motors, m/s."""
+    plant = PymunkPlant(ROBOT, cfg)
+    run(plant, seconds, u, u)
+    return plant.velocity()[0]
+
+
+def per_wheel_speed(u_eff: float, coulomb: float = 0.0, viscous: float = 0.0) -> float:
+    """Steady speed of a straight run from the drive balance at each wheel, m/s:
+    N·KT/Ra·u = (N²·KT·Kb/Ra + viscous)·ω + coulomb."""
+    omega = (ROBOT.torque_gain * u_eff - coulomb) / (ROBOT.damping + viscous)
+    return omega * ROBOT.wheel_radius_m
+
+
+def test_dead_zone_takes_its_voltage_off_the_motor():
+    dead = CONFIG.dead_zone.voltage_V
+    assert steady_speed(CONFIG.only("dead_zone"), 6.0) == pytest.approx(per_wheel_speed(6.0 - dead), rel=2e-3)
+
+
+def test_saturation_acts_before_the_dead_zone():
+    cfg = CONFIG.only("saturation", "dead_zone")
+    want = per_wheel_speed(CONFIG.saturation.limit_V - CONFIG.dead_zone.voltage_V)
+    assert steady_speed(cfg, 24.0) == pytest.approx(want, rel=2e-3)
+
+
+def test_drive_friction_slows_the_steady_speed_by_its_coulomb_and_viscous_parts():
+    f = CONFIG.friction
+    want = per_wheel_speed(6.0, f.coulomb_Nm, f.viscous_Nms_per_rad)
+    assert steady_speed(CONFIG.only("friction"), 6.0) == pytest.approx(want, rel=2e-3)
+    assert want < per_wheel_speed(6.0, f.coulomb_Nm) < per_wheel_speed(6.0)
+
+
+def test_coulomb_friction_holds_the_robot_just_above_the_dead_zone():
+    dead = CONFIG.dead_zone.voltage_V
+    breakaway = dead + CONFIG.friction.coulomb_Nm / ROBOT.torque_gain  # 0.8 + 0.37 V
+    held = PymunkPlant(ROBOT, CONFIG.only("dead_zone", "friction"))
+    run(held, 0.5, breakaway - 0.05, breakaway - 0.05)
+    assert held.velocity()[0] == 0.0 and held.wheel_angles_rad() == (0.0, 0.0)
+    assert steady_speed(CONFIG.only("dead_zone", "friction"), breakaway + 0.05, 0.5) > 0.0
+    assert steady_speed(CONFIG.only("dead_zone"), dead + 0.05, 0.5) > 0.0
+
+
+def test_caster_rolling_resistance_costs_speed_in_proportion_to_its_load():
+    with_caster = steady_speed(CONFIG.only("mass", "caster"), 6.0)
+    without = steady_speed(CONFIG.only("mass"), 6.0)
+    contact = CONFIG.caster.pivot_ahead_of_axle_m - CONFIG.caster.trail_m
+    load = ROBOT.mass_kg * 9.81 * CONFIG.mass.com_ahead_of_axle_m / contact
+    drag = CONFIG.caster.rolling_resistance * load  # N, shared by the two wheels
+    expected_loss = drag * ROBOT.wheel_radius_m**2 / (2.0 * ROBOT.damping)
+    assert without - with_caster == pytest.approx(expected_loss, rel=0.05)
+
+
+def test_the_caster_without_the_mass_offset_is_refused():
+    with pytest.raises(ValueError, match=r"caster needs \[mass\]"):
+        PymunkPlant(ROBOT, CONFIG.only("caster"))
+
+
+def test_a_tyre_too_stiff_for_the_substep_with_backlash_is_refused():
+    stiff = replace(CONFIG, tyre=replace(CONFIG.tyre, longitudinal_N_s_per_m=5e4))
+    with pytest.raises(ValueError, match="chatter"):
+        PymunkPlant(ROBOT, stiff)
