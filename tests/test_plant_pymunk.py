@@ -234,8 +234,8 @@ def test_without_non_idealities_it_agrees_with_the_analytic_plant_on_the_paper_c
     scenario = load_scenario("circle")
     voltages = circle_voltages(ROBOT, 90.0, seed=scenario.seed)  # past the +1.5 kg at 60 s
     rms_position, rms_heading, _ = compare_with_analytic(ROBOT, scenario, voltages, config=CONFIG)
-    assert rms_position < 1.0e-4  # measured 7.2e-5 m
-    assert rms_heading < 5.0e-5  # measured 3.4e-5 rad
+    assert rms_position < 1.0e-4  # measured 8.1e-5 m
+    assert rms_heading < 5.0e-5  # measured 2.9e-5 rad
 
 
 def test_same_inputs_give_identical_floats():
