@@ -635,6 +635,12 @@ class PymunkPlant:
         )
         self._body = self.handles.chassis
         self._space = self.handles.space
+        walls = set(self.handles.walls)
+        if any(hit.shape in walls for hit in self._space.shape_query(self.handles.outline)):
+            raise ValueError(
+                f"the robot's initial pose ({x!r}, {y!r}, {theta!r}) puts its chassis into a wall "
+                "of config/pymunk.toml"
+            )
         self._set_mass(m, moment, com_x)
 
         # Per drive (index 0 right, 1 left), in wheel units (motor angle / N):

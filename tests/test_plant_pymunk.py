@@ -425,3 +425,8 @@ def test_a_tyre_too_stiff_for_the_substep_with_backlash_is_refused():
     stiff = replace(CONFIG, tyre=replace(CONFIG.tyre, longitudinal_N_s_per_m=5e4))
     with pytest.raises(ValueError, match="chatter"):
         PymunkPlant(ROBOT, stiff)
+
+
+def test_an_initial_pose_inside_a_wall_is_refused():
+    with pytest.raises(ValueError, match="into a wall"):
+        PymunkPlant(ROBOT, CONFIG, (-2.0, 0.0, 0.0))  # on the room's west wall
