@@ -272,10 +272,45 @@ Reference = CircleReference | PolygonReference
 
 
 @dataclass(frozen=True)
+class FloorPatch:
+    """A rectangle of floor, sides along the axes, with its own friction coefficient, there
+    from from_s until until_s (scenario time)."""
+
+    min_m: tuple[float, float]
+    max_m: tuple[float, float]
+    mu: float
+    enabled: bool = True
+    from_s: float = 0.0
+    until_s: float = math.inf
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        return self.min_m[0] <= x_m <= self.max_m[0] and self.min_m[1] <= y_m <= self.max_m[1]
+
+    def active(self, t_s: float) -> bool:
+        return self.enabled and self.from_s <= t_s < self.until_s
+
+
+@dataclass(frozen=True)
+class Box:
+    """A static box obstacle: centre, full size along its own axes and rotation, there from
+    from_s until until_s (scenario time)."""
+
+    center_m: tuple[float, float]
+    size_m: tuple[float, float]
+    angle_rad: float = 0.0
+    from_s: float = 0.0
+    until_s: float = math.inf
+
+    def active(self, t_s: float) -> bool:
+        return self.from_s <= t_s < self.until_s
+
+
+@dataclass(frozen=True)
 class Floor:
     """Floor properties for the rigid-body plant; the analytic plant ignores them."""
 
     mu: float  # wheel-floor Coulomb friction coefficient
+    patches: tuple[FloorPatch, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -292,6 +327,7 @@ class Scenario:
     payload: tuple[PayloadEvent, ...] = ()  # sorted by time
     pushes: tuple[Push, ...] = ()  # sorted by time
     floor: Floor | None = None
+    obstacles: tuple[Box, ...] = ()  # for the rigid-body plant
     source: str = field(default="", compare=False)  # the file it was loaded from
 
 
@@ -357,8 +393,11 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     floor = None
     floor_table = top.optional_table("floor")
     if floor_table is not None:
-        floor = Floor(mu=floor_table.number("mu", nonnegative=True))
+        patches = tuple(read_floor_patch(t) for t in floor_table.tables("patch"))
+        floor = Floor(mu=floor_table.number("mu", nonnegative=True), patches=patches)
         floor_table.finish()
+
+    obstacles = tuple(read_box(t) for t in top.tables("obstacle"))
 
     top.finish()
     return Scenario(
@@ -372,8 +411,42 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         payload=tuple(events),
         pushes=tuple(pushes),
         floor=floor,
+        obstacles=obstacles,
         source=top.file,
     )
+
+
+def _read_span(table: TomlTable) -> tuple[float, float]:
+    """Optional from_s / until_s of something present for a while (default: always)."""
+    from_s = table.number("from_s", nonnegative=True, default=0.0)
+    until_s = table.number("until_s", positive=True, default=math.inf)
+    if until_s <= from_s:
+        raise table.error("until_s", f"must be after from_s = {from_s!r}, got {until_s!r}")
+    return from_s, until_s
+
+
+def read_floor_patch(table: TomlTable) -> FloorPatch:
+    """A [[floor.patch]] table (in a scenario or in config/pymunk.toml)."""
+    lo, hi = table.point("min_m"), table.point("max_m")
+    if not (lo[0] < hi[0] and lo[1] < hi[1]):
+        raise table.error("max_m", f"must be above and right of min_m = {list(lo)}, got {list(hi)}")
+    mu = table.number("mu", nonnegative=True)
+    enabled = table.boolean("enabled", default=True)
+    from_s, until_s = _read_span(table)
+    table.finish()
+    return FloorPatch(lo, hi, mu, enabled, from_s, until_s)
+
+
+def read_box(table: TomlTable) -> Box:
+    """A box obstacle table (a scenario's [[obstacle]], config/pymunk.toml's [[walls.box]])."""
+    size = table.point("size_m")
+    if min(size) <= 0.0:
+        raise table.error("size_m", f"must be two positive numbers, got {list(size)}")
+    center = table.point("center_m")
+    angle = table.number("angle_rad", default=0.0)
+    from_s, until_s = _read_span(table)
+    table.finish()
+    return Box(center, size, angle, from_s, until_s)
 
 
 def _scenario_path(name_or_path: str | Path) -> Path:

@@ -69,13 +69,16 @@ class Timeline:
     """A scenario's timed events as a plant meets them: payload changes (instants) and pushes
     (spans). A plant integrates piece by piece, so that nothing changes inside a piece."""
 
-    def __init__(self, payload: Iterable[PayloadEvent] = (), pushes: Iterable[Push] = ()) -> None:
+    def __init__(
+        self, payload: Iterable[PayloadEvent] = (), pushes: Iterable[Push] = (), edges: Iterable[float] = ()
+    ) -> None:
+        """edges: further times at which the plant changes (floor patches, obstacles)."""
         self.payload = sorted(payload, key=lambda e: e.t_s)
         for event in self.payload:
             if not math.isfinite(event.t_s) or event.t_s < 0.0:
                 raise ValueError(f"payload event time must be >= 0 s, got {event.t_s!r}")
         self.pushes = tuple(pushes)
-        self._edges = sorted({e for q in self.pushes for e in (q.t_s, q.t_s + q.duration_s)})
+        self._edges = sorted({*edges, *(e for q in self.pushes for e in (q.t_s, q.t_s + q.duration_s))})
         self._next = 0
 
     def piece_end(self, t_s: float, t_end_s: float) -> float:

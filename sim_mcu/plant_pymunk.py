@@ -9,7 +9,8 @@ motor_angles_rad() is the exact motor-shaft angle.
 Space (build_robot_space). A top view, no gravity in the plane. One dynamic body, the chassis:
 mass m and moment I (config/robot.toml; I taken about the centre of mass), origin at the axle
 midpoint P, body x along the robot axis, centre of mass x_g ahead of P ([mass]; payload moves it).
-A rectangular collision outline ([chassis]) meets static wall segments and boxes ([walls]). The
+A rectangular collision outline ([chassis]) meets static wall segments and boxes ([walls], and
+the scenario's [[obstacle]]s, each there only within its from_s..until_s). The
 wheels and the caster are not bodies: their floor forces are computed here and applied to the
 chassis (body.force, body.torque) before each pymunk step. Normal loads: W = m·9.81 on three points,
 the caster, whose wheel touches the floor at L_c = pivot − trail ahead of the axle, carries
@@ -80,8 +81,7 @@ under a steady load below the friction limit a wheel creeps instead of sticking:
 0 V creeps at 0.25 mm/s. The tooth impact is applied after the implicit solve, so a tyre much
 stiffer than the default chatters with backlash on (refused: MAX_TYRE_STIFFNESS_X_SUBSTEP). A
 caster at exactly 0 rad stays leading on a reversal from a dead-straight run (an unstable
-balance nothing tips over). Walls, boxes and floor patches are fixed in config/pymunk.toml,
-not timed in the scenario.
+balance nothing tips over).
 """
 
 from __future__ import annotations
@@ -98,7 +98,9 @@ import pymunk
 # error message ("<file>: <field> must be ..., got ...") for every configuration file.
 from host.params import (
     REPO_ROOT,
+    Box,
     Disturbance,
+    FloorPatch,
     InitialPose,
     PayloadEvent,
     Push,
@@ -106,6 +108,8 @@ from host.params import (
     Scenario,
     TomlTable,
     display_path,
+    read_box,
+    read_floor_patch,
     read_toml,
 )
 
@@ -196,31 +200,9 @@ class ChassisSection:
 
 
 @dataclass(frozen=True)
-class FloorPatch:
-    """A rectangle of floor, sides parallel to the axes, with its own friction coefficient."""
-
-    min_m: tuple[float, float]
-    max_m: tuple[float, float]
-    mu: float
-    enabled: bool = True
-
-    def contains(self, x_m: float, y_m: float) -> bool:
-        return self.min_m[0] <= x_m <= self.max_m[0] and self.min_m[1] <= y_m <= self.max_m[1]
-
-
-@dataclass(frozen=True)
 class FloorSection:
     default_mu: float = 0.8  # when the scenario has no [floor]
     patches: tuple[FloorPatch, ...] = ()
-
-
-@dataclass(frozen=True)
-class WallBox:
-    """A static box obstacle: centre, full size (along its own x and y) and rotation."""
-
-    center_m: tuple[float, float]
-    size_m: tuple[float, float]
-    angle_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -228,7 +210,7 @@ class WallsSection:
     enabled: bool = True
     thickness_m: float = 0.02
     segments: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = ()
-    boxes: tuple[WallBox, ...] = ()
+    boxes: tuple[Box, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -346,15 +328,7 @@ def load_pymunk_config(path: str | Path = DEFAULT_CONFIG) -> PymunkConfig:
     t.finish()
     t = top.table("floor")
     default_mu = t.number("default_mu", nonnegative=True)
-    patches = []
-    for p in t.tables("patch"):
-        lo, hi = p.point("min_m"), p.point("max_m")
-        if not (lo[0] < hi[0] and lo[1] < hi[1]):
-            raise p.error("max_m", f"must be above and right of min_m = {list(lo)}, got {list(hi)}")
-        patches.append(
-            FloorPatch(lo, hi, p.number("mu", nonnegative=True), p.boolean("enabled", default=True))
-        )
-        p.finish()
+    patches = [read_floor_patch(p) for p in t.tables("patch")]
     floor = FloorSection(default_mu, tuple(patches))
     t.finish()
     t = top.table("walls")
@@ -367,13 +341,7 @@ def load_pymunk_config(path: str | Path = DEFAULT_CONFIG) -> PymunkConfig:
             raise s.error("to_m", f"must differ from from_m, got {list(b)} for both")
         segments.append((a, b))
         s.finish()
-    boxes = []
-    for b in t.tables("box"):
-        size = b.point("size_m")
-        if min(size) <= 0.0:
-            raise b.error("size_m", f"must be two positive numbers, got {list(size)}")
-        boxes.append(WallBox(b.point("center_m"), size, b.number("angle_rad", default=0.0)))
-        b.finish()
+    boxes = [read_box(b) for b in t.tables("box")]
     walls = WallsSection(enabled, thickness, tuple(segments), tuple(boxes))
     t.finish()
     top.finish()
@@ -471,13 +439,21 @@ class RobotSpace(NamedTuple):
     space: pymunk.Space
     chassis: pymunk.Body  # origin at the axle midpoint P, body x along the robot axis
     outline: pymunk.Poly  # the chassis collision shape
-    walls: tuple[pymunk.Shape, ...]
+    walls: tuple[pymunk.Shape, ...]  # every static shape, in the space or not
+    timed: tuple[tuple[Box, pymunk.Shape], ...]  # boxes there only for a while
 
 
 def build_robot_space(
-    cfg: PymunkConfig, mass_kg: float, moment_kgm2: float, com_x_m: float, pose_p: tuple[float, float, float]
+    cfg: PymunkConfig,
+    mass_kg: float,
+    moment_kgm2: float,
+    com_x_m: float,
+    pose_p: tuple[float, float, float],
+    obstacles: tuple[Box, ...] = (),
 ) -> RobotSpace:
-    """A top-view pymunk space (no gravity in the plane) with the chassis at pose_p and the walls.
+    """A top-view pymunk space (no gravity in the plane) with the chassis at pose_p, the walls of
+    cfg and the scenario's obstacles; boxes with a time window are in the space only if they
+    are there at t = 0 (the plant adds and removes them as their windows open and close).
 
     The chassis body's origin is the axle midpoint P (body.position is P, body.angle the heading);
     its centre of gravity is com_x_m ahead of P; mass_kg and moment_kgm2 (about the centre of
@@ -502,23 +478,27 @@ def build_robot_space(
     outline.elasticity = 0.0
     space.add(body, outline)
     walls: list[pymunk.Shape] = []
+    boxes = list(obstacles)
     if cfg.walls.enabled:
         radius = 0.5 * cfg.walls.thickness_m
-        for a, b in cfg.walls.segments:
-            walls.append(pymunk.Segment(space.static_body, a, b, radius))
-        for box in cfg.walls.boxes:
-            c, s = math.cos(box.angle_rad), math.sin(box.angle_rad)
-            hx, hy = 0.5 * box.size_m[0], 0.5 * box.size_m[1]
-            corners = [(sx * hx, sy * hy) for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
-            cx, cy = box.center_m
-            walls.append(
-                pymunk.Poly(space.static_body, [(cx + c * u - s * v, cy + s * u + c * v) for u, v in corners])
-            )
-        for shape in walls:
-            shape.friction = ch.wall_friction
-            shape.elasticity = 0.0
-        space.add(*walls)
-    return RobotSpace(space, body, outline, tuple(walls))
+        walls += [pymunk.Segment(space.static_body, a, b, radius) for a, b in cfg.walls.segments]
+        boxes += cfg.walls.boxes
+    timed = []
+    for box in boxes:
+        c, s = math.cos(box.angle_rad), math.sin(box.angle_rad)
+        hx, hy = 0.5 * box.size_m[0], 0.5 * box.size_m[1]
+        corners = [(sx * hx, sy * hy) for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
+        cx, cy = box.center_m
+        shape = pymunk.Poly(space.static_body, [(cx + c * u - s * v, cy + s * u + c * v) for u, v in corners])
+        walls.append(shape)
+        if box.from_s > 0.0 or box.until_s < math.inf:
+            timed.append((box, shape))
+    for shape in walls:
+        shape.friction = ch.wall_friction
+        shape.elasticity = 0.0
+    timed_shapes = {id(shape) for _, shape in timed}
+    space.add(*[w for w in walls if id(w) not in timed_shapes], *[w for b, w in timed if b.active(0.0)])
+    return RobotSpace(space, body, outline, tuple(walls), tuple(timed))
 
 
 # --- the tyre -----------------------------------------------------------------------------------------
@@ -598,6 +578,8 @@ class PymunkPlant:
         payload: Iterable[PayloadEvent] = (),
         floor_mu: float | None = None,
         pushes: Iterable[Push] = (),
+        patches: Iterable[FloorPatch] = (),
+        obstacles: Iterable[Box] = (),
         *,
         max_substep_s: float | None = None,
     ) -> None:
@@ -607,14 +589,18 @@ class PymunkPlant:
         self.floor_mu = cfg.floor.default_mu if floor_mu is None else float(floor_mu)
         if not (math.isfinite(self.floor_mu) and self.floor_mu >= 0.0):
             raise ValueError(f"floor_mu must be a non-negative number, got {floor_mu!r}")
-        self._patches = tuple(patch for patch in cfg.floor.patches if patch.enabled)
+        self._patches = tuple(patch for patch in (*cfg.floor.patches, *patches) if patch.enabled)
+        obstacles = tuple(obstacles)
         self.max_substep_s = cfg.max_substep_s if max_substep_s is None else max_substep_s
         if not (math.isfinite(self.max_substep_s) and 0.0 < self.max_substep_s <= MAX_SUBSTEP_LIMIT_S):
             raise ValueError(
                 f"max_substep_s must be in (0, {MAX_SUBSTEP_LIMIT_S}] s, got {self.max_substep_s!r}"
             )
 
-        self._timeline = Timeline(payload, pushes)
+        # Patches and boxes come and go at piece boundaries, as payload events do.
+        windows = [*self._patches, *obstacles, *(cfg.walls.boxes if cfg.walls.enabled else ())]
+        edges = [t for w in windows for t in (w.from_s, w.until_s) if 0.0 < t < math.inf]
+        self._timeline = Timeline(payload, pushes, edges)
         mass = robot.mass_kg
         for event in self._timeline.payload:
             mass += event.added_mass_kg
@@ -631,7 +617,7 @@ class PymunkPlant:
         self._payload_kg = 0.0
         m, moment, com_x = self._mass_properties()
         self.handles = build_robot_space(
-            cfg, m, moment, com_x, (x - d * math.cos(theta), y - d * math.sin(theta), theta)
+            cfg, m, moment, com_x, (x - d * math.cos(theta), y - d * math.sin(theta), theta), obstacles
         )
         self._body = self.handles.chassis
         self._space = self.handles.space
@@ -677,6 +663,8 @@ class PymunkPlant:
             scenario.payload,
             mu,
             scenario.pushes,
+            scenario.floor.patches if scenario.floor is not None else (),
+            scenario.obstacles,
             **options,
         )
 
@@ -709,6 +697,7 @@ class PymunkPlant:
                     self._substep(h, t0 + (i + 0.5) * h, drive)
             self._t = t_stop
             self._apply_due_events()
+            self._sync_obstacles()
             if t_stop >= t_end:
                 return
 
@@ -789,6 +778,15 @@ class PymunkPlant:
         self._load_caster = weight * max(0.0, com_x / contact)
         self._load_wheel = 0.5 * (weight - self._load_caster)
 
+    def _sync_obstacles(self) -> None:
+        """Put in the space exactly the timed boxes that are there now."""
+        present = set(self._space.shapes)
+        for box, shape in self.handles.timed:
+            if box.active(self._t) and shape not in present:
+                self._space.add(shape)
+            elif not box.active(self._t) and shape in present:
+                self._space.remove(shape)
+
     def _apply_due_events(self) -> None:
         added = self._timeline.take_payload(self._t)
         if added:
@@ -817,7 +815,7 @@ class PymunkPlant:
         x, y = px + c * bx - s * by, py + s * bx + c * by
         mu = self.floor_mu
         for patch in self._patches:
-            if patch.contains(x, y):
+            if patch.active(self._t) and patch.contains(x, y):
                 mu = patch.mu
         return mu
 

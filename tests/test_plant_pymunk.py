@@ -9,12 +9,20 @@ from pathlib import Path
 
 import pytest
 
-from host.params import ConfigError, Disturbance, PayloadEvent, Push, load_robot, load_scenario
+from host.params import (
+    Box,
+    ConfigError,
+    Disturbance,
+    FloorPatch,
+    PayloadEvent,
+    Push,
+    load_robot,
+    load_scenario,
+)
 from sim_mcu.plant import Plant, make_plant
 from sim_mcu.plant_pymunk import (
     DEFAULT_CONFIG,
     NON_IDEALITIES,
-    FloorPatch,
     FloorSection,
     PymunkConfig,
     PymunkPlant,
@@ -430,3 +438,47 @@ def test_a_tyre_too_stiff_for_the_substep_with_backlash_is_refused():
 def test_an_initial_pose_inside_a_wall_is_refused():
     with pytest.raises(ValueError, match="into a wall"):
         PymunkPlant(ROBOT, CONFIG, (-2.0, 0.0, 0.0))  # on the room's west wall
+
+
+def drive_towards(obstacles: tuple[Box, ...], seconds: float = 8.0) -> float:
+    """x of a robot driven straight along +x at 12 V from the origin for seconds."""
+    plant = PymunkPlant(ROBOT, CONFIG, obstacles=obstacles)
+    run(plant, seconds, 12.0, 12.0)
+    return plant.pose()[0]
+
+
+def test_a_scenario_obstacle_stops_the_robot_only_while_it_is_there():
+    box = Box((0.5, 0.0), (0.1, 1.0))
+    front_face = 0.5 - 0.05 - CONFIG.chassis.front_m
+    assert drive_towards((box,)) < front_face + 1e-3  # blocked
+    assert drive_towards((replace(box, until_s=1.0),)) > 0.4  # gone before the robot got there
+    assert drive_towards((replace(box, from_s=30.0),)) > 0.4  # not there yet
+    assert drive_towards((replace(box, from_s=3.0),)) < front_face + 1e-3  # appears ahead in time
+
+
+def test_a_floor_patch_acts_only_within_its_time_window():
+    def slip_of_a_speed_step_at_0_3_s(patches: tuple[FloorPatch, ...]) -> float:
+        plant = PymunkPlant(ROBOT, CONFIG.only("tyre"), floor_mu=0.8, patches=patches)
+        run(plant, 0.3, 6.0, 6.0)
+        before = rim_slip_m(plant)
+        run(plant, 0.2, 24.0, 24.0)
+        return rim_slip_m(plant) - before
+
+    wet = FloorPatch((-1.0, -1.0), (1.0, 1.0), 0.05)
+    dry = slip_of_a_speed_step_at_0_3_s(())
+    always_wet = slip_of_a_speed_step_at_0_3_s((wet,))
+    assert always_wet > 10 * dry
+    assert slip_of_a_speed_step_at_0_3_s((replace(wet, from_s=5.0),)) == dry  # not there yet
+    assert slip_of_a_speed_step_at_0_3_s((replace(wet, until_s=0.25),)) == pytest.approx(dry, rel=1e-6)
+    assert slip_of_a_speed_step_at_0_3_s((replace(wet, from_s=0.25),)) == pytest.approx(always_wet, rel=0.02)
+
+
+def test_the_hazards_scenario_wets_the_path_and_blocks_it_for_a_while():
+    sc = load_scenario("circle_hazards")
+    plant = PymunkPlant.from_scenario(ROBOT, sc)
+    assert [p.mu for p in plant._patches if p.from_s == 20.0] == [0.1]
+    assert [(b, s in plant._space.shapes) for b, s in plant.handles.timed] == [(sc.obstacles[0], False)]
+    plant.step(50.5, 0.0, 0.0)
+    assert all(s in plant._space.shapes for _, s in plant.handles.timed)
+    plant.step(40.0, 0.0, 0.0)
+    assert not any(s in plant._space.shapes for _, s in plant.handles.timed)
