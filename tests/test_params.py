@@ -287,3 +287,20 @@ def test_a_push_without_a_positive_duration_is_refused(tmp_path):
     text = CIRCLE_TEXT + "\n[[push]]\nt_s = 3.0\nduration_s = 0.0\n"
     with pytest.raises(ConfigError, match=r"push.*duration_s must be a positive number"):
         load_scenario(write(tmp_path, text))
+
+
+def test_hazards_are_read_with_their_time_windows():
+    sc = load_scenario("circle_hazards")
+    (patch,) = sc.floor.patches
+    assert (patch.mu, patch.from_s, patch.until_s) == (0.1, 20.0, math.inf)
+    assert patch.contains(0.0, 1.0) and not patch.contains(1.0, 0.0)
+    assert not patch.active(19.9) and patch.active(20.0)
+    (box,) = sc.obstacles
+    assert (box.center_m, box.size_m, box.from_s, box.until_s) == ((-1.0, 0.0), (0.2, 0.2), 50.0, 90.0)
+    assert box.active(50.0) and not box.active(90.0)
+
+
+def test_an_obstacle_that_ends_before_it_starts_is_refused(tmp_path):
+    text = CIRCLE_TEXT + "\n[[obstacle]]\ncenter_m = [0, 0]\nsize_m = [1, 1]\nfrom_s = 5.0\nuntil_s = 5.0\n"
+    with pytest.raises(ConfigError, match=r"obstacle\[0\]\.until_s must be after from_s = 5\.0"):
+        load_scenario(write(tmp_path, text))
