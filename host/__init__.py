@@ -1,1 +1,2 @@
-"""PC-side controller: trajectories, odometry, controllers, the 16 ms loop."""
+"""PC side: robot and scenario parameters, the serial link to the MCU, and the probe and
+conformance tools. The paper's controller and its 16 ms loop will live here too."""
