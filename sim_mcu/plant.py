@@ -8,7 +8,7 @@ A plant owns only its physical time; the emulator owns virtual time and calls st
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import Protocol, runtime_checkable
 
 from host.params import PayloadEvent, Push, RobotParams, Scenario, push_totals
@@ -90,6 +90,16 @@ class Timeline:
             if t_s < edge < stop:
                 return edge
         return stop
+
+    def pieces(self, t_s: float, t_end_s: float) -> Iterator[tuple[float, float]]:
+        """(start, stop) of the pieces from t_s to t_end_s. The caller integrates each and then
+        takes the payload due at its stop, before asking for the next."""
+        while True:
+            stop = self.piece_end(t_s, t_end_s)
+            yield t_s, stop
+            if stop >= t_end_s:
+                return
+            t_s = stop
 
     def take_payload(self, t_s: float) -> float:
         """Mass added by the events due at t_s that were not taken yet, kg."""

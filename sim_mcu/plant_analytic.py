@@ -142,18 +142,13 @@ class AnalyticPlant:
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
         check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
-        t_end = self._t + dt_s
-        timeline = self._timeline
-        while True:
-            t_stop = timeline.piece_end(self._t, t_end)
-            span = t_stop - self._t
+        for start, stop in self._timeline.pieces(self._t, self._t + dt_s):
+            span = stop - start
             if span > 0.0:
                 n = substeps(span, self.max_substep_s)
-                self._integrate(span / n, n, u_r_V, u_l_V, timeline.push(self._t + 0.5 * span))
-            self._t = t_stop
+                self._integrate(span / n, n, u_r_V, u_l_V, self._timeline.push(start + 0.5 * span))
+            self._t = stop
             self._apply_due_events()
-            if t_stop >= t_end:
-                return
 
     def motor_angles_rad(self) -> tuple[float, float]:
         """Cumulative motor-shaft angles (right, left): N × wheel angle, rising when moving forward."""

@@ -685,21 +685,16 @@ class PymunkPlant:
         and at the starts and ends of pushes."""
         check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
         drive = (self._drive_torque(u_r_V), self._drive_torque(u_l_V))
-        t_end = self._t + dt_s
-        while True:
-            t_stop = self._timeline.piece_end(self._t, t_end)
-            span = t_stop - self._t
+        for start, stop in self._timeline.pieces(self._t, self._t + dt_s):
+            span = stop - start
             if span > 0.0:
                 n = substeps(span, self.max_substep_s)
                 h = span / n
-                t0 = self._t
                 for i in range(n):
-                    self._substep(h, t0 + (i + 0.5) * h, drive)
-            self._t = t_stop
+                    self._substep(h, start + (i + 0.5) * h, drive)
+            self._t = stop
             self._apply_due_events()
             self._sync_obstacles()
-            if t_stop >= t_end:
-                return
 
     def motor_angles_rad(self) -> tuple[float, float]:
         """Cumulative motor-shaft angles (right, left), the encoder side of the gear and its backlash."""
