@@ -24,8 +24,10 @@ class LinkError(Exception):
 
 
 class RobotLink:
-    def __init__(self, port: str, baudrate: int = DEFAULT_BAUD) -> None:
+    def __init__(self, port: str, baudrate: int = DEFAULT_BAUD, record: bool = False) -> None:
+        """record: keep every byte read in ``received`` (for byte-for-byte logs)."""
         self.port_name = port
+        self.received: bytearray | None = bytearray() if record else None
         try:
             self._port = serial.serial_for_url(port, baudrate=baudrate, timeout=0.005, write_timeout=1.0)
         except (serial.SerialException, ValueError) as exc:
@@ -79,6 +81,8 @@ class RobotLink:
             data = self._port.read(max(1, self._port.in_waiting))
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"{self.port_name}: read failed: {exc}") from None
+        if self.received is not None:
+            self.received += data
         for frame in self.decoder.feed(data):
             if isinstance(frame[1], p.Nack):
                 self.nacks.append(frame[1])
@@ -123,6 +127,14 @@ class RobotLink:
         flags = p.FLAG_STREAM if stream else 0
         self.info = self.request(p.Config(period_ms, watchdog_periods, flags), p.Info)
         return self.info
+
+    def drain(self, seconds: float) -> list[tuple[int, p.Message]]:
+        """Every frame received until seconds from now, in order, queued ones included."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self._read()
+        frames, self._pending = self._pending, []
+        return frames
 
     def next_sample(self, timeout_s: float = 0.5) -> tuple[int, p.Sample]:
         """The newest SAMPLE: older ones still queued are dropped (counted in skipped_samples),

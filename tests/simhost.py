@@ -6,12 +6,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import serial
-
 import protocol as p
+from host.link import RobotLink
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -37,52 +35,16 @@ class Sim:
         return self.proc.returncode, self._out
 
 
-class Host:
-    """A minimal protocol host over pyserial, as the real host opens a port."""
+class Host(RobotLink):
+    """The host's own link, keeping every byte it reads; wait_for and frames as the tests say it."""
 
     def __init__(self, port: str | os.PathLike) -> None:
-        self.port = serial.serial_for_url(str(port), baudrate=115200, timeout=0.01)
-        self.decoder = p.Decoder("host")
-        self.seq = 0
-        self.received = bytearray()
-        self._pending: list[tuple[int, p.Message]] = []
-        self.port.write(b"\x00")
+        super().__init__(str(port), record=True)
 
-    def send(self, msg: p.Message) -> None:
-        self.port.write(p.encode(msg, self.seq))
-        self.seq = (self.seq + 1) % 256
-
-    def send_raw(self, data: bytes) -> None:
-        self.port.write(data)
-
-    def _read(self) -> None:
-        data = self.port.read(max(1, self.port.in_waiting))
-        self.received += data
-        self._pending += self.decoder.feed(data)
+    def wait_for(self, kind: type, timeout_s: float = 5.0) -> tuple[int, p.Message]:
+        """The next frame of this kind (others stay queued)."""
+        return self.receive(kind, timeout_s)
 
     def frames(self, timeout_s: float = 0.2) -> list[tuple[int, p.Message]]:
         """Frames arriving within timeout_s (and any already read)."""
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            self._read()
-        out, self._pending = self._pending, []
-        return out
-
-    def wait_for(self, kind: type, timeout_s: float = 5.0) -> tuple[int, p.Message]:
-        """The next frame of this kind; frames of other kinds before it are skipped."""
-        end = time.monotonic() + timeout_s
-        while True:
-            while self._pending:
-                frame = self._pending.pop(0)
-                if isinstance(frame[1], kind):
-                    return frame
-            if time.monotonic() > end:
-                raise AssertionError(f"no {kind.__name__} within {timeout_s} s")
-            self._read()
-
-    def request(self, msg: p.Message, kind: type) -> p.Message:
-        self.send(msg)
-        return self.wait_for(kind)[1]
-
-    def close(self) -> None:
-        self.port.close()
+        return self.drain(timeout_s)
