@@ -67,20 +67,21 @@ def check_config_bad_values_nack(link: RobotLink) -> None:
     )
 
 
+def expect_nack_and_count(link: RobotLink, frame: bytes, nack: tuple[int, int], counter: str) -> None:
+    """frame gets NACK (type, reason) and is counted once in the STATS counter named."""
+    before = getattr(link.stats(), counter)
+    link.send_raw(frame)
+    _, got = link.receive(p.Nack, 1.0)
+    expect((got.rejected_type, got.reason) == nack, f"got {got}, expected NACK {nack[0]:#04x}/{nack[1]}")
+    expect(getattr(link.stats(), counter) == (before + 1) % 65536, f"{counter} did not count the frame")
+
+
 def check_unknown_type_nack(link: RobotLink) -> None:
-    before = link.stats().unknown_type
-    link.send_raw(raw_frame(0x7E, 0, b""))
-    _, nack = link.receive(p.Nack, 1.0)
-    expect((nack.rejected_type, nack.reason) == (0x7E, 3), f"got {nack}, expected NACK 0x7E/3")
-    expect(link.stats().unknown_type == (before + 1) % 65536, "unknown_type did not count the frame")
+    expect_nack_and_count(link, raw_frame(0x7E, 0, b""), (0x7E, 3), "unknown_type")
 
 
 def check_bad_length_nack(link: RobotLink) -> None:
-    before = link.stats().bad_length
-    link.send_raw(raw_frame(0x03, 0, b"\x01\x02\x03\x04"))
-    _, nack = link.receive(p.Nack, 1.0)
-    expect((nack.rejected_type, nack.reason) == (0x03, 1), f"got {nack}, expected NACK 0x03/1")
-    expect(link.stats().bad_length == (before + 1) % 65536, "bad_length did not count the frame")
+    expect_nack_and_count(link, raw_frame(0x03, 0, b"\x01\x02\x03\x04"), (0x03, 1), "bad_length")
 
 
 def check_bad_crc_is_dropped(link: RobotLink) -> None:
