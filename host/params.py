@@ -268,7 +268,47 @@ class PolygonReference:
         return InitialPose(x0, y0, math.atan2(y1 - y0, x1 - x0))
 
 
-Reference = CircleReference | PolygonReference
+@dataclass(frozen=True)
+class LineReference:
+    """A reference robot driving a straight line for ever: from start_m along heading_rad at
+    speed_m_s (ωr = 0)."""
+
+    kind: ClassVar[str] = "line"
+    start_m: tuple[float, float]
+    heading_rad: float
+    speed_m_s: float
+
+    def start_pose(self) -> InitialPose:
+        return InitialPose(self.start_m[0], self.start_m[1], self.heading_rad)
+
+
+@dataclass(frozen=True)
+class FigureEightReference:
+    """A reference robot on a figure-eight (lemniscate of Gerono), one loop per period_s:
+    with Ω = 2π/period_s, xr = cx + a·sin(Ωt), yr = cy + (a/2)·sin(2Ωt), a = half_width_m.
+    The first lobe (x > cx) is run clockwise, the second counter-clockwise; vr = aΩ·√(cos²Ωt +
+    cos²2Ωt) is never 0 and peaks at aΩ√2 at the crossing."""
+
+    kind: ClassVar[str] = "figure8"
+    center_m: tuple[float, float]
+    half_width_m: float
+    period_s: float
+
+    @property
+    def rate_rad_s(self) -> float:
+        """Ω."""
+        return 2.0 * math.pi / self.period_s
+
+    @property
+    def max_speed_m_s(self) -> float:
+        return self.half_width_m * self.rate_rad_s * math.sqrt(2.0)
+
+    def start_pose(self) -> InitialPose:
+        return InitialPose(self.center_m[0], self.center_m[1], math.pi / 4.0)
+
+
+Reference = CircleReference | PolygonReference | LineReference | FigureEightReference
+REFERENCE_KINDS = ("circle", "polygon", "line", "figure8")
 
 
 @dataclass(frozen=True)
@@ -463,7 +503,19 @@ def _scenario_path(name_or_path: str | Path) -> Path:
 
 
 def _read_reference(table: TomlTable) -> Reference:
-    kind = table.string("kind", choices=("circle", "polygon"))
+    kind = table.string("kind", choices=REFERENCE_KINDS)
+    if kind == "line":
+        return LineReference(
+            start_m=table.point("start_m"),
+            heading_rad=table.number("heading_rad"),
+            speed_m_s=table.number("speed_m_s", positive=True),
+        )
+    if kind == "figure8":
+        return FigureEightReference(
+            center_m=table.point("center_m"),
+            half_width_m=table.number("half_width_m", positive=True),
+            period_s=table.number("period_s", positive=True),
+        )
     if kind == "circle":
         return CircleReference(
             center_m=table.point("center_m"),
@@ -621,6 +673,13 @@ class TomlTable:
             raise self.error(key, f"must be a pair of numbers [x, y], got {value!r}")
         x, y = (self._check_number(key, c) for c in value)
         return (x, y)
+
+    def numbers(self, key: str, count: int, *, nonnegative: bool = False) -> tuple[float, ...]:
+        """A list of exactly count numbers."""
+        value = self._get(key, _MISSING)
+        if not isinstance(value, list) or len(value) != count:
+            raise self.error(key, f"must be a list of {count} numbers, got {value!r}")
+        return tuple(self._check_number(key, v, nonnegative=nonnegative) for v in value)
 
     def points(self, key: str, *, min_count: int) -> tuple[tuple[float, float], ...]:
         value = self._get(key, _MISSING)

@@ -1,0 +1,34 @@
+"""From wheel-level torques to the duty cycles the MCU applies: the inverse of the motor model
+(16)-(21), the supply's saturation and the PWM's quantization. Pure functions.
+
+With B̄ = (1/r)[[1, 1], [R, −R]] and X = [[1/r, R/r], [1/r, −R/r]], a generalised torque
+τ = [force_N, torque_Nm] needs the voltages u = (Ra/(N KT)) B̄⁻¹ τ, and B̄ X v = (2/r²)[v, R² ω].
+"""
+
+from __future__ import annotations
+
+from host.params import RobotParams
+
+
+def voltages_for(robot: RobotParams, force_N: float, torque_Nm: float) -> tuple[float, float]:
+    """(u_r_V, u_l_V) = (Ra/(N KT)) B̄⁻¹ [force, torque], B̄⁻¹ = (r/2)[[1, 1/R], [1, −1/R]]."""
+    scale = 0.5 * robot.wheel_radius_m / robot.torque_gain
+    turn = torque_Nm / robot.half_axle_m
+    return (scale * (force_N + turn), scale * (force_N - turn))
+
+
+def back_emf_torque(robot: RobotParams, v_m_s: float, omega_rad_s: float) -> tuple[float, float]:
+    """(N² KT Kb/Ra) B̄ X [v, ω]: the generalised torque the back-EMF takes at this velocity."""
+    k = 2.0 * robot.damping / robot.wheel_radius_m**2
+    return (k * v_m_s, k * robot.half_axle_m**2 * omega_rad_s)
+
+
+def to_duty(u_V: float, supply_V: float, pwm_max: int) -> int:
+    """The duty step nearest to u_V, saturated at ±supply_V (= ±pwm_max)."""
+    duty = round(u_V / supply_V * pwm_max)
+    return max(-pwm_max, min(pwm_max, duty))
+
+
+def duty_voltage(duty: int, supply_V: float, pwm_max: int) -> float:
+    """The mean motor voltage a duty gives: duty/pwm_max of the supply."""
+    return duty * supply_V / pwm_max

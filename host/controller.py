@@ -1,0 +1,44 @@
+"""What every controller of the host's loop is: an object with reset() and step(measurement)
+returning a command. The loop (host/session.py) turns the command's voltages into duties.
+
+A controller sees only what the host has: the odometry pose, the encoder displacement over the
+interval that just ended and the reference. `velocity` is filled in by simulations only, for
+controllers that need a velocity measurement (the MLP baseline, the ideal computed torque).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from .odometry import Pose
+from .trajectory import RefPoint
+
+
+@dataclass(frozen=True)
+class Measurement:
+    t_s: float  # time since the run started (the MCU's ticks × period)
+    dt_s: float  # length of the interval that just ended; 0 at the first sample
+    pose: Pose  # odometry
+    ds_m: float  # displacement of the axle midpoint over the interval (encoders)
+    dtheta_rad: float  # heading change over the interval (encoders)
+    ref: RefPoint
+    velocity: tuple[float, float] | None = None  # (v_m_s, ω_rad_s), simulations only
+
+
+@dataclass(frozen=True)
+class Command:
+    u_r_V: float  # motor voltage demanded, before saturation and quantization
+    u_l_V: float
+    e: tuple[float, float, float]  # tracking error (25) (e1_m, e2_m, e3_rad)
+    vc: tuple[float, float]  # kinematic command (26) (vc_m_s, ωc_rad_s)
+    extras: dict[str, float] = field(default_factory=dict)  # keyed as the controller's log_fields
+
+
+class Controller(Protocol):
+    name: str
+    log_fields: tuple[str, ...]  # the keys of Command.extras, for the log's columns
+
+    def reset(self) -> None: ...
+
+    def step(self, m: Measurement) -> Command: ...

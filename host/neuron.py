@@ -1,0 +1,110 @@
+"""The paper's controller: kinematic controller (26) plus the neuron-based adaptive dynamic
+controller, control law (31), filter (32)/(35) and learning law (41).
+
+    u  = (Ra/(N KT)) B̄⁻¹ [ Y(vc', vc) Û + (N² KT Kb/Ra) B̄ X vc + Kv tanh(D Ψ) ]        (31)
+    Ψ' = −a K Ψ + K (input),  K = diag(k, k)                                             (32)
+    Û' = Γ Yᵀ ec − κ Γ ‖ec‖ Û                                                              (41)
+    Y(vc') = [[vc', 0, 0], [0, ωc', −ωc']],  U = [m, I, m d²]                              (15)
+
+Discrete form, once per sampling interval T (the MCU's period):
+- Filter, exact for an input held over the interval (the paper's Remark 4, (35)):
+  Ψ ← Ψ e^(−akT) + (1/a)(1 − e^(−akT)) · input. The input is vc for filter "vc" (the paper's
+  choice, no velocity needed) or ec for filter "ec".
+- ec, which (41) needs and the paper does not say how to get without a velocity sensor: ours is
+  the mean velocity error over the interval that just ended, for the command that was in force
+  during it: ec(k) = vc(k−1) − [Δs, Δθ](k)/T. The encoder displacement over the interval is the
+  exact integral of the velocity, so nothing is differentiated; the count quantization
+  (3.7 µm of travel per count) adds 0.23 mm/s of noise at T = 16 ms. Pairing ec with the command
+  of the same interval matters: vc(k) − v̄(k) would contain vc'·T, which correlates with Y and
+  drives Û up even when the robot tracks perfectly.
+- Learning law (41): one explicit Euler step per interval with Y(vc'(k−1)), the regressor of
+  that same interval. With Γ = 100 and T = 16 ms, κΓT‖ec‖ stays far below 1, so it is stable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .actuator import back_emf_torque, voltages_for
+from .controller import Command, Measurement
+from .kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
+from .params import RobotParams
+
+FILTER_INPUTS = ("vc", "ec")
+
+
+@dataclass(frozen=True)
+class NeuronGains:
+    """The adaptive level's gains; the paper's Section 5 values by default."""
+
+    kv: float = 15.0  # Kv = diag(kv, kv): output gain of the two tanh neurons
+    delta: float = 0.01  # D = diag(δ, δ): their input gain
+    a: float = 3.0  # filter (32)
+    k: float = 20.0  # K = diag(k, k), filter (32)
+    gamma: tuple[float, float, float] = (100.0, 100.0, 100.0)  # Γ, learning rate of (41)
+    kappa: float = 0.01  # κ, e-modification of (41)
+    initial_weights: tuple[float, float, float] = (0.0, 0.0, 0.0)  # Û(0)
+
+
+class NeuronController:
+    """Implements host.controller.Controller."""
+
+    log_fields = ("U1", "U2", "U3", "psi1", "psi2", "ec1", "ec2")
+
+    def __init__(
+        self,
+        robot: RobotParams,
+        kinematic: KinematicGains = KinematicGains(),
+        gains: NeuronGains = NeuronGains(),
+        filter_input: str = "vc",
+    ) -> None:
+        if filter_input not in FILTER_INPUTS:
+            raise ValueError(f"filter_input must be one of {FILTER_INPUTS}, got {filter_input!r}")
+        self.robot = robot
+        self.kinematic = kinematic
+        self.gains = gains
+        self.filter_input = filter_input
+        self.name = "proposed" if filter_input == "vc" else "proposed-ec"
+        self.reset()
+
+    def reset(self) -> None:
+        self.weights = list(self.gains.initial_weights)  # Û
+        self.psi = [0.0, 0.0]  # Ψ
+        self._vc_prev: tuple[float, float] | None = None
+        self._dvc_prev = (0.0, 0.0)
+
+    def step(self, m: Measurement) -> Command:
+        g = self.gains
+        e = tracking_error(m.pose, m.ref)
+        vc = kinematic_control(e, m.ref, self.kinematic)
+        dvc = kinematic_rate(e, vc, m.ref, self.kinematic)
+
+        ec = (0.0, 0.0)
+        if self._vc_prev is not None and m.dt_s > 0.0:
+            ec = (self._vc_prev[0] - m.ds_m / m.dt_s, self._vc_prev[1] - m.dtheta_rad / m.dt_s)
+            self._learn(ec, m.dt_s)
+        drive = vc if self.filter_input == "vc" else ec
+        decay = math.exp(-g.a * g.k * m.dt_s)
+        gain = (1.0 - decay) / g.a
+        self.psi = [self.psi[i] * decay + gain * drive[i] for i in range(2)]
+
+        u1, u2, u3 = self.weights
+        emf_f, emf_t = back_emf_torque(self.robot, *vc)
+        force = dvc[0] * u1 + emf_f + g.kv * math.tanh(g.delta * self.psi[0])
+        torque = dvc[1] * (u2 - u3) + emf_t + g.kv * math.tanh(g.delta * self.psi[1])
+        u_r, u_l = voltages_for(self.robot, force, torque)
+
+        self._vc_prev, self._dvc_prev = vc, dvc
+        extras = dict(zip(self.log_fields, (u1, u2, u3, *self.psi, *ec), strict=True))
+        return Command(u_r, u_l, e, vc, extras)
+
+    def _learn(self, ec: tuple[float, float], dt_s: float) -> None:
+        """One Euler step of (41) with the regressor of the interval ec belongs to."""
+        g = self.gains
+        dv, dw = self._dvc_prev
+        yt_ec = (dv * ec[0], dw * ec[1], -dw * ec[1])  # Yᵀ ec
+        norm = math.hypot(*ec)
+        self.weights = [
+            w + dt_s * g.gamma[i] * (yt_ec[i] - g.kappa * norm * w) for i, w in enumerate(self.weights)
+        ]

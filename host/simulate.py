@@ -1,0 +1,81 @@
+"""The host's controller and a plant in one process: no pty, no firmware, same code.
+
+The plant is the emulator's (sim_mcu.plant); the MCU in between is reduced to what the host can
+observe of it: encoder counts taken at each sample (x1 counting of the motor-shaft encoder,
+wrapping at 16 bits, as the firmware reports them) and duties held for one period. A command
+may take effect command_delay_s after its sample, as over the serial link (the wire time of a
+SAMPLE plus a PWM is 2.2 ms at 113,636 baud); by default it takes effect at once, as in the
+paper's simulations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from sim_mcu.plant import Plant, make_plant
+
+from .controller import Controller
+from .params import Reference, RobotParams, Scenario
+from .session import ControlSession, Metrics, Step
+
+
+@dataclass
+class SimResult:
+    rows: list[dict[str, float]]  # the session's rows, plus the true pose and velocity
+    metrics: Metrics  # on the true pose (what the paper's simulations report)
+    odometry_metrics: Metrics  # on the host's odometry
+
+
+def encoder_counts(plant: Plant, counts_per_rev: int) -> tuple[int, int]:
+    """What the MCU would report: whole encoder pulses of each motor shaft, 16-bit wrapped."""
+    right, left = plant.motor_angles_rad()
+    scale = counts_per_rev / (2.0 * math.pi)
+    return (math.floor(right * scale) & 0xFFFF, math.floor(left * scale) & 0xFFFF)
+
+
+def simulate(
+    controller: Controller,
+    robot: RobotParams,
+    scenario: Scenario,
+    *,
+    plant: str | Plant = "analytic",
+    reference: Reference | None = None,
+    duration_s: float | None = None,
+    period_s: float = 0.016,
+    pwm_max: int = 1023,
+    command_delay_s: float = 0.0,
+    on_step: Callable[[Step], None] | None = None,
+) -> SimResult:
+    """Run controller against the plant over the scenario (reference and duration default to
+    the scenario's); pwm_max and the encoder resolution are the firmware's (INFO)."""
+    if isinstance(plant, str):
+        plant = make_plant(plant, robot, scenario)
+    reference = reference or scenario.reference
+    duration_s = scenario.duration_s if duration_s is None else duration_s
+    session = ControlSession(
+        controller, robot, reference, scenario.robot_initial_pose.as_tuple(), robot.encoder_ppr, pwm_max
+    )
+    truth = Metrics()
+    rows = []
+    steps = round(duration_s / period_s)
+    held = (0.0, 0.0)
+    for k in range(steps + 1):
+        step = session.step(*encoder_counts(plant, robot.encoder_ppr), period_s, plant.velocity())
+        pose = plant.pose()
+        truth.add(step.ref, pose, step.u_r_V, step.u_l_V)
+        row = step.row
+        row["x_true"], row["y_true"], row["theta_true"] = pose
+        row["v_true"], row["w_true"] = plant.velocity()
+        rows.append(row)
+        if on_step is not None:
+            on_step(step)
+        if k == steps:
+            break
+        if command_delay_s > 0.0:
+            plant.step(command_delay_s, *held)
+        held = (step.u_r_V, step.u_l_V)
+        plant.step(period_s - command_delay_s, *held)
+    return SimResult(rows, truth, session.metrics)
+
