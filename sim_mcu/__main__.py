@@ -1,7 +1,8 @@
 """python -m sim_mcu --link PATH: the emulated robot MCU on a pseudo-terminal.
 
 Boots the flashed firmware image, drives the chosen plant, prints `READY PATH -> /dev/pts/N`
-and runs until SIGINT or SIGTERM, then prints a one-line summary and exits 0. Bad arguments
+and runs until SIGINT or SIGTERM, then prints a one-line summary and exits 0. SIGUSR1
+power-cycles the MCU (the firmware reboots with a new boot_id; the robot goes on). Bad arguments
 get a one-line error and exit code 2.
 """
 
@@ -81,8 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         mcu.reset()
         eeprom.write(mcu.eeprom())  # the boot counter, as the firmware wrote it
         runner = Runner(Machine(mcu, plant, robot), link, args.clock)
+        runner.on_reset = lambda: eeprom.write(mcu.eeprom())  # the new boot count
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: runner.stop())
+        signal.signal(signal.SIGUSR1, lambda *_: runner.request_reset())
         print(f"READY {args.link} -> {link.pty_name}", flush=True)
         summary = runner.run()
     finally:

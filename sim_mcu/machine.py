@@ -31,7 +31,7 @@ class Machine:
 
     @property
     def t_s(self) -> float:
-        """Virtual time since the MCU's reset."""
+        """Virtual time since the MCU's last reset."""
         return self.mcu.cycles / TCY_HZ
 
     @property
@@ -41,6 +41,11 @@ class Machine:
     def start_scenario(self) -> None:
         """Start the scenario clock now (idempotent)."""
         self._started = True
+
+    def power_cycle(self) -> None:
+        """Reset the MCU (virtual time restarts at 0); the plant and its encoders go on."""
+        self.mcu.reset()
+        self._sync_encoders()
 
     def advance(self, max_cycles: int) -> int:
         """Run the MCU up to max_cycles (less if an event stops it) and the plant alongside;

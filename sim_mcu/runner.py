@@ -15,6 +15,7 @@ virtual time.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from protocol import FLAG_STREAM, Decoder, Info, Pwm, Sample, Stop
@@ -38,6 +39,7 @@ class Summary:
     bytes_dropped: int
     overruns: int
     uart_overruns: int
+    resets: int
 
     def line(self) -> str:
         factor = self.virtual_s / self.wall_s if self.wall_s > 0 else 0.0
@@ -45,7 +47,7 @@ class Summary:
             f"sim_mcu: virtual {self.virtual_s:.3f} s in {self.wall_s:.3f} s wall "
             f"(real-time factor {factor:.2f}), host->mcu {self.bytes_to_mcu} B, "
             f"mcu->host {self.bytes_to_host} B (dropped {self.bytes_dropped} B with no listener), "
-            f"clock overruns {self.overruns}, UART overruns {self.uart_overruns}"
+            f"clock overruns {self.overruns}, UART overruns {self.uart_overruns}, resets {self.resets}"
         )
 
 
@@ -64,14 +66,40 @@ class Runner:
         self._streaming = False
         self._waiting_since: float | None = None  # wall time the current SAMPLE went out
         self._host_gone = False  # an answer timed out: wall clock until the next PWM or STOP
+        self._reset_requested = False
+        self.resets = 0
+        self._virtual_before_s = 0.0  # virtual time run before the last power cycle
+        self.on_reset: Callable[[], None] | None = None  # called after each power cycle
 
     def stop(self) -> None:
         self._stop = True
+
+    def request_reset(self) -> None:
+        """Power-cycle the MCU at the next turn of the loop (safe to call from a signal handler)."""
+        self._reset_requested = True
+
+    def _power_cycle(self) -> None:
+        """The MCU restarts from its reset vector; the robot, its encoders and the scenario clock
+        go on. Bytes in flight on either side are lost, as they would be."""
+        self._reset_requested = False
+        self.resets += 1
+        self._virtual_before_s += self.machine.t_s
+        self.machine.power_cycle()
+        self._backlog = b""
+        self._from_host = Decoder("mcu")
+        self._from_mcu = Decoder("host")
+        self._streaming = False
+        self._waiting_since = None
+        if self.on_reset is not None:
+            self.on_reset()
 
     def run(self) -> Summary:
         wall0 = time.monotonic()
         anchor = wall0  # wall time at virtual time 0, for realtime pacing
         while not self._stop:
+            if self._reset_requested:
+                self._power_cycle()
+                anchor = time.monotonic() - self.machine.t_s
             self._pump_host()
             now = time.monotonic()
             vt = self.machine.t_s
@@ -96,13 +124,14 @@ class Runner:
             self._advance()
         wall = time.monotonic() - wall0
         return Summary(
-            virtual_s=self.machine.t_s,
+            virtual_s=self._virtual_before_s + self.machine.t_s,
             wall_s=wall,
             bytes_to_mcu=self.link.bytes_in,
             bytes_to_host=self.link.bytes_out,
             bytes_dropped=self.link.bytes_dropped,
             overruns=self.overruns,
             uart_overruns=self.machine.mcu.counters()["oerr_events"],
+            resets=self.resets,
         )
 
     def _pump_host(self) -> None:
