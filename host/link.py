@@ -23,6 +23,10 @@ class LinkError(Exception):
     """The link to the robot failed; the message names the port and the cause."""
 
 
+class LinkTimeout(LinkError):
+    """Nothing of the kind awaited arrived in time (the link itself still works)."""
+
+
 class RobotLink:
     def __init__(self, port: str, baudrate: int = DEFAULT_BAUD, record: bool = False) -> None:
         """record: keep every byte read in ``received`` (for byte-for-byte logs)."""
@@ -99,11 +103,20 @@ class RobotLink:
                     return frame
             if time.monotonic() > end:
                 kinds = kind if isinstance(kind, tuple) else (kind,)
-                raise LinkError(
+                raise LinkTimeout(
                     f"{self.port_name}: no {' or '.join(k.__name__ for k in kinds)} within {timeout_s:g} s "
                     "(is the robot powered, and the baud rate right?)"
                 )
             self._read()
+
+    def poll(self, kind: type | tuple[type, ...]) -> tuple[int, p.Message] | None:
+        """The oldest frame of this kind received so far, or None; does not wait."""
+        self._read()
+        for i, frame in enumerate(self._pending):
+            if isinstance(frame[1], kind):
+                del self._pending[i]
+                return frame
+        return None
 
     def request(self, msg: p.Message, answer: type, timeout_s: float = ANSWER_TIMEOUT_S) -> p.Message:
         """Send msg and return its answer; a NACK in between raises LinkError."""

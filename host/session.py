@@ -16,7 +16,8 @@ from .odometry import Pose, advance, displacement, wheel_increment_rad
 from .params import Reference, RobotParams
 from .trajectory import RefPoint, reference_at
 
-CORE_FIELDS = ("t", "x", "y", "theta", "xr", "yr", "thetar", "e1", "e2", "e3", "vc", "wc")
+# v and w are the encoders' mean velocity over the interval that just ended (0 at the first sample).
+CORE_FIELDS = ("t", "x", "y", "theta", "xr", "yr", "thetar", "e1", "e2", "e3", "vc", "wc", "v", "w")
 ACTUATOR_FIELDS = ("u_r_demand", "u_l_demand", "u_r", "u_l", "duty_r", "duty_l", "saturated")
 
 
@@ -134,10 +135,11 @@ class ControlSession:
         self.metrics.add(ref, self.pose, u_r, u_l)
 
         x, y, th = self.pose
+        v, w = (ds / dt, dth / dt) if dt > 0.0 else (0.0, 0.0)
         row = dict(
             zip(
                 CORE_FIELDS,
-                (self.t_s, x, y, th, ref.x_m, ref.y_m, ref.theta_rad, *cmd.e, *cmd.vc),
+                (self.t_s, x, y, th, ref.x_m, ref.y_m, ref.theta_rad, *cmd.e, *cmd.vc, v, w),
                 strict=True,
             )
         )

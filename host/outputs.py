@@ -1,0 +1,98 @@
+"""A run's outputs: log.csv written row by row as the run goes (a crash loses at most the row
+being written), summary.json, and plot.png (the paper's Fig. 5 A-C: the trajectory against the
+reference, the position errors and the velocities over time)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO
+
+
+def _cell(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.9g}"
+    return str(value)
+
+
+class RunLog:
+    """log.csv: one row per sample, SI units, columns fixed by the first row's keys."""
+
+    def __init__(self, path: Path, fields: Sequence[str]) -> None:
+        self.path = path
+        self.fields = tuple(fields)
+        self._file: IO[str] = path.open("w", newline="", encoding="utf-8")
+        self._csv = csv.writer(self._file, lineterminator="\n")
+        self._csv.writerow(self.fields)
+        self._file.flush()
+        self.rows = 0
+
+    def write(self, row: dict[str, object]) -> None:
+        self._csv.writerow([_cell(row.get(k, "")) for k in self.fields])
+        self._file.flush()
+        self.rows += 1
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _clean(value: object) -> object:
+    """JSON has no NaN or infinity: they become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def write_json(path: Path, data: dict[str, object]) -> None:
+    path.write_text(json.dumps(_clean(data), indent=2, sort_keys=False) + "\n", encoding="utf-8")
+
+
+def read_log(path: Path) -> list[dict[str, float]]:
+    """log.csv back as rows of floats (empty cells are NaN)."""
+    with path.open(newline="", encoding="utf-8") as f:
+        return [{k: float(v) if v != "" else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def plot_run(rows: Sequence[dict[str, float]], path: Path, title: str, *, pose: str = "") -> None:
+    """Fig. 5 A-C of one run. pose: column suffix of the pose to plot ("" = the host's odometry,
+    "_true" = a simulation's true pose)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = [r["t"] for r in rows]
+    x = [r["x" + pose] for r in rows]
+    y = [r["y" + pose] for r in rows]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    ax = axes[0]
+    ax.plot([r["xr"] for r in rows], [r["yr"] for r in rows], "k--", lw=1, label="reference")
+    ax.plot(x, y, "C0", lw=1.2, label="robot")
+    ax.set(xlabel="x [m]", ylabel="y [m]", title="A: trajectory")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best", fontsize=8)
+    ax = axes[1]
+    ax.plot(t, [r["xr"] - xi for r, xi in zip(rows, x, strict=True)], label="xr − x")
+    ax.plot(t, [r["yr"] - yi for r, yi in zip(rows, y, strict=True)], label="yr − y")
+    ax.set(xlabel="t [s]", ylabel="error [m]", title="B: position errors")
+    ax.legend(loc="best", fontsize=8)
+    ax = axes[2]
+    ax.plot(t, [r["vc"] for r in rows], "C0", lw=0.8, label="vc [m/s]")
+    ax.plot(t, [r["wc"] for r in rows], "C1", lw=0.8, label="ωc [rad/s]")
+    ax.plot(t[1:], [r["v"] for r in rows[1:]], "C2", lw=0.6, alpha=0.7, label="v (encoders) [m/s]")
+    ax.plot(t[1:], [r["w"] for r in rows[1:]], "C3", lw=0.6, alpha=0.7, label="ω (encoders) [rad/s]")
+    ax.set(xlabel="t [s]", title="C: velocities")
+    ax.legend(loc="best", fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,41 @@
+"""A one-line live progress bar on stderr; on a non-terminal, a plain line every tenth."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+class Progress:
+    def __init__(self, total: float, label: str = "", stream: TextIO | None = None, width: int = 24) -> None:
+        self.total = total
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.width = width
+        self.live = self.stream.isatty()
+        self._shown_at = 0.0
+        self._tenth = -1
+
+    def update(self, done: float, detail: str = "") -> None:
+        fraction = min(1.0, done / self.total) if self.total > 0 else 1.0
+        if self.live:
+            now = time.monotonic()
+            if now - self._shown_at < 0.2 and fraction < 1.0:
+                return
+            self._shown_at = now
+            filled = round(fraction * self.width)
+            bar = "#" * filled + "-" * (self.width - filled)
+            self.stream.write(f"\r{self.label} [{bar}] {fraction * 100:5.1f}% {detail}\x1b[K")
+        else:
+            tenth = int(fraction * 10)
+            if tenth == self._tenth:
+                return
+            self._tenth = tenth
+            self.stream.write(f"{self.label} {fraction * 100:5.1f}% {detail}\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.live:
+            self.stream.write("\n")
+            self.stream.flush()

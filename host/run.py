@@ -1,0 +1,201 @@
+"""The host's control loop over the serial link: HELLO → INFO, CONFIG, then one PWM per SAMPLE.
+
+The MCU paces the loop: every SAMPLE is turned into odometry, the controller's command and one
+PWM that echoes the SAMPLE's seq. Nothing here knows what is at the other end of the port.
+
+Supervision:
+- lost SAMPLEs are counted from tick gaps; the counts' full difference across a gap is used,
+  and the gap's length is the controller's interval, so odometry loses nothing;
+- an MCU reboot (SAMPLEs stop, then HELLO shows a new boot_id or streaming off; or the tick
+  restarts) is logged, the MCU is configured again and the run goes on from a new count baseline;
+- no SAMPLE for LINK_DEAD_S, or a port that fails, ends the run with LinkDead.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import protocol as p
+
+from .gains import LoopSettings
+from .link import LinkError, LinkTimeout, RobotLink
+from .session import ControlSession
+
+LINK_DEAD_S = 0.5  # no SAMPLE for this long: the link is dead
+PROBE_AFTER_S = 0.1  # no SAMPLE for this long: ask HELLO whether the MCU rebooted
+HELLO_TIMEOUT_S = 1.0
+LINK_FIELDS = ("tick", "seq", "count_r", "count_l", "status", "lost")
+
+
+class LinkDead(Exception):
+    """The MCU stopped answering during a run."""
+
+
+@dataclass
+class LoopStats:
+    """Wall-clock timing of the loop and what supervision saw."""
+
+    arrivals_s: list[float] = field(default_factory=list)  # monotonic time each SAMPLE was read
+    latencies_s: list[float] = field(default_factory=list)  # SAMPLE read → PWM written
+    lost_samples: int = 0  # from tick gaps
+    late_flags: int = 0  # SAMPLEs whose status says the previous PWM came late
+    watchdog_flags: int = 0  # SAMPLEs taken while the watchdog held the motors
+    clamped_flags: int = 0
+    reboots: list[float] = field(default_factory=list)  # run time of each detected MCU reboot
+
+    def summary(self) -> dict[str, object]:
+        gaps = [b - a for a, b in zip(self.arrivals_s, self.arrivals_s[1:], strict=False)]
+        return {
+            "inter_arrival_ms": _percentiles(gaps),
+            "latency_ms": _percentiles(self.latencies_s),
+            "lost_samples": self.lost_samples,
+            "late_flags": self.late_flags,
+            "watchdog_flags": self.watchdog_flags,
+            "clamped_flags": self.clamped_flags,
+            "reboots": len(self.reboots),
+            "reboot_times_s": self.reboots,
+        }
+
+
+def _percentiles(values_s: list[float]) -> dict[str, float]:
+    if not values_s:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    ordered = sorted(values_s)
+
+    def pick(q: float) -> float:
+        return 1e3 * ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)]
+
+    return {"p50": pick(0.50), "p99": pick(0.99), "max": 1e3 * ordered[-1]}
+
+
+def connect(link: RobotLink, loop: LoopSettings) -> p.Info:
+    """HELLO, check the protocol version, CONFIG with streaming on; returns the INFO."""
+    try:
+        info = link.hello(HELLO_TIMEOUT_S)
+    except LinkTimeout:
+        raise LinkError(
+            f"{link.port_name}: no answer to HELLO within {HELLO_TIMEOUT_S:g} s "
+            "(is the robot powered, is it a protocol v1 device, is the baud rate right?)"
+        ) from None
+    if info.proto_version != p.PROTO_VERSION:
+        raise LinkError(
+            f"{link.port_name}: the MCU speaks protocol version {info.proto_version}; "
+            f"this host speaks version {p.PROTO_VERSION} only"
+        )
+    return link.configure(loop.period_ms, loop.watchdog_periods, stream=True)
+
+
+class ControlLoop:
+    """Runs a ControlSession against a link for a duration; on_row gets every log row."""
+
+    def __init__(
+        self,
+        link: RobotLink,
+        session: ControlSession,
+        loop: LoopSettings,
+        on_row: Callable[[dict[str, float]], None],
+        on_event: Callable[[str], None] = lambda _msg: None,
+    ) -> None:
+        self.link = link
+        self.session = session
+        self.loop = loop
+        self.on_row = on_row
+        self.on_event = on_event
+        self.stats = LoopStats()
+        self.info: p.Info | None = None
+        self._last_tick: int | None = None
+        self._last_sample_at = 0.0
+        self._gap_s: float | None = None  # wall time without SAMPLEs across a reboot
+
+    def run(self, duration_s: float) -> None:
+        """Until the session's time reaches duration_s. Raises LinkDead or LinkError."""
+        self.info = connect(self.link, self.loop)
+        self._last_sample_at = time.monotonic()
+        while True:
+            got = self._next_sample()
+            if got is None:
+                continue
+            seq, sample, arrived = got
+            elapsed = self._elapsed(sample)
+            step = self.session.step(sample.count_r, sample.count_l, elapsed)
+            self.link.pwm(seq, step.duty_r, step.duty_l)
+            self.stats.latencies_s.append(time.monotonic() - arrived)
+            row = {
+                "tick": sample.tick,
+                "seq": seq,
+                "count_r": sample.count_r,
+                "count_l": sample.count_l,
+                "status": sample.status,
+                "lost": self.stats.lost_samples,
+            }
+            row.update(step.row)
+            self.on_row(row)
+            if self.session.t_s >= duration_s - 1e-9:
+                return
+
+    def _next_sample(self) -> tuple[int, p.Sample, float] | None:
+        """The newest SAMPLE, or None after handling a silence (reboot probe); LinkDead when the
+        silence lasts LINK_DEAD_S."""
+        try:
+            seq, sample = self.link.next_sample(timeout_s=PROBE_AFTER_S)
+        except LinkTimeout:
+            self._silence()
+            return None
+        now = time.monotonic()
+        self._last_sample_at = now
+        self.stats.arrivals_s.append(now)
+        st = sample.status
+        self.stats.late_flags += bool(st & p.STATUS_LATE)
+        self.stats.watchdog_flags += bool(st & p.STATUS_WATCHDOG)
+        self.stats.clamped_flags += bool(st & p.STATUS_CLAMPED)
+        return seq, sample, now
+
+    def _elapsed(self, sample: p.Sample) -> float:
+        """Time since the previous SAMPLE, from the MCU's tick; counts lost SAMPLEs."""
+        period = self.loop.period_s
+        last, self._last_tick = self._last_tick, sample.tick
+        if last is None:  # the run's first SAMPLE, or the first after a reboot
+            gap, self._gap_s = self._gap_s, None
+            return period if gap is None else max(1, round(gap / period)) * period
+        ticks = (sample.tick - last) % 0x10000
+        if ticks == 0 or ticks > 0x8000:  # the tick restarted: the MCU was configured afresh
+            self.on_event(f"t={self.session.t_s:.3f} s: tick restarted ({last} -> {sample.tick})")
+            self.session.rebase()
+            return period
+        self.stats.lost_samples += ticks - 1
+        return ticks * period
+
+    def _silence(self) -> None:
+        """No SAMPLE for PROBE_AFTER_S: ask HELLO; an MCU that rebooted (new boot_id) or stopped
+        streaming is configured again. Past LINK_DEAD_S, the link is dead."""
+        silent = time.monotonic() - self._last_sample_at
+        known = self.info
+        answer = self.link.poll(p.Info)
+        if answer is not None and known is not None:
+            info = answer[1]
+            if info.boot_id != known.boot_id or not info.flags & p.FLAG_STREAM:
+                self._recover(info, silent)
+                return
+        if silent >= LINK_DEAD_S:
+            raise LinkDead(
+                f"{self.link.port_name}: link dead: no SAMPLE for {silent:.2f} s "
+                f"(after t = {self.session.t_s:.3f} s)"
+            )
+        self.link.send(p.Hello())
+
+    def _recover(self, info: p.Info, silent_s: float) -> None:
+        assert self.info is not None
+        self.on_event(
+            f"t={self.session.t_s:.3f} s: MCU rebooted (boot_id {self.info.boot_id} -> {info.boot_id}) "
+            f"after {silent_s:.2f} s without SAMPLEs; configuring it again"
+        )
+        self.stats.reboots.append(self.session.t_s)
+        self.info = connect(self.link, self.loop)
+        self.session.rebase()
+        self._last_tick = None
+        # The MCU's tick restarted, so the gap can only be measured in wall time.
+        self._gap_s = time.monotonic() - self._last_sample_at
+        self._last_sample_at = time.monotonic()
