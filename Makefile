@@ -90,10 +90,19 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 
-# Until the closed-loop controller lands, the main job is an open-loop drive of the emulated
-# robot: HELLO, streaming, fixed duties, STOP, measured wheel speeds and the MCU's STATS.
+# The main job: the paper's circle with its disturbance and mass change, 140 s in real time,
+# on the emulated MCU running the firmware, with the rigid-body robot. Override any of these:
+# make run DURATION=30 CLOCK=lockstep TRAJECTORY=square PLANT=analytic CONTROLLER=proposed-ec
+DURATION   ?= 140
+CLOCK      ?= realtime
+TRAJECTORY ?= circle
+PLANT      ?= pymunk
+CONTROLLER ?= proposed
+SCENARIO   ?= $(TRAJECTORY)
 run: $(STAMP) $(SLOT)
-	$(PY) -m sim_mcu.with_host --clock lockstep -- $(PY) -m host.probe --port {port} --duty 300 300 --seconds 3
+	$(PY) -m sim_mcu.with_host --clock $(CLOCK) --plant $(PLANT) --scenario $(SCENARIO) -- \
+	  $(PY) -m host run --port {port} --trajectory $(TRAJECTORY) --scenario $(SCENARIO) \
+	  --controller $(CONTROLLER) --duration $(DURATION) $(if $(OUT),--out $(OUT))
 
 conformance: $(STAMP)
 	@if [ -z "$(PORT)" ]; then echo "usage: make conformance PORT=/dev/ttyUSB0 (or the link of a running emulator)" >&2; exit 2; fi

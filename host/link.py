@@ -8,6 +8,8 @@ dead link, a refused setting) raises LinkError with the port and the cause in it
 
 from __future__ import annotations
 
+import os
+import stat
 import time
 
 import serial
@@ -27,11 +29,17 @@ class LinkTimeout(LinkError):
     """Nothing of the kind awaited arrived in time (the link itself still works)."""
 
 
+class LinkRefused(LinkError):
+    """The MCU answered a request with NACK."""
+
+
 class RobotLink:
     def __init__(self, port: str, baudrate: int = DEFAULT_BAUD, record: bool = False) -> None:
         """record: keep every byte read in ``received`` (for byte-for-byte logs)."""
         self.port_name = port
         self.received: bytearray | None = bytearray() if record else None
+        if "://" not in port and os.path.exists(port) and not stat.S_ISCHR(os.stat(port).st_mode):
+            raise LinkError(f"cannot open {port}: not a serial device (a terminal or pty is needed)")
         try:
             self._port = serial.serial_for_url(port, baudrate=baudrate, timeout=0.005, write_timeout=1.0)
         except (serial.SerialException, ValueError) as exc:
@@ -127,7 +135,7 @@ class RobotLink:
         _, got = self.receive((answer, p.Nack), timeout_s)
         if isinstance(got, p.Nack) and answer is not p.Nack:
             reasons = {1: "bad length", 2: "bad value", 3: "unknown type"}
-            raise LinkError(
+            raise LinkRefused(
                 f"{self.port_name}: MCU refused {type(msg).__name__} ({reasons.get(got.reason, got.reason)})"
             )
         return got

@@ -55,15 +55,15 @@ class NeuronController:
     def __init__(
         self,
         robot: RobotParams,
-        kinematic: KinematicGains = KinematicGains(),
-        gains: NeuronGains = NeuronGains(),
+        kinematic: KinematicGains | None = None,
+        gains: NeuronGains | None = None,
         filter_input: str = "vc",
     ) -> None:
         if filter_input not in FILTER_INPUTS:
             raise ValueError(f"filter_input must be one of {FILTER_INPUTS}, got {filter_input!r}")
         self.robot = robot
-        self.kinematic = kinematic
-        self.gains = gains
+        self.kinematic = kinematic or KinematicGains()
+        self.gains = gains or NeuronGains()
         self.filter_input = filter_input
         self.name = "proposed" if filter_input == "vc" else "proposed-ec"
         self.reset()

@@ -21,17 +21,20 @@ from dataclasses import dataclass, field
 import protocol as p
 
 from .gains import LoopSettings
-from .link import LinkError, LinkTimeout, RobotLink
+from .link import LinkError, LinkRefused, LinkTimeout, RobotLink
 from .session import ControlSession
 
 LINK_DEAD_S = 0.5  # no SAMPLE for this long: the link is dead
-PROBE_AFTER_S = 0.1  # no SAMPLE for this long: ask HELLO whether the MCU rebooted
+# No SAMPLE for this long: ask HELLO whether the MCU rebooted. Not shorter: the probe's INFO
+# shares the wire with the SAMPLEs, so a probe set off by a mere scheduling stall (this 2-core
+# VM has shown 0.1 s) would make a lockstep run differ from the next.
+PROBE_AFTER_S = 0.25
 HELLO_TIMEOUT_S = 1.0
 LINK_FIELDS = ("tick", "seq", "count_r", "count_l", "status", "lost")
 
 
-class LinkDead(Exception):
-    """The MCU stopped answering during a run."""
+class LinkDead(LinkError):
+    """The MCU stopped answering during a run, or the port failed."""
 
 
 @dataclass
@@ -71,8 +74,8 @@ def _percentiles(values_s: list[float]) -> dict[str, float]:
     return {"p50": pick(0.50), "p99": pick(0.99), "max": 1e3 * ordered[-1]}
 
 
-def connect(link: RobotLink, loop: LoopSettings) -> p.Info:
-    """HELLO, check the protocol version, CONFIG with streaming on; returns the INFO."""
+def hello(link: RobotLink) -> p.Info:
+    """HELLO, and check that the MCU speaks our protocol version."""
     try:
         info = link.hello(HELLO_TIMEOUT_S)
     except LinkTimeout:
@@ -85,6 +88,12 @@ def connect(link: RobotLink, loop: LoopSettings) -> p.Info:
             f"{link.port_name}: the MCU speaks protocol version {info.proto_version}; "
             f"this host speaks version {p.PROTO_VERSION} only"
         )
+    return info
+
+
+def connect(link: RobotLink, loop: LoopSettings) -> p.Info:
+    """HELLO, then CONFIG with streaming on; returns the INFO."""
+    hello(link)
     return link.configure(loop.period_ms, loop.watchdog_periods, stream=True)
 
 
@@ -111,7 +120,16 @@ class ControlLoop:
         self._gap_s: float | None = None  # wall time without SAMPLEs across a reboot
 
     def run(self, duration_s: float) -> None:
-        """Until the session's time reaches duration_s. Raises LinkDead or LinkError."""
+        """Until the session's time reaches duration_s. Raises LinkDead when the link fails or
+        goes silent, LinkError when the MCU refuses the set-up."""
+        try:
+            self._run(duration_s)
+        except (LinkDead, LinkRefused):
+            raise
+        except LinkError as exc:
+            raise LinkDead(f"link dead: {exc}") from None
+
+    def _run(self, duration_s: float) -> None:
         self.info = connect(self.link, self.loop)
         self._last_sample_at = time.monotonic()
         while True:

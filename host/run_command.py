@@ -22,7 +22,7 @@ from .link import LinkError, RobotLink
 from .outputs import RunLog, plot_run, write_json
 from .params import REPO_ROOT, ConfigError, display_path, load_robot, load_scenario
 from .progress import Progress
-from .run import LINK_FIELDS, ControlLoop, LinkDead
+from .run import LINK_FIELDS, ControlLoop, LinkDead, hello
 from .session import ControlSession
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -64,16 +64,9 @@ def run(args: RunArgs) -> int:
         return EXIT_USAGE
     with link:
         try:
-            info = link.hello(1.0)
+            info = hello(link)
         except LinkError as exc:
-            print(f"host run: error: {args.port}: no answer to HELLO within 1 s ({exc})", file=sys.stderr)
-            return EXIT_USAGE
-        if info.proto_version != p.PROTO_VERSION:
-            print(
-                f"host run: error: {args.port}: the MCU speaks protocol version {info.proto_version}; "
-                f"this host speaks version {p.PROTO_VERSION} only",
-                file=sys.stderr,
-            )
+            print(f"host run: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
         out = args.out or default_out(args.trajectory, args.controller)
         try:

@@ -4,6 +4,9 @@ a fresh emulator.
 Starts `python -m sim_mcu` on a link in a temporary folder, waits for its READY line,
 runs COMMAND with every `{port}` replaced by the link, then stops the emulator and prints
 its summary. Exits with COMMAND's exit code.
+
+Ctrl-C reaches COMMAND only (the emulator runs in its own session): the host stops the motors
+and saves its outputs, and the emulator is shut down after it, whatever happened.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
             [sys.executable, "-m", "sim_mcu", "--link", str(link), *emu_args],
             stdout=subprocess.PIPE,
             text=True,
+            start_new_session=True,
         )
         ready = emu.stdout.readline().strip()
         if not ready.startswith("READY"):
@@ -37,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
             return emu.returncode or 2
         print(ready, flush=True)
         try:
-            code = subprocess.call([arg.replace("{port}", str(link)) for arg in command])
+            code = _call([arg.replace("{port}", str(link)) for arg in command])
         except OSError as exc:
             print(f"with_host: cannot run {command[0]}: {exc.strerror}", file=sys.stderr)
             code = 2
@@ -45,6 +49,16 @@ def main(argv: list[str] | None = None) -> int:
             emu.send_signal(signal.SIGINT)
             print(emu.communicate(timeout=30)[0].strip(), flush=True)
     return code
+
+
+def _call(command: list[str]) -> int:
+    """Run command to its end; a Ctrl-C meant for it does not cut us loose from it."""
+    proc = subprocess.Popen(command)
+    while True:
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            continue
 
 
 if __name__ == "__main__":

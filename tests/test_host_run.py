@@ -1,0 +1,188 @@
+"""`python -m host run` end to end: the host process, over the emulator's pty, against the real
+firmware and the analytic plant in lockstep."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from simhost import REPO, Sim
+
+from host.outputs import read_log
+
+REQUIRED_COLUMNS = {"t", "x", "y", "theta", "xr", "yr", "thetar", "e1", "e2", "e3", "vc", "wc"}
+
+
+def host_run(port: Path, out: Path, *args: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "host", "run", "--port", str(port), "--out", str(out), *args]
+    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc: subprocess.Popen, timeout_s: float = 120.0) -> tuple[int, str, str]:
+    out, err = proc.communicate(timeout=timeout_s)
+    return proc.returncode, out, err
+
+
+def wait_rows(log: Path, t_s: float, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    """Until the host's log has a row at run time t_s or later."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if log.exists():
+            lines = log.read_text().splitlines()
+            if len(lines) > 2:
+                last = lines[-2].split(",")  # the last line may still be half written
+                header = lines[0].split(",")
+                if float(last[header.index("t")]) >= t_s:
+                    return
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    raise AssertionError(f"no row at t >= {t_s} s in {log}")
+
+
+@pytest.fixture(scope="module")
+def circle_run(tmp_path_factory):
+    """The paper's circle, 140 s, full stack in lockstep (analytic plant)."""
+    tmp = tmp_path_factory.mktemp("circle")
+    sim = Sim(tmp, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
+    try:
+        code, out, err = finish(host_run(sim.link, tmp / "out", "--trajectory", "circle"))
+    finally:
+        sim.close()
+    return code, out, err, tmp / "out"
+
+
+def test_full_stack_tracks_the_papers_circle(circle_run):
+    code, out, err, folder = circle_run
+    assert code == 0, err
+    summary = json.loads((folder / "summary.json").read_text())
+    tracking = summary["tracking"]
+    # measured 0.0216 and 0.0090 (the paper: 0.0239 and 0.0099)
+    assert tracking["I_x"] < 0.03 and tracking["I_y"] < 0.015
+    assert tracking["samples"] == 8751  # 140 s at 16 ms, both ends included
+    assert summary["loop"]["lost_samples"] == 0 and summary["link"]["decoder"]["errors"] == 0
+    assert summary["link"]["mcu_stats"]["crc_errors"] == 0
+    assert f"I(xr-x)                {tracking['I_x']:.4f} m" in out
+    assert (folder / "plot.png").stat().st_size > 10_000
+
+
+def test_log_has_the_columns_and_bounded_weights(circle_run):
+    _, _, _, folder = circle_run
+    rows = read_log(folder / "log.csv")
+    assert set(rows[0]) >= REQUIRED_COLUMNS
+    assert len(rows) == 8751 and rows[-1]["t"] == pytest.approx(140.0)
+    weights = [abs(r[k]) for r in rows for k in ("U1", "U2", "U3")]
+    assert max(weights) < 1.0  # Û stays bounded (and small: ec is small on this plant)
+    # the duties sent are the voltages' nearest steps, and the MCU applied them
+    assert all(abs(r["duty_r"]) <= 1023 for r in rows)
+    assert rows[100]["u_r"] == pytest.approx(rows[100]["duty_r"] * 24.0 / 1023)
+
+
+def test_lockstep_runs_give_identical_logs(tmp_path):
+    logs = []
+    for k in range(2):
+        folder = tmp_path / f"run{k}"
+        folder.mkdir()
+        sim = Sim(folder, "--clock", "lockstep", "--scenario", "square")
+        try:
+            code, _, err = finish(host_run(sim.link, folder / "out", "--trajectory", "square", "--duration", "15"))
+        finally:
+            sim.close()
+        assert code == 0, err
+        logs.append((folder / "out" / "log.csv").read_bytes())
+    assert logs[0] == logs[1]
+
+
+def test_mcu_reboot_mid_run_is_survived(tmp_path):
+    sim = Sim(tmp_path, "--clock", "lockstep", "--scenario", "circle")
+    out = tmp_path / "out"
+    try:
+        proc = host_run(sim.link, out, "--duration", "12")
+        wait_rows(out / "log.csv", 4.0, proc)
+        sim.proc.send_signal(signal.SIGUSR1)  # power-cycle the MCU
+        code, stdout, err = finish(proc)
+    finally:
+        sim.close()
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "completed"
+    assert summary["loop"]["reboots"] == 1
+    assert any("MCU rebooted (boot_id" in e for e in summary["events"])
+    assert summary["link"]["info"]["boot_id"] != 0 or "boot_id 0 -> 1" in summary["events"][0]
+    rows = read_log(out / "log.csv")
+    steps = [b["t"] - a["t"] for a, b in zip(rows, rows[1:], strict=False)]
+    assert max(steps) > 0.05  # the gap is in the log
+    assert rows[-1]["t"] >= 12.0 - 1e-9
+    # tracking went on after the reboot: the final error is small again
+    assert abs(rows[-1]["xr"] - rows[-1]["x"]) < 0.05
+
+
+def test_killed_emulator_ends_the_run_with_link_dead_and_a_complete_log(tmp_path):
+    sim = Sim(tmp_path, "--clock", "lockstep", "--scenario", "circle")
+    out = tmp_path / "out"
+    proc = host_run(sim.link, out, "--duration", "60")
+    wait_rows(out / "log.csv", 3.0, proc)
+    sim.proc.kill()
+    sim.proc.wait()
+    code, stdout, err = finish(proc, timeout_s=30)
+    assert code == 1
+    assert err.splitlines()[-1].startswith("host run: error: link dead: ")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"].startswith("failed: ") and "link dead" in summary["outcome"]
+    rows = read_log(out / "log.csv")
+    assert len(rows) == summary["tracking"]["samples"] > 100
+
+
+def test_ctrl_c_stops_saves_and_prints_the_summary(tmp_path):
+    sim = Sim(tmp_path, "--clock", "realtime", "--scenario", "circle")
+    out = tmp_path / "out"
+    try:
+        proc = host_run(sim.link, out, "--duration", "60")
+        wait_rows(out / "log.csv", 1.0, proc)
+        proc.send_signal(signal.SIGINT)
+        code, stdout, err = finish(proc, timeout_s=30)
+    finally:
+        sim.close()
+    assert code == 130, err
+    assert "interrupted" in stdout and "I(xr-x)" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "interrupted (Ctrl-C)"
+    assert summary["link"]["mcu_stats"] is not None  # STOP and GET_STATS went through
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ([], "the following arguments are required: --port"),
+        (["--port", "/nonexistent/robot"], "cannot open /nonexistent/robot"),
+        (["--port", "{file}"], "not a serial device"),
+        (["--port", "{pty}"], "no answer to HELLO within 1 s"),
+        (["--port", "{pty}", "--trajectory", "spiral"], "unknown trajectory 'spiral'"),
+        (["--port", "{pty}", "--controller", "fuzzy"], "unknown controller 'fuzzy'"),
+        (["--port", "{pty}", "--config", "{bad_config}"], "proposed.kappa must be a non-negative number"),
+        (["--port", "{pty}", "--duration", "-1"], "--duration must be a positive number"),
+    ],
+)
+def test_bad_input_gets_one_line_and_exit_2(tmp_path, args, message):
+    master, slave = os.openpty()  # a pty nobody answers on
+    try:
+        regular = tmp_path / "file.txt"
+        regular.write_text("not a port")
+        config = (REPO / "config" / "controller.toml").read_text().replace("kappa = 0.01", "kappa = -1")
+        (tmp_path / "bad.toml").write_text(config)
+        subst = {"{file}": str(regular), "{pty}": os.ttyname(slave), "{bad_config}": str(tmp_path / "bad.toml")}
+        argv = [subst.get(a, a) for a in args]
+        r = subprocess.run(
+            [sys.executable, "-m", "host", "run", *argv], cwd=REPO, capture_output=True, text=True, timeout=30
+        )
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert r.returncode == 2
+    assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert "Traceback" not in r.stderr
