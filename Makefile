@@ -111,8 +111,9 @@ conformance: $(STAMP)
 bench: $(STAMP) $(SLOT)
 	$(PY) bench/run.py
 
-paper: $(STAMP)
-	@echo "make paper: not built yet (needs the host controller); nothing was done." >&2; exit 2
+PAPER_OUT ?= runs/paper
+paper: $(STAMP) $(SLOT)
+	$(PY) -m host paper --out $(PAPER_OUT)
 
 clean:
 	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

@@ -1,6 +1,7 @@
 """python -m host COMMAND: the host side of the robot.
 
-  run     the controller on the robot at the end of a serial port (see host/run_command.py)
+run     the controller on the robot at the end of a serial port (see host/run_command.py)
+paper   the paper's results reproduced, with the baselines (see host/paper.py)
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ def _parser() -> argparse.ArgumentParser:
     top = _Parser(prog="python -m host", description="The host side of the robot.")
     sub = top.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="run the controller over a serial port")
-    run.add_argument("--port", required=True, help="serial port or pyserial URL: a pty, /dev/ttyUSB0, socket://...")
+    run.add_argument(
+        "--port", required=True, help="serial port or pyserial URL: a pty, /dev/ttyUSB0, socket://..."
+    )
     run.add_argument(
         "--trajectory",
         default="circle",
@@ -37,12 +40,21 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, help="seconds (default: the scenario's duration_s)")
     run.add_argument("--controller", default="proposed", help=f"one of {', '.join(CONTROLLERS)}")
     run.add_argument(
-        "--scenario", help="initial pose from this scenario (default: the trajectory's); the emulator reads it too"
+        "--scenario",
+        help="initial pose from this scenario (default: the trajectory's); the emulator reads it too",
     )
-    run.add_argument("--config", type=Path, default=DEFAULT_SETTINGS, help="controller settings (config/controller.toml)")
+    run.add_argument(
+        "--config", type=Path, default=DEFAULT_SETTINGS, help="controller settings (config/controller.toml)"
+    )
     run.add_argument("--robot", type=Path, default=DEFAULT_ROBOT, help="robot parameters (config/robot.toml)")
     run.add_argument("--out", type=Path, help="output folder (default runs/DATE-TIME-TRAJECTORY-CONTROLLER)")
     run.add_argument("--baud", type=int, default=DEFAULT_BAUD)
+    paper = sub.add_parser("paper", help="reproduce the paper's results and the baselines")
+    paper.add_argument(
+        "--out", type=Path, default=Path("runs/paper"), help="output folder (default runs/paper)"
+    )
+    paper.add_argument("--sweep-runs", type=int, default=1000, help="robots per controller in the sweep")
+    paper.add_argument("--quick", action="store_true", help="a short smoke run, not the paper's set-up")
     return top
 
 
@@ -54,15 +66,26 @@ def main(argv: list[str] | None = None) -> int:
                 raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
             names = available_scenarios()
             for flag, value in (("--trajectory", args.trajectory), ("--scenario", args.scenario)):
-                if value is not None and not value.endswith(".toml") and "/" not in value and value not in names:
+                if (
+                    value is not None
+                    and not value.endswith(".toml")
+                    and "/" not in value
+                    and value not in names
+                ):
                     raise UsageError(f"unknown {flag[2:]} {value!r}; known: {', '.join(names)}")
             if args.controller not in CONTROLLERS:
                 raise UsageError(f"unknown controller {args.controller!r}; known: {', '.join(CONTROLLERS)}")
             if not 300 <= args.baud <= 4_000_000:
                 raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
+        if args.command == "paper" and args.sweep_runs < 1:
+            raise UsageError(f"--sweep-runs must be at least 1, got {args.sweep_runs}")
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.command == "paper":
+        from .paper import main as paper_main
+
+        return paper_main(args.out, args.sweep_runs, args.quick)
     from .run_command import RunArgs, run
 
     return run(

@@ -6,7 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .baselines import ComputedTorqueGains, PiGains
 from .kinematic import KinematicGains
+from .mlp import INPUTS, MlpGains
 from .neuron import NeuronGains
 from .params import REPO_ROOT, TomlTable, display_path, read_toml
 
@@ -28,6 +30,9 @@ class Settings:
     loop: LoopSettings
     kinematic: KinematicGains
     proposed: NeuronGains
+    mlp: MlpGains = MlpGains()
+    pi: PiGains = PiGains()
+    computed_torque: ComputedTorqueGains = ComputedTorqueGains()
     source: str = ""
 
 
@@ -51,9 +56,36 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
         kappa=prop_t.number("kappa", nonnegative=True),
         initial_weights=prop_t.numbers("initial_weights", 3),
     )
-    for table in (loop_t, kin_t, prop_t, top):
+    mlp_t = top.table("mlp")
+    mlp = MlpGains(
+        hidden=mlp_t.integer("hidden", minimum=1),
+        f=mlp_t.number("f", nonnegative=True),
+        g=mlp_t.number("g", nonnegative=True),
+        kappa=mlp_t.number("kappa", nonnegative=True),
+        kd=_pair(mlp_t, "kd"),
+        input_scale=_positive_numbers(mlp_t, "input_scale", INPUTS),
+        initial_v_range=mlp_t.number("initial_v_range", nonnegative=True),
+        seed=mlp_t.integer("seed", minimum=0),
+    )
+    pi_t = top.table("pi")
+    pi = PiGains(kp=pi_t.number("kp", nonnegative=True), ki=pi_t.number("ki", nonnegative=True))
+    ct_t = top.table("computed_torque")
+    computed_torque = ComputedTorqueGains(kd=_pair(ct_t, "kd"))
+    for table in (loop_t, kin_t, prop_t, mlp_t, pi_t, ct_t, top):
         table.finish()
-    return Settings(loop, kinematic, proposed, top.file)
+    return Settings(loop, kinematic, proposed, mlp, pi, computed_torque, top.file)
+
+
+def _pair(table: TomlTable, key: str) -> tuple[float, float]:
+    first, second = table.numbers(key, 2, nonnegative=True)
+    return (first, second)
+
+
+def _positive_numbers(table: TomlTable, key: str, count: int) -> tuple[float, ...]:
+    values = table.numbers(key, count)
+    if min(values) <= 0.0:
+        raise table.error(key, f"must be a list of {count} positive numbers, got {list(values)}")
+    return values
 
 
 def _bounded_int(table: TomlTable, key: str, lo: int, hi: int) -> int:
@@ -61,4 +93,3 @@ def _bounded_int(table: TomlTable, key: str, lo: int, hi: int) -> int:
     if value > hi:
         raise table.error(key, f"must be an integer {lo}..{hi} (one byte in CONFIG), got {value!r}")
     return value
-

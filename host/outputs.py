@@ -60,9 +60,11 @@ def read_log(path: Path) -> list[dict[str, float]]:
         return [{k: float(v) if v != "" else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def plot_run(rows: Sequence[dict[str, float]], path: Path, title: str, *, pose: str = "") -> None:
-    """Fig. 5 A-C of one run. pose: column suffix of the pose to plot ("" = the host's odometry,
-    "_true" = a simulation's true pose)."""
+def plot_run(
+    rows: Sequence[dict[str, float]], path: Path, title: str, *, pose: str = "", panels: str = "ABC"
+) -> None:
+    """Fig. 5 A-C of one run (panels "AB": without the velocities, as Fig. 6). pose: column
+    suffix of the pose to plot ("" = the host's odometry, "_true" = a simulation's true pose)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -71,7 +73,7 @@ def plot_run(rows: Sequence[dict[str, float]], path: Path, title: str, *, pose: 
     t = [r["t"] for r in rows]
     x = [r["x" + pose] for r in rows]
     y = [r["y" + pose] for r in rows]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4.6))
     ax = axes[0]
     ax.plot([r["xr"] for r in rows], [r["yr"] for r in rows], "k--", lw=1, label="reference")
     ax.plot(x, y, "C0", lw=1.2, label="robot")
@@ -83,16 +85,20 @@ def plot_run(rows: Sequence[dict[str, float]], path: Path, title: str, *, pose: 
     ax.plot(t, [r["yr"] - yi for r, yi in zip(rows, y, strict=True)], label="yr − y")
     ax.set(xlabel="t [s]", ylabel="error [m]", title="B: position errors")
     ax.legend(loc="best", fontsize=8)
-    ax = axes[2]
-    ax.plot(t, [r["vc"] for r in rows], "C0", lw=0.8, label="vc [m/s]")
-    ax.plot(t, [r["wc"] for r in rows], "C1", lw=0.8, label="ωc [rad/s]")
-    ax.plot(t[1:], [r["v"] for r in rows[1:]], "C2", lw=0.6, alpha=0.7, label="v (encoders) [m/s]")
-    ax.plot(t[1:], [r["w"] for r in rows[1:]], "C3", lw=0.6, alpha=0.7, label="ω (encoders) [rad/s]")
-    ax.set(xlabel="t [s]", title="C: velocities")
-    ax.legend(loc="best", fontsize=8)
+    if "C" in panels:
+        _velocities(axes[2], t, rows)
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _velocities(ax, t: list[float], rows: Sequence[dict[str, float]]) -> None:
+    ax.plot(t, [r["vc"] for r in rows], "C0", lw=0.8, label="vc [m/s]")
+    ax.plot(t, [r["wc"] for r in rows], "C1", lw=0.8, label="ωc [rad/s]")
+    ax.plot(t[1:], [r["v"] for r in rows[1:]], "C2", lw=0.6, alpha=0.7, label="v (encoders) [m/s]")
+    ax.plot(t[1:], [r["w"] for r in rows[1:]], "C3", lw=0.6, alpha=0.7, label="ω (encoders) [rad/s]")
+    ax.set(xlabel="t [s]", title="C: velocities")
+    ax.legend(loc="best", fontsize=8)

@@ -187,4 +187,3 @@ def summary_table(s: dict) -> str:
             f"watchdog trips {mcu['watchdog_trips']}"
         )
     return "\n".join(lines)
-

@@ -118,8 +118,12 @@ class ControlSession:
         ds = dth = dt = 0.0
         if self._counts is not None:
             r = self.robot
-            dphi_r = wheel_increment_rad(count_delta(self._counts[0], count_r), self.encoder_cpr, r.gear_ratio)
-            dphi_l = wheel_increment_rad(count_delta(self._counts[1], count_l), self.encoder_cpr, r.gear_ratio)
+            dphi_r = wheel_increment_rad(
+                count_delta(self._counts[0], count_r), self.encoder_cpr, r.gear_ratio
+            )
+            dphi_l = wheel_increment_rad(
+                count_delta(self._counts[1], count_l), self.encoder_cpr, r.gear_ratio
+            )
             ds, dth = displacement(dphi_r, dphi_l, r.wheel_radius_m, r.half_axle_m)
             self.pose = advance(self.pose, ds, dth)
             dt = elapsed_s

@@ -78,4 +78,3 @@ def simulate(
         held = (step.u_r_V, step.u_l_V)
         plant.step(period_s - command_delay_s, *held)
     return SimResult(rows, truth, session.metrics)
-

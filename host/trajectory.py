@@ -118,4 +118,3 @@ def _figure_eight(ref: FigureEightReference, t_s: float) -> RefPoint:
         theta -= 2.0 * math.pi
     cx, cy = ref.center_m
     return RefPoint(cx + a * s1, cy + 0.5 * a * s2, theta, speed, omega, dot / speed, domega)
-
