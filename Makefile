@@ -11,6 +11,11 @@ CC      ?= gcc
 CSTD    := -std=c99 -Wall -Wextra -Werror -pedantic
 SAN     := -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
 FUZZ_N  ?= 100000
+FUZZ_SECONDS ?= 60
+CLANG   ?= clang
+# yes when $(CLANG) can build a libFuzzer target (evaluated only where used)
+LIBFUZZER = $(shell echo 'int LLVMFuzzerTestOneInput(const unsigned char *d, unsigned long n) { (void)d; (void)n; return 0; }' | \
+	$(CLANG) -x c -fsanitize=fuzzer -o /dev/null - >/dev/null 2>&1 && echo yes)
 
 PROTO_C := protocol/c/proto.c
 PROTO_H := protocol/c/proto.h
@@ -22,7 +27,7 @@ FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
 IMAGE   := $(BUILD)/firmware.img
 SLOT    := $(BUILD)/flash/firmware.img
 
-.PHONY: help setup run test ctest fuzz firmware flash conformance paper bench lint clean
+.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper bench lint clean
 
 help:
 	@echo "make run                     run the main job"
@@ -30,7 +35,8 @@ help:
 	@echo "make setup                   create .venv with the pinned packages (automatic)"
 	@echo "make firmware | flash        build the emulation image | write it to the emulator's flash"
 	@echo "make conformance PORT=...    check a serial device against protocol v1"
-	@echo "make paper | bench | fuzz    paper figures | benchmarks | long C decoder fuzz"
+	@echo "make paper | bench | fuzz    paper figures | benchmarks | fuzzers (FUZZ_SECONDS=60 each)"
+	@echo "make variants                broken firmware builds for the conformance tests"
 	@echo "make lint | clean"
 
 # The venv is rebuilt when the lock file or the project metadata changes.
@@ -51,6 +57,11 @@ $(BUILD)/proto_tool: protocol/c/tests/proto_tool.c $(PROTO_C) $(PROTO_H)
 $(BUILD)/proto_fuzz: protocol/c/tests/fuzz.c $(PROTO_C) $(PROTO_H)
 	@mkdir -p $(BUILD)
 	$(CC) $(CSTD) $(SAN) -Iprotocol/c -o $@ protocol/c/tests/fuzz.c $(PROTO_C)
+
+$(BUILD)/proto_libfuzzer: protocol/c/tests/fuzz_libfuzzer.c $(PROTO_C) $(PROTO_H)
+	@mkdir -p $(BUILD)
+	$(CLANG) $(CSTD) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -Iprotocol/c -o $@ \
+		protocol/c/tests/fuzz_libfuzzer.c $(PROTO_C)
 
 # --- firmware: the emulation image (firmware + peripheral models) and its C tests ----------
 $(IMAGE): $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
@@ -78,12 +89,34 @@ ctest: $(BUILD)/proto_tool $(BUILD)/proto_fuzz $(BUILD)/test_firmware $(BUILD)/f
 	$(BUILD)/proto_fuzz $(FUZZ_N) 1
 	$(BUILD)/test_firmware
 	$(BUILD)/fuzz_firmware 300 1
+	@if [ "$(LIBFUZZER)" = yes ]; then $(MAKE) -s $(BUILD)/proto_libfuzzer && \
+		$(BUILD)/proto_libfuzzer -runs=200000 -seed=1 -max_len=256 2>&1 | grep -E "^Done|ERROR|SUMMARY"; \
+		test $${PIPESTATUS[0]} -eq 0; \
+	else echo "skipped the libFuzzer run: clang with -fsanitize=fuzzer not found (apt-get install clang)"; fi
 
-fuzz: $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
-	$(BUILD)/proto_fuzz 10000000 $$RANDOM
-	$(BUILD)/fuzz_firmware 20000 $$RANDOM
+# make fuzz [FUZZ_SECONDS=60]: each fuzzer runs for FUZZ_SECONDS (about 3 x that in all) with a
+# fresh seed, and reports its executions; a crash stops make with the fuzzer's report (libFuzzer
+# saves the input in build/fuzz/). The C decoder runs under libFuzzer when clang has it
+# (Debian: apt-get install clang), else under the random fuzzer (protocol/c/tests/fuzz.c).
+fuzz: $(STAMP) $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
+	@echo "== C decoder ($(FUZZ_SECONDS) s)"
+	@if [ "$(LIBFUZZER)" = yes ]; then \
+		$(MAKE) -s $(BUILD)/proto_libfuzzer && mkdir -p $(BUILD)/fuzz/corpus && \
+		$(BUILD)/proto_libfuzzer -max_total_time=$(FUZZ_SECONDS) -max_len=256 -print_final_stats=1 -artifact_prefix=$(BUILD)/fuzz/ \
+			$(BUILD)/fuzz/corpus 2>$(BUILD)/fuzz/libfuzzer.log; rc=$$?; \
+		grep -E "^(Done|stat::number_of_executed_units|stat::peak_rss)" $(BUILD)/fuzz/libfuzzer.log; \
+		if [ $$rc -ne 0 ]; then tail -40 $(BUILD)/fuzz/libfuzzer.log; exit $$rc; fi; \
+		echo "libFuzzer: no crash (log $(BUILD)/fuzz/libfuzzer.log)"; \
+	else \
+		echo "clang with libFuzzer not found (apt-get install clang): using the random fuzzer"; \
+		$(BUILD)/proto_fuzz 1000000000000 $$RANDOM $(FUZZ_SECONDS); \
+	fi
+	@echo "== firmware receive path under ASan/UBSan ($(FUZZ_SECONDS) s)"
+	$(BUILD)/fuzz_firmware 1000000000 $$RANDOM $(FUZZ_SECONDS)
+	@echo "== Python decoder under hypothesis ($(FUZZ_SECONDS) s)"
+	$(PY) tests/test_decoder_fuzz.py --seconds $(FUZZ_SECONDS)
 
-test: $(STAMP) ctest $(SLOT)
+test: $(STAMP) ctest $(SLOT) variants
 	$(PY) -m pytest
 
 lint: $(STAMP)
@@ -104,12 +137,35 @@ run: $(STAMP) $(SLOT)
 	  $(PY) -m host run --port {port} --trajectory $(TRAJECTORY) --scenario $(SCENARIO) \
 	  --controller $(CONTROLLER) --duration $(DURATION) $(if $(OUT),--out $(OUT))
 
+# PORT: a serial port or pyserial URL; BAUD (default 115200); RESET_CMD: a shell command that
+# resets the device, for the boot_id check (else it is skipped), e.g. "kill -USR1 <emulator pid>".
 conformance: $(STAMP)
-	@if [ -z "$(PORT)" ]; then echo "usage: make conformance PORT=/dev/ttyUSB0 (or the link of a running emulator)" >&2; exit 2; fi
-	$(PY) -m host.conformance --port $(PORT)
+	@if [ -z "$(PORT)" ]; then echo "usage: make conformance PORT=/dev/ttyUSB0 [BAUD=115200] [RESET_CMD='...'] (or the link of a running emulator)" >&2; exit 2; fi
+	$(PY) -m protocol.conformance --port $(PORT) $(if $(BAUD),--baud $(BAUD)) $(if $(RESET_CMD),--reset-cmd '$(RESET_CMD)')
 
-bench: $(STAMP) $(SLOT)
-	$(PY) bench/run.py
+# --- broken firmware variants: conformance-suite fixtures (firmware/tests/variants.py) ----------
+# Each is the firmware with one patch, built like $(IMAGE) and flashed into its own slot.
+VARIANTS  := $(shell python3 firmware/tests/variants.py --names 2>/dev/null)
+VAR_DIR   := $(BUILD)/variants
+VAR_SLOTS := $(foreach v,$(VARIANTS),$(VAR_DIR)/$(v)/slot/firmware.json)
+
+$(VAR_DIR)/%/slot/firmware.json: firmware/tests/variants.py $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR) $(STAMP)
+	@$(PY) firmware/tests/variants.py $* $(VAR_DIR)/$*/src
+	@$(CC) $(CSTD) -O2 -fPIC -shared -I$(VAR_DIR)/$*/src -Isim_mcu/csrc -o $(VAR_DIR)/$*/firmware.img \
+		$(addprefix $(VAR_DIR)/$*/src/,$(notdir $(FW_SRC))) $(EMU_SRC)
+	@$(PY) -m sim_mcu.flash $(VAR_DIR)/$*/firmware.img --slot $(VAR_DIR)/$*/slot >/dev/null
+	@echo "variant $*: $(VAR_DIR)/$*/slot"
+
+variants: $(VAR_SLOTS)
+
+# The C codec's throughput, built as the firmware's codec is: -O2, no sanitizers.
+$(BUILD)/codec_bench: bench/codec_bench.c $(PROTO_C) $(PROTO_H)
+	@mkdir -p $(BUILD)
+	$(CC) $(CSTD) -O2 -Iprotocol/c -o $@ bench/codec_bench.c $(PROTO_C)
+
+# Figures, not tests (nothing fails on a slow machine); BENCH_QUICK=1 for a short run.
+bench: $(STAMP) $(SLOT) $(BUILD)/codec_bench
+	$(PY) bench/run.py --codec-bench $(BUILD)/codec_bench
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SLOT)

@@ -1,83 +1,363 @@
-"""make bench: speed and timing figures of the emulated robot (nothing here is asserted).
+"""make bench: speed and timing figures of the whole system, measured side by side in one run.
 
-1. the analytic plant alone: wall time per simulated second at 1 ms steps;
-2. the emulated MCU and plant without a host: virtual seconds per wall second;
-3. lockstep over the pty with a host answering every SAMPLE: real-time factor;
-4. realtime over the pty: the spacing of SAMPLEs as the host sees it, and late PWMs.
+These are measurements, not tests: nothing here fails on a slow machine. Every figure is printed
+with the machine's core count and load, and every CPU-bound one also in "reference iterations":
+its cost divided by the time of one iteration of a fixed pure-Python loop (bench/reference.py)
+timed just before and just after that figure's section, so that it holds on a noisy machine.
+
+  1. controller step cost, proposed vs MLP (median µs, on the Measurements of the paper's circle)
+  2. codec: frames encoded + decoded per second, Python (protocol/) and C (bench/codec_bench.c)
+  3. full stack in lockstep (host run <-> pty <-> emulated firmware <-> plant) on the paper's
+     140 s circle: real-time factor with each plant, and each process's peak memory (VmHWM)
+  4. in-process simulation (host.simulate.simulate): real-time factor
+  5. real time over the pty at 115200 baud: SAMPLE inter-arrival, response latency, late
+     commands; the shortest period whose runs have no late command, beside the wire-time limit
+  6. vectorised batch simulation (host.batch): robot-steps per second for N = 1, 100, 10,000
+
+Writes bench/results.json (see RESULT KEYS in the table's footer). BENCH_QUICK=1 runs every
+section with short durations (about a minute in all). Options: --only SECTION,... (controller,
+codec, inprocess, lockstep, realtime, batch), --out FILE, --codec-bench PROGRAM, --profile DIR
+(cProfile stats of both processes of the lockstep runs).
 """
 
 from __future__ import annotations
 
-import statistics
+import argparse
+import datetime as dt
+import json
+import os
 import sys
-import tempfile
 import time
+import traceback
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+BENCH = Path(__file__).resolve().parent
+sys.path.insert(0, str(BENCH))
 
-from simhost import Host, Sim  # noqa: E402
+import micro  # noqa: E402
+import reference  # noqa: E402
+import stack  # noqa: E402
 
-import protocol as p  # noqa: E402
-from host.params import load_robot, load_scenario  # noqa: E402
-from sim_mcu.flash import flashed_image  # noqa: E402
-from sim_mcu.machine import Machine  # noqa: E402
-from sim_mcu.mcu import Mcu  # noqa: E402
-from sim_mcu.plant import PLANT_KINDS, make_plant  # noqa: E402
-
-
-def plant_cost(kind: str, seconds: float = 5.0) -> float:
-    plant = make_plant(kind, load_robot(), load_scenario("circle"))
-    start = time.perf_counter()
-    for _ in range(int(seconds * 1000)):
-        plant.step(0.001, 8.0, 7.0)
-    return (time.perf_counter() - start) / seconds
+SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch")
+PERIODS_MS = [16, 8, 6, 5, 4, 3]
+BATCH_N = (1, 100, 10_000)
 
 
-def machine_speed(seconds: float = 5.0) -> float:
-    robot = load_robot()
-    mcu = Mcu(flashed_image())
-    mcu.reset()
-    machine = Machine(mcu, make_plant("analytic", robot, load_scenario("circle")), robot)
-    machine.start_scenario()
-    start = time.perf_counter()
-    while machine.t_s < seconds:
-        machine.advance(5000)
-    return seconds / (time.perf_counter() - start)
+def durations(quick: bool) -> dict[str, float]:
+    """Simulated seconds (or wall seconds for the codec) of each measurement."""
+    if quick:
+        return {"capture": 3, "codec": 0.3, "inprocess": 20, "inprocess_pymunk": 5, "lockstep": 20,
+                "realtime": 10, "period": 3, "batch_small": 2, "batch_large": 0.3}  # fmt: skip
+    return {"capture": 10, "codec": 1.0, "inprocess": None, "inprocess_pymunk": 20, "lockstep": None,
+            "realtime": None, "period": 10, "batch_small": 10, "batch_large": 2}  # fmt: skip
 
 
-def over_pty(clock: str, samples: int) -> tuple[float, list[float], int]:
-    with tempfile.TemporaryDirectory() as tmp:
-        sim = Sim(Path(tmp), "--clock", clock)
-        host = Host(sim.link)
-        host.request(p.Config(16, 6, p.FLAG_STREAM), p.Info)
-        arrivals = []
+class Bench:
+    """The results dict, with the reference timed around each section."""
+
+    def __init__(self, quick: bool) -> None:
+        self.quick = quick
+        self.d = durations(quick)
+        self.results: dict = {
+            "machine": reference.machine()
+            | {"quick": quick, "started": dt.datetime.now().isoformat(timespec="seconds")},
+            "reference": {"what": "ns per iteration of bench/reference.py's loop, per section", "ns": {}},
+            "normalised": {
+                "what": "cost in reference iterations (per step, frame, 16 ms period or robot-step)"
+            },
+            "errors": {},
+        }
+        self.ref_ns = 0.0
+        self.pending: list[tuple[str, float]] = []  # (figure key, wall s per unit of work)
+        self.codec_program = ""
+        self.profile_dir: Path | None = None
+
+    def section(self, name: str, body) -> None:
+        print(f"[{name}]", flush=True)
+        before = reference.reference_ns()
         start = time.perf_counter()
-        for _ in range(samples):
-            seq, _ = host.wait_for(p.Sample)
-            arrivals.append(time.perf_counter())
-            host.send(p.Pwm(seq, 300, 280))
-        wall = time.perf_counter() - start
-        late = host.request(p.GetStats(), p.Stats).late_commands
-        host.close()
-        sim.close()
-    gaps_ms = [(b - a) * 1000 for a, b in zip(arrivals, arrivals[1:], strict=False)]
-    return samples * 0.016 / wall, gaps_ms, late
+        try:
+            self.ref_ns = before
+            body()
+        except Exception as exc:  # noqa: BLE001 - a broken section is reported, the others still run
+            self.results["errors"][name] = f"{type(exc).__name__}: {exc}"
+            traceback.print_exc()
+        after = reference.reference_ns()
+        self.results["reference"]["ns"][name] = {"before": before, "after": after}
+        self.ref_ns = 0.5 * (before + after)
+        for key, cost_s in self.pending:
+            self.results["normalised"][key] = cost_s * 1e9 / self.ref_ns
+        self.pending = []
+        print(
+            f"    ({time.perf_counter() - start:.0f} s; reference {before:.1f} -> {after:.1f} ns/iteration)",
+            flush=True,
+        )
+
+    def cost(self, key: str, seconds: float) -> None:
+        """Record the wall cost of one unit of work behind figure key, normalised at section end."""
+        self.pending.append((key, seconds))
+
+    # --- the sections ------------------------------------------------------------------------
+
+    def controller(self) -> None:
+        r = self.results
+        r["controller_step_us"] = {}
+        for name in ("proposed", "mlp"):
+            got = micro.controller_step_us(name, self.d["capture"])
+            r["controller_step_us"][name] = got["median"]
+            r.setdefault("controller_step_detail", {})[name] = got
+            self.cost(f"controller_step_us.{name}", got["median"] * 1e-6)
+            print(
+                f"    {name:9s} median {got['median']:6.2f} us  p90 {got['p90']:6.2f} us  ({got['steps']} steps)"
+            )
+        ratio = r["controller_step_us"]["mlp"] / r["controller_step_us"]["proposed"]
+        r["controller_step_ratio_mlp_over_proposed"] = ratio
+        print(f"    MLP / proposed = {ratio:.1f}x")
+
+    def codec(self) -> None:
+        fps = {"python": micro.codec_python_fps(self.d["codec"])}
+        c = micro.codec_c_fps(Path(self.codec_program), self.d["codec"])
+        if c is None:
+            print(f"    C codec bench {self.codec_program} not built (make bench builds it)")
+        fps["c"] = c
+        self.results["codec_frames_per_s"] = fps
+        for lang, value in fps.items():
+            if value:
+                self.cost(f"codec_frames_per_s.{lang}", 1.0 / value)
+                print(
+                    f"    {lang:6s} {value:12,.0f} frames/s encoded + decoded ({1e6 / value:.3f} us a frame)"
+                )
+
+    def inprocess(self) -> None:
+        seconds = self.d["inprocess"]
+        runs = sorted(micro.inprocess_rtf("proposed", "analytic", seconds) for _ in range(3))
+        rtf = runs[1]
+        self.results["inprocess_rtf"] = rtf
+        self.cost("inprocess_rtf", 0.016 / rtf)
+        print(
+            f"    proposed/analytic, {seconds or 140:g} s circle: {rtf:.0f}x real time (runs: {' '.join(f'{x:.0f}' for x in runs)})"
+        )
+        pym = micro.inprocess_rtf("proposed", "pymunk", self.d["inprocess_pymunk"])
+        self.results["inprocess_rtf_pymunk"] = pym
+        self.cost("inprocess_rtf_pymunk", 0.016 / pym)
+        print(f"    proposed/pymunk, {self.d['inprocess_pymunk']:g} s: {pym:.0f}x real time")
+
+    def lockstep(self) -> None:
+        seconds = self.d["lockstep"] or 140
+        r = self.results
+        r["lockstep_rtf"], r["peak_rss_mb"], r["lockstep_detail"] = {}, {}, {}
+        for plant in ("analytic", "pymunk"):
+            got = stack.host_run("lockstep", plant, seconds, profile_dir=self.profile_dir)
+            r["lockstep_rtf"][plant] = got["rtf"]
+            r["peak_rss_mb"][plant] = {
+                "host": got["host_peak_rss_mb"],
+                "emulator": got["emulator_peak_rss_mb"],
+            }
+            r["lockstep_detail"][plant] = got
+            self.cost(f"lockstep_rtf.{plant}", 0.016 / got["rtf"])
+            print(
+                f"    {plant:8s} {got['rtf']:5.1f}x real time ({got['duration_s']:.0f} s in {got['loop_wall_s']:.1f} s); "
+                f"peak RSS host {got['host_peak_rss_mb']:.0f} MB, emulator {got['emulator_peak_rss_mb']:.0f} MB; "
+                f"late {got['late_commands']}"
+            )
+            print(f"             {got['emulator']}")
+
+    def realtime(self) -> None:
+        seconds = self.d["realtime"] or 140
+        limit = stack.wire_limit_ms(stack.mcu_baud())
+        got = stack.host_run("realtime", "analytic", seconds)
+        lat, gap = got["latency_ms"], got["inter_arrival_ms"]
+        rt = {
+            "duration_s": got["duration_s"],
+            "latency_p50_ms": lat["p50"],
+            "latency_p99_ms": lat["p99"],
+            "latency_max_ms": lat["max"],
+            "inter_arrival_p50_ms": gap["p50"],
+            "inter_arrival_p99_ms": gap["p99"],
+            "inter_arrival_max_ms": gap["max"],
+            "late_commands": got["late_commands"],
+            "late_flags": got["late_flags"],
+            "lost_samples": got["lost_samples"],
+            "watchdog_trips": got["watchdog_trips"],
+            "wire_limit_ms": limit["ms"],
+            "wire_limit": limit,
+            "emulator": got["emulator"],
+        }
+        self.results["realtime"] = rt
+        print(
+            f"    {seconds:g} s at 16 ms: latency p50 {lat['p50']:.2f} p99 {lat['p99']:.2f} max {lat['max']:.2f} ms; "
+            f"inter-arrival p50 {gap['p50']:.2f} p99 {gap['p99']:.2f} max {gap['max']:.2f} ms; "
+            f"late commands {got['late_commands']}, lost samples {got['lost_samples']}"
+        )
+        search = stack.shortest_period(PERIODS_MS, self.d["period"])
+        rt["min_period_ms"] = search["min_period_ms"]
+        rt["period_search"] = search["tried"]
+        print(
+            f"    shortest period without a late command ({self.d['period']:g} s runs): {search['min_period_ms']} ms; "
+            f"wire limit {limit['ms']:.2f} ms ({limit['sample_bytes']} + {limit['pwm_bytes']} bytes at "
+            f"{limit['baud']:,.0f} baud)"
+        )
+
+    def batch(self) -> None:
+        out, detail = {}, {}
+        for n in BATCH_N:
+            seconds = self.d["batch_large"] if n >= 10_000 else self.d["batch_small"]
+            got = micro.batch_steps_per_s(n, seconds)
+            out[str(n)] = got["robot_steps_per_s"]
+            detail[str(n)] = got | {"simulated_s": seconds}
+            self.cost(f"batch_robot_steps_per_s.{n}", 1.0 / got["robot_steps_per_s"])
+            print(
+                f"    N = {n:6d}: {got['robot_steps_per_s']:12,.0f} robot-steps/s ({got['elapsed_s']:.2f} s)"
+            )
+        self.results["batch_robot_steps_per_s"] = out
+        self.results["batch_detail"] = detail
 
 
-def main() -> None:
-    for kind in PLANT_KINDS:
-        print(f"plant {kind:9s}: {plant_cost(kind) * 1000:7.1f} ms wall per simulated second (1 ms steps)")
-    print(f"MCU + analytic plant, no host: {machine_speed():6.1f} x real time")
-    rtf, _, late = over_pty("lockstep", 2000)
-    print(f"lockstep over the pty, 2000 samples: {rtf:5.1f} x real time, late PWMs {late}")
-    rtf, gaps, late = over_pty("realtime", 500)
+# --- the table -------------------------------------------------------------------------------
+
+
+def lookup(results: dict, key: str):
+    """results['a']['b'] for key 'a.b' (None when missing)."""
+    node = results
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+# key, label, format, target test, target text
+ROWS = [
+    (
+        "controller_step_us.proposed",
+        "controller step, proposed (us, median)",
+        "{:.2f}",
+        lambda v: v < 20,
+        "< 20",
+    ),
+    ("controller_step_us.mlp", "controller step, MLP (us, median)", "{:.2f}", None, ""),
+    ("controller_step_ratio_mlp_over_proposed", "  MLP / proposed", "{:.1f}x", lambda v: v >= 3, ">= 3x"),
+    ("codec_frames_per_s.python", "codec, Python (frames/s)", "{:,.0f}", None, ""),
+    ("codec_frames_per_s.c", "codec, C -O2 (frames/s)", "{:,.0f}", None, ""),
+    (
+        "lockstep_rtf.analytic",
+        "lockstep full stack, analytic (x real time)",
+        "{:.1f}",
+        lambda v: v >= 30,
+        ">= 30",
+    ),
+    (
+        "lockstep_rtf.pymunk",
+        "lockstep full stack, pymunk (x real time)",
+        "{:.1f}",
+        lambda v: v >= 20,
+        ">= 20",
+    ),
+    ("peak_rss_mb.analytic.host", "  peak RSS host, analytic run (MB)", "{:.0f}", None, ""),
+    ("peak_rss_mb.analytic.emulator", "  peak RSS emulator, analytic run (MB)", "{:.0f}", None, ""),
+    ("peak_rss_mb.pymunk.host", "  peak RSS host, pymunk run (MB)", "{:.0f}", None, ""),
+    ("peak_rss_mb.pymunk.emulator", "  peak RSS emulator, pymunk run (MB)", "{:.0f}", None, ""),
+    (
+        "inprocess_rtf",
+        "in-process simulation, analytic (x real time)",
+        "{:.0f}",
+        lambda v: v >= 300,
+        ">= 300",
+    ),
+    ("inprocess_rtf_pymunk", "in-process simulation, pymunk (x real time)", "{:.0f}", None, ""),
+    ("realtime.inter_arrival_p50_ms", "realtime: SAMPLE inter-arrival p50 (ms)", "{:.2f}", None, ""),
+    ("realtime.inter_arrival_p99_ms", "realtime: SAMPLE inter-arrival p99 (ms)", "{:.2f}", None, ""),
+    ("realtime.inter_arrival_max_ms", "realtime: SAMPLE inter-arrival max (ms)", "{:.2f}", None, ""),
+    ("realtime.latency_p50_ms", "realtime: response latency p50 (ms)", "{:.3f}", None, ""),
+    ("realtime.latency_p99_ms", "realtime: response latency p99 (ms)", "{:.3f}", None, ""),
+    ("realtime.latency_max_ms", "realtime: response latency max (ms)", "{:.3f}", None, ""),
+    ("realtime.late_commands", "realtime: late commands (MCU STATS)", "{}", lambda v: v == 0, "0"),
+    (
+        "realtime.min_period_ms",
+        "realtime: shortest period, no late command (ms)",
+        "{}",
+        lambda v: v <= 4,
+        "<= 4",
+    ),
+    ("realtime.wire_limit_ms", "  wire limit: one SAMPLE + one PWM (ms)", "{:.2f}", None, ""),
+    ("batch_robot_steps_per_s.1", "batch, N = 1 (robot-steps/s)", "{:,.0f}", None, ""),
+    ("batch_robot_steps_per_s.100", "batch, N = 100 (robot-steps/s)", "{:,.0f}", None, ""),
+    (
+        "batch_robot_steps_per_s.10000",
+        "batch, N = 10,000 (robot-steps/s)",
+        "{:,.0f}",
+        lambda v: v >= 1e6,
+        ">= 1e6",
+    ),
+]
+
+
+def table(results: dict) -> str:
+    m = results["machine"]
+    lines = [
+        f"make bench{' (BENCH_QUICK)' if m['quick'] else ''}: {m['cores']} cores ({m['usable_cores']} usable), "
+        f"{m['cpu'] or 'unknown CPU'}, load average {m['load_avg_1m']:.2f} at start, "
+        f"{m.get('load_avg_1m_end', float('nan')):.2f} at end",
+        f"reference: {results['reference'].get('median_ns', float('nan')):.1f} ns per iteration of the "
+        "reference loop (median over sections); 'ref. it.' = cost in those iterations",
+        "",
+        f"{'figure':50s} {'value':>14s} {'ref. it.':>10s} {'target':>8s}  met",
+    ]
+    targets = {}
+    for key, label, fmt, test, target in ROWS:
+        value = lookup(results, key)
+        norm = results["normalised"].get(key)
+        shown = fmt.format(value) if value is not None else "-"
+        met = ""
+        if test is not None and value is not None:
+            ok = bool(test(value))
+            targets[key] = {"target": target, "met": ok}
+            met = "yes" if ok else "NO"
+        elif test is not None:
+            targets[key] = {"target": target, "met": None}
+        norm_s = f"{norm:,.0f}" if norm is not None else ""
+        lines.append(f"{label:50s} {shown:>14s} {norm_s:>10s} {target:>8s}  {met}")
+    results["targets"] = targets
+    for section, error in results["errors"].items():
+        lines.append(f"error in {section}: {error}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="bench/run.py", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", help=f"comma-separated sections: {', '.join(SECTIONS)}")
+    ap.add_argument("--out", type=Path, default=BENCH / "results.json")
+    ap.add_argument("--codec-bench", default=str(BENCH.parent / "build" / "codec_bench"))
+    ap.add_argument("--profile", type=Path, help="write cProfile stats of the lockstep runs here")
+    args = ap.parse_args(argv)
+    only = args.only.split(",") if args.only else list(SECTIONS)
+    unknown = sorted(set(only) - set(SECTIONS))
+    if unknown:
+        ap.error(f"unknown section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
+    quick = os.environ.get("BENCH_QUICK", "") not in ("", "0")
+    bench = Bench(quick)
+    bench.codec_program = args.codec_bench
+    bench.profile_dir = args.profile
+    if args.profile:
+        args.profile.mkdir(parents=True, exist_ok=True)
+    m = bench.results["machine"]
     print(
-        f"realtime over the pty, 500 samples: {rtf:4.2f} x real time; SAMPLE spacing at the host "
-        f"mean {statistics.mean(gaps):.2f} ms, sd {statistics.pstdev(gaps):.2f} ms, "
-        f"max {max(gaps):.2f} ms; late PWMs {late}"
+        f"make bench{' (BENCH_QUICK=1)' if quick else ''}: {m['cores']} cores, load average {m['load_avg_1m']:.2f}"
     )
+    start = time.perf_counter()
+    for name in SECTIONS:
+        if name in only:
+            bench.section(name, getattr(bench, name))
+    refs = sorted(v for r in bench.results["reference"]["ns"].values() for v in r.values())
+    bench.results["reference"]["median_ns"] = refs[len(refs) // 2] if refs else None
+    m["load_avg_1m_end"] = os.getloadavg()[0]
+    m["wall_s"] = time.perf_counter() - start
+    print()
+    print(table(bench.results))
+    args.out.write_text(json.dumps(bench.results, indent=2) + "\n", encoding="utf-8")
+    print(f"\n{m['wall_s']:.0f} s; results in {args.out}")
+    return 1 if bench.results["errors"] else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -90,7 +90,9 @@ def test_lockstep_runs_give_identical_logs(tmp_path):
         folder.mkdir()
         sim = Sim(folder, "--clock", "lockstep", "--scenario", "square")
         try:
-            code, _, err = finish(host_run(sim.link, folder / "out", "--trajectory", "square", "--duration", "15"))
+            code, _, err = finish(
+                host_run(sim.link, folder / "out", "--trajectory", "square", "--duration", "15")
+            )
         finally:
             sim.close()
         assert code == 0, err
@@ -175,7 +177,11 @@ def test_bad_input_gets_one_line_and_exit_2(tmp_path, args, message):
         regular.write_text("not a port")
         config = (REPO / "config" / "controller.toml").read_text().replace("kappa = 0.01", "kappa = -1")
         (tmp_path / "bad.toml").write_text(config)
-        subst = {"{file}": str(regular), "{pty}": os.ttyname(slave), "{bad_config}": str(tmp_path / "bad.toml")}
+        subst = {
+            "{file}": str(regular),
+            "{pty}": os.ttyname(slave),
+            "{bad_config}": str(tmp_path / "bad.toml"),
+        }
         argv = [subst.get(a, a) for a in args]
         r = subprocess.run(
             [sys.executable, "-m", "host", "run", *argv], cwd=REPO, capture_output=True, text=True, timeout=30

@@ -1,6 +1,6 @@
 /* Firmware fuzzer: random and mutated byte streams into the emulated MCU's serial port.
  *
- *   fuzz_firmware N SEED
+ *   fuzz_firmware N SEED [SECONDS]     (stops after N rounds, or SECONDS if given)
  *
  * Each of N rounds boots the firmware, sends a random mix of valid frames (any type, random
  * fields), corrupted frames and garbage at wire speed, runs on, and checks that
@@ -14,6 +14,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "emu_api.h"
 #include "proto.h"
@@ -142,6 +143,8 @@ int main(int argc, char **argv)
     unsigned long rounds = argc > 1 ? strtoul(argv[1], NULL, 10) : 200u;
     unsigned long round;
     uint8_t erased[EMU_EEPROM_SIZE];
+    double seconds = argc > 3 ? strtod(argv[3], NULL) : 0.0;
+    time_t start = time(NULL);
 
     rng_state = argc > 2 ? (uint32_t)strtoul(argv[2], NULL, 10) * 2654435761u + 1u : 1u;
     memset(erased, 0xFF, sizeof erased);
@@ -154,6 +157,9 @@ int main(int argc, char **argv)
         uint8_t n;
         uint32_t i;
 
+        if (seconds > 0.0 && difftime(time(NULL), start) >= seconds) {
+            break;
+        }
         emu_eeprom_load(erased);
         emu_reset();
         proto_decoder_init(&from_mcu, PROTO_RX_HOST);
@@ -183,6 +189,6 @@ int main(int argc, char **argv)
             fail(round, "STATS disagree with the reference decoder");
         }
     }
-    printf("fuzz_firmware: %lu rounds, %lu frames from the MCU, ok\n", rounds, frames_out);
+    printf("fuzz_firmware: %lu rounds, %lu frames from the MCU, ok\n", round, frames_out);
     return 0;
 }

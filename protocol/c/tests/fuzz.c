@@ -1,4 +1,4 @@
-/* Standalone random + mutation fuzzer for the C protocol codec: `proto_fuzz N SEED`. */
+/* Standalone random + mutation fuzzer for the C protocol codec: `proto_fuzz N SEED [SECONDS]`. */
 /*
  * Every input is fed byte by byte to a decoder and, in parallel, to an independent reference
  * model (a batch COBS decoder and the SPEC §2.1 checks, written here from the SPEC without
@@ -12,6 +12,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "proto.h"
 
@@ -537,11 +538,14 @@ int main(int argc, char **argv)
     uint8_t *buf;
     unsigned long n, it, inputs = 0;
     size_t len, i;
+    double seconds;
+    time_t start = time(NULL);
 
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s N SEED\n", argv[0]);
+    if (argc != 3 && argc != 4) {
+        fprintf(stderr, "usage: %s N SEED [SECONDS]\n", argv[0]);
         return 2;
     }
+    seconds = argc == 4 ? strtod(argv[3], NULL) : 0.0;
     n = strtoul(argv[1], NULL, 0);
     here.seed = strtoul(argv[2], NULL, 0);
     r.s = (uint64_t)here.seed * 0x9E3779B97F4A7C15ULL + 0x632BE59BD9B4E019ULL;
@@ -559,6 +563,9 @@ int main(int argc, char **argv)
 
     for (it = 0; it < n; it++) {
         here.iteration = it;
+        if (seconds > 0.0 && (it & 0xFFFu) == 0u && difftime(time(NULL), start) >= seconds) {
+            break;
+        }
         if (below(&r, 8) == 0) {
             session_reset(&s, &r); /* otherwise the decoder carries over from the last input */
         }

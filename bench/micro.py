@@ -1,0 +1,118 @@
+"""The in-process figures of `make bench`: controller step cost, codec throughput (Python and C),
+the in-process simulation's real-time factor and the vectorised batch's robot-steps per second."""
+
+from __future__ import annotations
+
+import gc
+import statistics
+import subprocess
+import time
+from pathlib import Path
+
+import protocol as p
+from host.controller import Command, Measurement
+from host.controllers import make_controller
+from host.gains import load_settings
+from host.params import load_robot, load_scenario
+from host.simulate import simulate
+
+
+class _Recorder:
+    """A controller that keeps every Measurement it is given and passes it on."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.log_fields = inner.log_fields
+        self.measurements: list[Measurement] = []
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, m: Measurement) -> Command:
+        self.measurements.append(m)
+        return self.inner.step(m)
+
+
+def controller_step_us(name: str, seconds: float, rounds: int = 5) -> dict[str, float]:
+    """Median and p90 µs of one controller step, on the Measurements the controller saw over the
+    first `seconds` of the paper's circle (in-process, analytic plant), replayed `rounds` times
+    from reset; each step timed on its own, the garbage collector off."""
+    robot, scenario = load_robot(), load_scenario("circle")
+    recorder = _Recorder(make_controller(name, robot, load_settings()))
+    simulate(recorder, robot, scenario, duration_s=seconds)
+    ctrl = recorder.inner
+    times: list[int] = []
+    clock = time.perf_counter_ns
+    gc.disable()
+    try:
+        for _ in range(rounds):
+            ctrl.reset()
+            for m in recorder.measurements:
+                start = clock()
+                ctrl.step(m)
+                times.append(clock() - start)
+    finally:
+        gc.enable()
+    times.sort()
+    return {
+        "median": statistics.median(times) / 1e3,
+        "p90": times[int(0.9 * len(times))] / 1e3,
+        "steps": len(times),
+    }
+
+
+def codec_python_fps(seconds: float) -> float:
+    """Frames encoded (protocol.encode) and decoded (protocol.Decoder.feed, one frame per call, as
+    the host and the emulator get them) per second: SAMPLEs to a host decoder and PWMs to an MCU
+    decoder, alternately."""
+    to_host, to_mcu = p.Decoder("host"), p.Decoder("mcu")
+    frames = 0
+    start = time.perf_counter()
+    end = start + seconds
+    while True:
+        for i in range(500):
+            seq = i & 0xFF
+            got = to_host.feed(p.encode(p.Sample(i, 3 * i, 5 * i, seq, 0), seq))
+            got += to_mcu.feed(p.encode(p.Pwm(seq, i, -i), seq))
+            if len(got) != 2:
+                raise RuntimeError("codec bench: a frame did not decode")
+        frames += 1000
+        now = time.perf_counter()
+        if now >= end:
+            return frames / (now - start)
+
+
+def codec_c_fps(program: Path, seconds: float) -> float | None:
+    """The same with the C codec (bench/codec_bench.c, -O2), or None when it is not built."""
+    if not program.exists():
+        return None
+    out = subprocess.run([str(program), f"{seconds:g}"], capture_output=True, text=True, check=True)
+    return float(out.stdout.split()[2])
+
+
+def inprocess_rtf(
+    controller: str = "proposed", plant: str = "analytic", seconds: float | None = None
+) -> float:
+    """Simulated seconds per wall second of host.simulate.simulate on the paper's circle (the whole
+    140 s when seconds is None)."""
+    robot, scenario = load_robot(), load_scenario("circle")
+    ctrl = make_controller(controller, robot, load_settings())
+    duration = scenario.duration_s if seconds is None else seconds
+    start = time.perf_counter()
+    simulate(ctrl, robot, scenario, plant=plant, duration_s=duration)
+    return duration / (time.perf_counter() - start)
+
+
+def batch_steps_per_s(n: int, seconds: float, controller: str = "proposed") -> dict[str, float]:
+    """host.batch.run_batch on n nominal robots over the first `seconds` of the circle: robot-steps
+    (one 1 ms plant substep of one robot, controller included) per second, as the batch counts them."""
+    from host.batch import Fleet, run_batch
+
+    robot, scenario = load_robot(), load_scenario("circle")
+    res = run_batch(controller, robot, scenario, Fleet.nominal(robot, scenario, n), duration_s=seconds)
+    return {
+        "robot_steps_per_s": res.robot_steps_per_s,
+        "robot_steps": res.robot_steps,
+        "elapsed_s": res.elapsed_s,
+    }

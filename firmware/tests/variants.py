@@ -1,0 +1,167 @@
+"""Deliberately broken firmware variants, the conformance suite's test fixtures.
+
+    python firmware/tests/variants.py NAME OUTDIR     # write NAME's patched sources into OUTDIR
+    python firmware/tests/variants.py --list          # the variants and the check that must catch each
+
+Each variant is the real firmware (firmware/*.[ch], protocol/c/proto.[ch]) with one textual
+patch, so firmware/*.c carries no test-only code. A patch must match its source exactly once:
+when the firmware changes under it, generation fails loudly instead of building a variant
+that is not broken. The Makefile (`make variants`) compiles OUTDIR the way it builds
+build/firmware.img and flashes the image into its own slot, build/variants/NAME/slot.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+SOURCES = [
+    *sorted((REPO / "firmware").glob("*.[ch]")),
+    REPO / "protocol" / "c" / "proto.c",
+    REPO / "protocol" / "c" / "proto.h",
+]
+
+BE_PUT = """
+/* variant: SAMPLE fields big-endian */
+static void put_u16_be(uint8_t *p, uint16_t v)
+{
+    p[0] = (uint8_t)(v >> 8);
+    p[1] = (uint8_t)(v & 0xFFu);
+}
+
+static void send_sample(void)
+"""
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    what: str
+    caught_by: tuple[str, ...]  # conformance checks that must fail
+    patches: tuple[tuple[str, str, str], ...]  # (file, old, new)
+    also: tuple[str, ...] = ()  # checks that may fail as well (knock-on effects); no others may
+
+
+VARIANTS = [
+    Variant(
+        "no_watchdog",
+        "a PWM never arms the watchdog",
+        ("watchdog",),
+        (
+            (
+                "app.c",
+                "fw.watchdog_ms_left = (uint16_t)((uint16_t)fw.watchdog_periods * fw.period_ms);",
+                "fw.watchdog_ms_left = 0u; /* variant: never armed */",
+            ),
+        ),
+    ),
+    Variant(
+        "crc_unchecked",
+        "the MCU's decoder accepts any CRC",
+        ("err_bad_crc", "rx_error_status"),
+        also=("resync",),  # garbage glued to a HELLO now passes as a frame of unknown type
+        patches=(
+            (
+                "proto.c",
+                "if (d->crc != proto_get_u16(&d->payload[d->len - 2u])) {",
+                "if (0 && d->crc != proto_get_u16(&d->payload[d->len - 2u])) { /* variant */",
+            ),
+        ),
+    ),
+    Variant(
+        "stats_uncounted",
+        "the MCU's decoder counts nothing (every STATS receive counter stays 0)",
+        (
+            "err_bad_crc",
+            "err_bad_cobs",
+            "err_oversize",
+            "err_too_short",
+            "err_wrong_length",
+            "err_unknown_type",
+            "resync",
+        ),
+        (("proto.c", "return (uint16_t)(counter + 1u);", "return counter; /* variant: no counting */"),),
+    ),
+    Variant(
+        "sample_big_endian",
+        "SAMPLE's tick and counts are sent big-endian",
+        ("tick_and_seq",),
+        also=("sample_period", "pwm_direction", "watchdog", "stop"),  # they read ticks and counts
+        patches=(
+            ("app.c", "\nstatic void send_sample(void)\n", BE_PUT),
+            (
+                "app.c",
+                "proto_put_u16(&tx.body[0], fw.sample_tick);",
+                "put_u16_be(&tx.body[0], fw.sample_tick);",
+            ),
+            ("app.c", "proto_put_u16(&tx.body[2], fw.sample_r);", "put_u16_be(&tx.body[2], fw.sample_r);"),
+            ("app.c", "proto_put_u16(&tx.body[4], fw.sample_l);", "put_u16_be(&tx.body[4], fw.sample_l);"),
+        ),
+    ),
+    Variant(
+        "late_uncounted",
+        "a late PWM sets the status bit but is not counted in late_commands",
+        ("late",),
+        (("app.c", "        fw.late_commands++;\n", "        /* variant: not counted */\n"),),
+    ),
+    Variant(
+        "config_unchecked",
+        "CONFIG accepts any period_ms and watchdog_periods",
+        ("config_bad_values",),
+        (
+            (
+                "app.c",
+                "if (period < PROTO_PERIOD_MS_MIN || period > PROTO_PERIOD_MS_MAX || periods < 1u || (flags & PROTO_FLAG_RESERVED)) {",
+                "if (flags & PROTO_FLAG_RESERVED) { /* variant: no range checks */",
+            ),
+        ),
+    ),
+]
+BY_NAME = {v.name: v for v in VARIANTS}
+
+
+class PatchError(Exception):
+    pass
+
+
+def generate(variant: Variant, out: Path) -> None:
+    """Write the firmware sources with variant's patches into out (a flat folder)."""
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    texts = {src.name: src.read_text() for src in SOURCES}
+    for name, old, new in variant.patches:
+        count = texts[name].count(old)
+        if count != 1:
+            raise PatchError(
+                f"variant {variant.name}: {name} has {count} copies of {old.strip()!r}, expected 1"
+            )
+        texts[name] = texts[name].replace(old, new)
+    for name, text in texts.items():
+        (out / name).write_text(text)
+
+
+def main(argv: list[str]) -> int:
+    if argv == ["--list"]:
+        for v in VARIANTS:
+            print(f"{v.name:<18} {v.what}; caught by {', '.join(v.caught_by)}")
+        return 0
+    if argv == ["--names"]:
+        print(" ".join(v.name for v in VARIANTS))
+        return 0
+    if len(argv) != 2 or argv[0] not in BY_NAME:
+        print(f"usage: variants.py NAME OUTDIR | --list; NAME one of {', '.join(BY_NAME)}", file=sys.stderr)
+        return 2
+    try:
+        generate(BY_NAME[argv[0]], Path(argv[1]))
+    except PatchError as exc:
+        print(f"variants: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

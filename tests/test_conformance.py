@@ -1,0 +1,103 @@
+"""The conformance suite (protocol/conformance.py) against the emulator: the real firmware
+passes every check in both clocks, and each deliberately broken firmware variant
+(firmware/tests/variants.py, built by `make variants`) fails the check meant to catch it."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+from simhost import REPO, Sim
+
+from protocol.conformance import NAMES
+
+_spec = importlib.util.spec_from_file_location("variants", REPO / "firmware" / "tests" / "variants.py")
+variants = sys.modules["variants"] = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(variants)
+VARIANT_DIR = REPO / "build" / "variants"
+
+
+def run_suite(tmp: Path, clock: str, slot: Path | None = None) -> tuple[int, dict[str, str], str]:
+    """Run the suite against a fresh emulator; returns (exit code, {check: PASS|FAIL|SKIP}, output)."""
+    tmp.mkdir(parents=True, exist_ok=True)
+    sim = Sim(tmp, "--clock", clock, *(["--slot", str(slot)] if slot else []))
+    try:
+        res = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "protocol.conformance",
+                "--port",
+                str(sim.link),
+                "--reset-pid",
+                str(sim.proc.pid),
+            ],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+    finally:
+        sim.close()
+    results = {}
+    for line in res.stdout.splitlines():
+        word, _, rest = line.partition(" ")
+        if word in ("PASS", "FAIL", "SKIP"):
+            results[rest.split()[0]] = word
+    return res.returncode, results, res.stdout + res.stderr
+
+
+@pytest.fixture(scope="module")
+def variant_runs(tmp_path_factory):
+    """Every variant under the suite, in parallel (lockstep clock), once per test session."""
+    slots = {v.name: VARIANT_DIR / v.name / "slot" for v in variants.VARIANTS}
+    if not all((s / "firmware.json").is_file() for s in slots.values()):
+        subprocess.run(["make", "-s", "variants"], cwd=REPO, check=True, capture_output=True)
+    tmp = tmp_path_factory.mktemp("variants")
+    with ThreadPoolExecutor(len(slots)) as pool:
+        futures = {name: pool.submit(run_suite, tmp / name, "lockstep", slot) for name, slot in slots.items()}
+        return {name: f.result() for name, f in futures.items()}
+
+
+@pytest.mark.parametrize("clock", ["realtime", "lockstep"])
+def test_the_real_firmware_passes_every_check(tmp_path, clock):
+    code, results, out = run_suite(tmp_path, clock)
+    assert code == 0, out
+    assert results == dict.fromkeys(NAMES, "PASS"), out
+    assert out.rstrip().endswith(f"conformance: {len(NAMES)} passed, 0 failed, 0 skipped")
+
+
+@pytest.mark.parametrize("variant", variants.VARIANTS, ids=lambda v: v.name)
+def test_a_broken_firmware_fails_the_check_that_targets_it(variant_runs, variant):
+    code, results, out = variant_runs[variant.name]
+    failed = {name for name, status in results.items() if status == "FAIL"}
+    assert code == 1, out
+    assert set(variant.caught_by) <= failed, out
+    assert failed <= set(variant.caught_by) | set(variant.also), out
+    assert results["hello"] == "PASS" and len(results) == len(NAMES), out
+
+
+def test_every_variant_patch_still_applies(tmp_path):
+    for v in variants.VARIANTS:
+        variants.generate(v, tmp_path / v.name)
+        assert v.caught_by and set(v.caught_by + v.also) <= set(NAMES)
+
+
+def test_without_a_reset_hook_the_boot_id_check_is_skipped_and_the_suite_passes(tmp_path):
+    sim = Sim(tmp_path, "--clock", "lockstep")
+    res = subprocess.run(
+        [sys.executable, "-m", "protocol.conformance", "--port", str(sim.link), "--only", "boot_id_on_reset"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    sim.close()
+    assert res.returncode == 0, res.stdout
+    assert "SKIP boot_id_on_reset" in res.stdout and res.stdout.rstrip().endswith(
+        "1 passed, 0 failed, 1 skipped"
+    )
