@@ -27,7 +27,7 @@ FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
 IMAGE   := $(BUILD)/firmware.img
 SLOT    := $(BUILD)/flash/firmware.img
 
-.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper bench lint clean
+.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper bench faults lint clean
 
 help:
 	@echo "make run                     run the main job"
@@ -37,6 +37,7 @@ help:
 	@echo "make conformance PORT=...    check a serial device against protocol v1"
 	@echo "make paper | bench | fuzz    paper figures | benchmarks | fuzzers (FUZZ_SECONDS=60 each)"
 	@echo "make variants                broken firmware builds for the conformance tests"
+	@echo "make faults                  tracking under byte faults on the wire (0-5 %)"
 	@echo "make lint | clean"
 
 # The venv is rebuilt when the lock file or the project metadata changes.
@@ -166,6 +167,10 @@ $(BUILD)/codec_bench: bench/codec_bench.c $(PROTO_C) $(PROTO_H)
 # Figures, not tests (nothing fails on a slow machine); BENCH_QUICK=1 for a short run.
 bench: $(STAMP) $(SLOT) $(BUILD)/codec_bench
 	$(PY) bench/run.py --codec-bench $(BUILD)/codec_bench
+
+# The circle on the full stack with 0, 0.1, 1 and 5 % of the wire's bytes damaged (README table).
+faults: $(STAMP) $(SLOT)
+	$(PY) bench/fault_table.py
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SLOT)

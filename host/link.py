@@ -144,9 +144,15 @@ class RobotLink:
         self.info = self.request(p.Hello(), p.Info, timeout_s)
         return self.info
 
-    def configure(self, period_ms: int = 16, watchdog_periods: int = 6, stream: bool = True) -> p.Info:
+    def configure(
+        self,
+        period_ms: int = 16,
+        watchdog_periods: int = 6,
+        stream: bool = True,
+        timeout_s: float = ANSWER_TIMEOUT_S,
+    ) -> p.Info:
         flags = p.FLAG_STREAM if stream else 0
-        self.info = self.request(p.Config(period_ms, watchdog_periods, flags), p.Info)
+        self.info = self.request(p.Config(period_ms, watchdog_periods, flags), p.Info, timeout_s)
         return self.info
 
     def drain(self, seconds: float) -> list[tuple[int, p.Message]]:

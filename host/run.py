@@ -17,6 +17,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import protocol as p
 
@@ -30,6 +31,12 @@ LINK_DEAD_S = 0.5  # no SAMPLE for this long: the link is dead
 # VM has shown 0.1 s) would make a lockstep run differ from the next.
 PROBE_AFTER_S = 0.25
 HELLO_TIMEOUT_S = 1.0
+CONFIG_TIMEOUT_S = 2.5
+# Requests are tried this many times within their timeout: an answer takes 2-3 ms of wire time,
+# and on a noisy line one of HELLO or INFO is damaged with a chance of 1 − (1 − p)^25 (p: the
+# byte error rate), 22 % at p = 1 %.
+ASK_ATTEMPTS = 10
+T = TypeVar("T")
 LINK_FIELDS = ("tick", "seq", "count_r", "count_l", "status", "lost")
 
 
@@ -74,10 +81,22 @@ def _percentiles(values_s: list[float]) -> dict[str, float]:
     return {"p50": pick(0.50), "p99": pick(0.99), "max": 1e3 * ordered[-1]}
 
 
+def asked(call: Callable[[float], T], within_s: float) -> T:
+    """call(timeout_s) tried ASK_ATTEMPTS times within within_s: a request or an answer that
+    the wire damaged is asked again (each is idempotent)."""
+    for attempt in range(ASK_ATTEMPTS):
+        try:
+            return call(within_s / ASK_ATTEMPTS)
+        except LinkTimeout:
+            if attempt == ASK_ATTEMPTS - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
 def hello(link: RobotLink) -> p.Info:
     """HELLO, and check that the MCU speaks our protocol version."""
     try:
-        info = link.hello(HELLO_TIMEOUT_S)
+        info = asked(link.hello, HELLO_TIMEOUT_S)
     except LinkTimeout:
         raise LinkError(
             f"{link.port_name}: no answer to HELLO within {HELLO_TIMEOUT_S:g} s "
@@ -94,7 +113,10 @@ def hello(link: RobotLink) -> p.Info:
 def connect(link: RobotLink, loop: LoopSettings) -> p.Info:
     """HELLO, then CONFIG with streaming on; returns the INFO."""
     hello(link)
-    return link.configure(loop.period_ms, loop.watchdog_periods, stream=True)
+    return asked(
+        lambda timeout_s: link.configure(loop.period_ms, loop.watchdog_periods, True, timeout_s),
+        CONFIG_TIMEOUT_S,
+    )
 
 
 class ControlLoop:

@@ -22,7 +22,7 @@ from .link import LinkError, RobotLink
 from .outputs import RunLog, plot_run, write_json
 from .params import REPO_ROOT, ConfigError, display_path, load_robot, load_scenario
 from .progress import Progress
-from .run import LINK_FIELDS, ControlLoop, LinkDead, hello
+from .run import CONFIG_TIMEOUT_S, LINK_FIELDS, ControlLoop, LinkDead, asked, hello
 from .session import ControlSession
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -153,8 +153,8 @@ def _finish(link: RobotLink, dead: bool) -> p.Stats | None:
         link.stop()
         if dead:
             return None
-        link.configure(stream=False)
-        return link.stats()
+        asked(lambda timeout_s: link.configure(stream=False, timeout_s=timeout_s), CONFIG_TIMEOUT_S)
+        return asked(lambda timeout_s: link.request(p.GetStats(), p.Stats, timeout_s), CONFIG_TIMEOUT_S)
     except LinkError:
         return None
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from host.params import ConfigError, load_robot, load_scenario
 
 from .eeprom_file import EepromError, EepromFile
+from .faults import TO_HOST, TO_MCU, FaultModel, FaultRates, parse_rates
 from .flash import DEFAULT_SLOT, FlashError, flashed_image
 from .machine import Machine
 from .mcu import Mcu
@@ -46,7 +47,29 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--slot", type=Path, default=DEFAULT_SLOT, help="flash slot folder (default build/flash)")
     p.add_argument("--eeprom", type=Path, help="data EEPROM image file (default LINK.eeprom)")
     p.add_argument("--robot", type=Path, help="robot parameter file (default config/robot.toml)")
+    for kind in ("drop", "corrupt", "duplicate"):
+        p.add_argument(
+            f"--fault-{kind}",
+            default="0",
+            metavar="RATE[,RATE]",
+            help=f"{kind} this fraction of the bytes on the wire (towards the MCU, towards the host)",
+        )
+    p.add_argument("--fault-seed", type=int, help="seed of the faults (default: the scenario's seed)")
     return p
+
+
+def _faults(args: argparse.Namespace, seed: int) -> tuple[FaultModel, FaultModel] | None:
+    """The wire's byte faults, one model per direction, or None when there are none."""
+    drop, corrupt, dup = (
+        parse_rates(getattr(args, f"fault_{k}"), f"fault-{k}") for k in ("drop", "corrupt", "duplicate")
+    )
+    if not any(drop + corrupt + dup):
+        return None
+    seed = seed if args.fault_seed is None else args.fault_seed
+    return tuple(  # type: ignore[return-value]
+        FaultModel(FaultRates(drop[i], corrupt[i], dup[i]), seed, direction)
+        for i, direction in enumerate((TO_MCU, TO_HOST))
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError("--plant-config applies to --plant pymunk only")
         robot = load_robot(args.robot) if args.robot else load_robot()
         scenario = load_scenario(args.scenario)
+        faults = _faults(args, scenario.seed)
         image = flashed_image(args.slot)
         eeprom = EepromFile(args.eeprom or args.link.with_name(args.link.name + ".eeprom"))
     except (UsageError, ConfigError, FlashError, EepromError, ValueError, OSError) as exc:
@@ -81,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         mcu.set_host_baud(args.baud)
         mcu.reset()
         eeprom.write(mcu.eeprom())  # the boot counter, as the firmware wrote it
-        runner = Runner(Machine(mcu, plant, robot), link, args.clock)
+        runner = Runner(Machine(mcu, plant, robot), link, args.clock, faults)
         runner.on_reset = lambda: eeprom.write(mcu.eeprom())  # the new boot count
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: runner.stop())
@@ -93,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         eeprom.write(mcu.eeprom())
         eeprom.close()
     print(summary.line(), flush=True)
+    if faults is not None:
+        print(f"sim_mcu: faults {faults[0].summary(TO_MCU)}; {faults[1].summary(TO_HOST)}", flush=True)
     return 0
 
 

@@ -114,7 +114,7 @@ class DelayLine:
         return self._queue[0][0] if self._queue else None
 
 
-def _rates(text: str, name: str) -> tuple[float, float]:
+def parse_rates(text: str, name: str) -> tuple[float, float]:
     parts = text.split(",")
     try:
         values = [float(x) for x in parts]
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = ap.parse_args(argv)
         values = {
-            k: _rates(getattr(args, k), k.replace("_", "-"))
+            k: parse_rates(getattr(args, k), k.replace("_", "-"))
             for k in ("drop", "corrupt", "duplicate", "delay_ms", "jitter_ms")
         }
         rates = {

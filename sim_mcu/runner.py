@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 from protocol import FLAG_STREAM, Decoder, Info, Pwm, Sample, Stop
 
+from .faults import FaultModel
 from .machine import Machine
 from .mcu import TCY_HZ
 from .pty_link import PtyLink
@@ -52,7 +53,14 @@ class Summary:
 
 
 class Runner:
-    def __init__(self, machine: Machine, link: PtyLink, clock: str) -> None:
+    def __init__(
+        self,
+        machine: Machine,
+        link: PtyLink,
+        clock: str,
+        faults: tuple[FaultModel, FaultModel] | None = None,
+    ) -> None:
+        """faults: byte faults (towards the MCU, towards the host) injected on the wire."""
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"clock must be 'realtime' or 'lockstep', got {clock!r}")
         self.machine = machine
@@ -61,8 +69,11 @@ class Runner:
         self.overruns = 0
         self._stop = False
         self._backlog = b""  # host bytes the wire queue had no room for yet
-        self._from_host = Decoder("mcu")
-        self._from_mcu = Decoder("host")
+        self._from_host = Decoder("mcu")  # what the host sent (before faults)
+        self._from_mcu = Decoder("host")  # what the MCU sent (before faults)
+        self._to_host = Decoder("host")  # what the host receives (after faults)
+        self.faults = faults
+        self._outbox = b""  # MCU bytes held until a frame ends
         self._streaming = False
         self._waiting_since: float | None = None  # wall time the current SAMPLE went out
         self._host_gone = False  # an answer timed out: wall clock until the next PWM or STOP
@@ -86,8 +97,10 @@ class Runner:
         self._virtual_before_s += self.machine.t_s
         self.machine.power_cycle()
         self._backlog = b""
+        self._outbox = b""
         self._from_host = Decoder("mcu")
         self._from_mcu = Decoder("host")
+        self._to_host = Decoder("host")
         self._streaming = False
         self._waiting_since = None
         if self.on_reset is not None:
@@ -137,10 +150,13 @@ class Runner:
     def _pump_host(self) -> None:
         data = self.link.read()
         if data:
+            # The host's answer counts when it was sent, even if the wire then damages it.
             for _, msg in self._from_host.feed(data):
                 if isinstance(msg, (Pwm, Stop)):
                     self._waiting_since = None
                     self._host_gone = False
+            if self.faults is not None:
+                data = self.faults[0].apply(data)
         self._backlog += data
         if self._backlog:
             taken = self.machine.mcu.host_send(self._backlog)
@@ -151,14 +167,26 @@ class Runner:
         out = self.machine.mcu.host_recv()
         if not out:
             return
-        self.link.write(out)
+        sample_out = False
         for _, msg in self._from_mcu.feed(out):
             if isinstance(msg, Sample):
                 self._streaming = True
                 self.machine.start_scenario()
-                if self.lockstep and not self._host_gone:
-                    self._waiting_since = time.monotonic()
+                sample_out = True
             elif isinstance(msg, Info):
                 self._streaming = bool(msg.flags & FLAG_STREAM)
                 if not self._streaming:
                     self._waiting_since = None
+        if self.faults is not None:
+            out = self.faults[1].apply(out)
+            # Lockstep waits only for an answer to a SAMPLE the host can actually read.
+            sample_out = any(isinstance(m, Sample) for _, m in self._to_host.feed(out))
+        if sample_out and self.lockstep and not self._host_gone:
+            self._waiting_since = time.monotonic()
+        # Whole frames only: one write per frame instead of per byte (the host cannot use a
+        # partial frame anyway), which halves the wake-ups on both sides of the pty.
+        self._outbox += out
+        end = self._outbox.rfind(0)
+        if end >= 0:
+            self.link.write(self._outbox[: end + 1])
+            self._outbox = self._outbox[end + 1 :]

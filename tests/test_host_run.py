@@ -124,6 +124,25 @@ def test_mcu_reboot_mid_run_is_survived(tmp_path):
     assert abs(rows[-1]["xr"] - rows[-1]["x"]) < 0.05
 
 
+def test_host_keeps_controlling_with_1_percent_of_the_bytes_damaged(tmp_path):
+    """0.5 % dropped and 0.5 % corrupted, both directions: losses are counted, the run completes
+    and the circle is still tracked (140 s: I 0.0217 / 0.0090 against 0.0216 / 0.0090 without)."""
+    sim = Sim(tmp_path, "--clock", "lockstep", "--fault-drop", "0.005", "--fault-corrupt", "0.005")
+    out = tmp_path / "out"
+    try:
+        code, _, err = finish(host_run(sim.link, out, "--duration", "30"))
+    finally:
+        _, emulator_out = sim.close()
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "completed"
+    assert summary["loop"]["lost_samples"] > 50 and summary["link"]["decoder"]["errors"] > 50
+    assert "faults to-mcu:" in emulator_out
+    rows = read_log(out / "log.csv")
+    assert len(rows) == summary["tracking"]["samples"]
+    assert abs(rows[-1]["xr"] - rows[-1]["x"]) < 0.02 and abs(rows[-1]["yr"] - rows[-1]["y"]) < 0.02
+
+
 def test_killed_emulator_ends_the_run_with_link_dead_and_a_complete_log(tmp_path):
     sim = Sim(tmp_path, "--clock", "lockstep", "--scenario", "circle")
     out = tmp_path / "out"
