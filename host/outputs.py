@@ -1,5 +1,5 @@
-"""A run's outputs: log.csv written row by row as the run goes (a crash loses at most the row
-being written), summary.json, and plot.png (the paper's Fig. 5 A-C: the trajectory against the
+"""A run's outputs: log.csv written row by row as the run goes (a crash loses at most the rows
+of the last 0.2 s), summary.json, and plot.png (the paper's Fig. 5 A-C: the trajectory against the
 reference, the position errors and the velocities over time)."""
 
 from __future__ import annotations
@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import IO
@@ -18,8 +19,12 @@ def _cell(value: object) -> str:
     return str(value)
 
 
+FLUSH_EVERY_S = 0.2  # a crash loses at most the rows of the last 0.2 s of wall time
+
+
 class RunLog:
-    """log.csv: one row per sample, SI units, columns fixed by the first row's keys."""
+    """log.csv: one row per sample, SI units, in the given column order; flushed to the file at
+    least every FLUSH_EVERY_S."""
 
     def __init__(self, path: Path, fields: Sequence[str]) -> None:
         self.path = path
@@ -28,12 +33,16 @@ class RunLog:
         self._csv = csv.writer(self._file, lineterminator="\n")
         self._csv.writerow(self.fields)
         self._file.flush()
+        self._flushed_at = time.monotonic()
         self.rows = 0
 
     def write(self, row: dict[str, object]) -> None:
         self._csv.writerow([_cell(row.get(k, "")) for k in self.fields])
-        self._file.flush()
         self.rows += 1
+        now = time.monotonic()
+        if now - self._flushed_at >= FLUSH_EVERY_S:
+            self._file.flush()
+            self._flushed_at = now
 
     def close(self) -> None:
         self._file.close()

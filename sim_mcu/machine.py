@@ -16,7 +16,7 @@ import math
 
 from host.params import RobotParams
 
-from .mcu import LEFT, RIGHT, TCY_HZ, Mcu
+from .mcu import EV_DRIVE, LEFT, RIGHT, TCY_HZ, Mcu
 from .plant import Plant
 
 
@@ -26,6 +26,8 @@ class Machine:
         self.plant = plant
         self._quarters_per_rad = 4 * robot.encoder_ppr / (2.0 * math.pi)
         self._started = False
+        self._voltages: tuple[float, float] | None = None  # motor voltages, until the drive changes
+        self._quarters: tuple[int, int] | None = None  # encoder positions last given to the MCU
         mcu.set_supply(robot.supply_V)
         self._sync_encoders()
 
@@ -45,22 +47,31 @@ class Machine:
     def power_cycle(self) -> None:
         """Reset the MCU (virtual time restarts at 0); the plant and its encoders go on."""
         self.mcu.reset()
+        self._voltages = None
+        self._quarters = None
         self._sync_encoders()
 
     def advance(self, max_cycles: int) -> int:
         """Run the MCU up to max_cycles (less if an event stops it) and the plant alongside;
         returns the MCU's event bits."""
-        u_r = self.mcu.motor_voltage(RIGHT)
-        u_l = self.mcu.motor_voltage(LEFT)
+        if self._voltages is None:  # the drive changes only at an EV_DRIVE event
+            self._voltages = (self.mcu.motor_voltage(RIGHT), self.mcu.motor_voltage(LEFT))
+        u_r, u_l = self._voltages
         cycles = self.mcu.run(max_cycles)
         if not self._started and (u_r != 0.0 or u_l != 0.0):
             self._started = True
         if self._started:
             self.plant.step(cycles / TCY_HZ, u_r, u_l)
             self._sync_encoders()
-        return self.mcu.take_events()
+        events = self.mcu.take_events()
+        if events & EV_DRIVE:
+            self._voltages = None
+        return events
 
     def _sync_encoders(self) -> None:
         right, left = self.plant.motor_angles_rad()
-        self.mcu.set_encoder(RIGHT, math.floor(right * self._quarters_per_rad))
-        self.mcu.set_encoder(LEFT, math.floor(left * self._quarters_per_rad))
+        quarters = (math.floor(right * self._quarters_per_rad), math.floor(left * self._quarters_per_rad))
+        if quarters != self._quarters:
+            self._quarters = quarters
+            self.mcu.set_encoder(RIGHT, quarters[0])
+            self.mcu.set_encoder(LEFT, quarters[1])

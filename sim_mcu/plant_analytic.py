@@ -142,7 +142,15 @@ class AnalyticPlant:
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
         check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
-        for start, stop in self._timeline.pieces(self._t, self._t + dt_s):
+        t_end = self._t + dt_s
+        if self._timeline.piece_end(self._t, t_end) >= t_end and dt_s > 0.0:
+            # nothing happens inside the step (the common case): one piece, no generator
+            n = substeps(dt_s, self.max_substep_s)
+            self._integrate(dt_s / n, n, u_r_V, u_l_V, self._timeline.push(self._t + 0.5 * dt_s))
+            self._t = t_end
+            self._apply_due_events()
+            return
+        for start, stop in self._timeline.pieces(self._t, t_end):
             span = stop - start
             if span > 0.0:
                 n = substeps(span, self.max_substep_s)

@@ -28,6 +28,7 @@ from .pty_link import PtyLink
 CHUNK_CYCLES = TCY_HZ // 1000  # the plant is stepped at least every 1 ms of virtual time
 MAX_LAG_S = 0.200  # catch up on scheduling hiccups up to this; slip beyond
 ANSWER_TIMEOUT_S = 1.0
+LOCKSTEP_BURST = 4  # chunks run in lockstep between two looks at the host's side
 IDLE_WAIT_S = 0.005
 
 
@@ -118,7 +119,12 @@ class Runner:
             vt = self.machine.t_s
             if self.lockstep and self._streaming and not self._host_gone:
                 if self._waiting_since is None:
-                    self._advance()
+                    # Between an answer and the next SAMPLE the host has nothing to say: run a
+                    # few chunks before looking at the pty again.
+                    for _ in range(LOCKSTEP_BURST):
+                        self._advance()
+                        if self._waiting_since is not None:
+                            break
                     anchor = time.monotonic() - self.machine.t_s
                     continue
                 if now - self._waiting_since <= ANSWER_TIMEOUT_S and self.link.listening():
