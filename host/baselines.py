@@ -32,10 +32,8 @@ import numpy as np
 
 from .actuator import back_emf_torque, voltages_for
 from .controller import Command, Measurement
-from .kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
+from .kinematic import PAPER_KINEMATIC, KinematicGains, kinematic_control, kinematic_rate, tracking_error
 from .params import RobotParams
-
-PAPER_KINEMATIC = KinematicGains()  # the paper's k1, k2, k3, the default of the controllers here
 
 
 @dataclass(frozen=True)
@@ -97,6 +95,7 @@ class PIController:
     """Implements host.controller.Controller; uses the encoders only."""
 
     name = "pi"
+    needs_velocity = False
     log_fields = ("xi_r", "xi_l", "err_r", "err_l", "int_r", "int_l")
 
     def __init__(
@@ -130,6 +129,7 @@ class ComputedTorqueController:
     """Implements host.controller.Controller; needs Measurement.velocity and knows the robot."""
 
     name = "computed-torque"
+    needs_velocity = True
     log_fields = ("ec1", "ec2")
 
     def __init__(

@@ -38,6 +38,7 @@ class Command:
 class Controller(Protocol):
     name: str
     log_fields: tuple[str, ...]  # the keys of Command.extras, for the log's columns
+    needs_velocity: bool  # True: step() needs Measurement.velocity, which only simulations have
 
     def reset(self) -> None: ...
 

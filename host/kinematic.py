@@ -19,6 +19,9 @@ class KinematicGains:
     k3: float = 6.0
 
 
+PAPER_KINEMATIC = KinematicGains()  # the paper's k1, k2, k3, the default of every controller
+
+
 def tracking_error(pose: Pose, ref: RefPoint) -> tuple[float, float, float]:
     """(e1_m, e2_m, e3_rad) of (25): the reference's offset in the robot frame. e3 = θr − θ is
     wrapped to (−π, π]; the controller uses only its sine and cosine."""

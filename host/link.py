@@ -181,3 +181,8 @@ class RobotLink:
 def count_delta(before: int, after: int) -> int:
     """Signed encoder increment between two wrapping 16-bit counts (SPEC §4)."""
     return (after - before + 0x8000) % 0x10000 - 0x8000
+
+
+def tick_delta(before: int, after: int) -> int:
+    """Periods from one SAMPLE's tick to a later one's (the tick wraps at 65536)."""
+    return (after - before) % 0x10000

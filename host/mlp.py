@@ -39,13 +39,10 @@ import numpy as np
 
 from .actuator import back_emf_torque, voltages_for
 from .controller import Command, Measurement
-from .kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
+from .kinematic import PAPER_KINEMATIC, KinematicGains, kinematic_control, kinematic_rate, tracking_error
 from .params import RobotParams
 
 INPUTS = 6  # vc, ωc, vc', ωc', v, ω
-
-
-PAPER_KINEMATIC = KinematicGains()  # the paper's k1, k2, k3, the default of the controllers here
 
 
 @dataclass(frozen=True)
@@ -124,6 +121,7 @@ class MLPController:
     """Implements host.controller.Controller; needs Measurement.velocity."""
 
     name = "mlp"
+    needs_velocity = True
     log_fields = ("W_norm", "V_norm", "f1", "f2", "ec1", "ec2")
 
     def __init__(

@@ -51,6 +51,7 @@ class NeuronController:
     """Implements host.controller.Controller."""
 
     log_fields = ("U1", "U2", "U3", "psi1", "psi2", "ec1", "ec2")
+    needs_velocity = False
 
     def __init__(
         self,

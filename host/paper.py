@@ -25,7 +25,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
 
@@ -45,11 +46,8 @@ PAPER_TABLE1 = {
     "mlp": {"weights": 46, "units": "5 sigmoid", "I_x": 0.0376, "I_y": 0.0290},
 }
 CORNER_WINDOW_S = 10.0  # the square's errors are compared this long before and after each corner
-
-
-def circle_runs(robot: RobotParams, settings: Settings, scenario: Scenario, names: tuple[str, ...]):
-    """Each controller on the scenario, in-process with the analytic plant."""
-    return {name: simulate(make_controller(name, robot, settings), robot, scenario) for name in names}
+PEAK_WINDOW_S = 5.0  # a peak of the error is the largest within this either side
+PEAK_FLOOR_M = 1e-3  # smaller wiggles are not peaks
 
 
 def velocity_error_rms(rows: list[dict[str, float]]) -> list[float]:
@@ -72,8 +70,10 @@ def controller_units(name: str, settings: Settings) -> tuple[int, str]:
 
 
 def square_corners(result, scenario: Scenario) -> dict[str, list[float]]:
-    """Where the square's position error peaks: for each corner, the largest error within
-    CORNER_WINDOW_S after it and the largest in the CORNER_WINDOW_S before it."""
+    """Where the square's position error (true pose) peaks: for each corner, the largest error
+    within CORNER_WINDOW_S after it and in the CORNER_WINDOW_S before it; and the times of all
+    the error's peaks (the largest within ±PEAK_WINDOW_S, above PEAK_FLOOR_M), each with
+    whether it falls within CORNER_WINDOW_S after a corner or after the start."""
     ref = scenario.reference
     edge_s = [math.dist(a, b) / ref.speed_m_s for a, b in ref.edges()]
     corners, t = [], 0.0
@@ -82,16 +82,23 @@ def square_corners(result, scenario: Scenario) -> dict[str, list[float]]:
             t += span
             if t < scenario.duration_s:
                 corners.append(t)
-    after = [0.0] * len(corners)
-    before = [0.0] * len(corners)
-    for r in result.rows:
-        err = math.hypot(r["xr"] - r["x_true"], r["yr"] - r["y_true"])
-        for i, c in enumerate(corners):
-            if c <= r["t"] < c + CORNER_WINDOW_S:
-                after[i] = max(after[i], err)
-            elif c - CORNER_WINDOW_S <= r["t"] < c:
-                before[i] = max(before[i], err)
-    return {"corners_s": corners, "peak_after_corner_m": after, "max_before_corner_m": before}
+    times = np.array([r["t"] for r in result.rows])
+    err = np.hypot([r["xr"] - r["x_true"] for r in result.rows], [r["yr"] - r["y_true"] for r in result.rows])
+    after = [float(err[(times >= c) & (times < c + CORNER_WINDOW_S)].max()) for c in corners]
+    before = [float(err[(times >= c - CORNER_WINDOW_S) & (times < c)].max()) for c in corners]
+    half = int(round(PEAK_WINDOW_S / (times[1] - times[0])))
+    padded = np.pad(err, half, constant_values=-1.0)
+    local_max = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1).max(axis=1)
+    peaks = [float(times[i]) for i in np.flatnonzero((err == local_max) & (err > PEAK_FLOOR_M))]
+    starts = [0.0, *corners]
+    at_corner = [any(c <= tp < c + CORNER_WINDOW_S for c in starts) for tp in peaks]
+    return {
+        "corners_s": corners,
+        "peak_after_corner_m": after,
+        "max_before_corner_m": before,
+        "peaks_s": peaks,
+        "peaks_at_corners": at_corner,
+    }
 
 
 def sweep_fleet(robot: RobotParams, scenario: Scenario, n: int, seed: int) -> tuple[Fleet, dict]:
@@ -122,54 +129,114 @@ def sweep_fleet(robot: RobotParams, scenario: Scenario, n: int, seed: int) -> tu
     return Fleet(mass, inertia, amplitude, pose, payload), ranges
 
 
-def _sweep_one(args: tuple[str, int, int, float]) -> dict[str, list[float]]:
-    name, n, seed, duration_s = args
-    robot, scenario = load_robot(), load_scenario("circle")
+def _sweep_one(job: tuple[str, int, int, Scenario]) -> dict[str, list[float]]:
+    name, n, seed, scenario = job
+    robot = load_robot()
     fleet, _ = sweep_fleet(robot, scenario, n, seed)
-    res = run_batch(name, robot, scenario, fleet, duration_s=duration_s)
+    res = run_batch(name, robot, scenario, fleet)
     return {"I_x": res.index_x.tolist(), "I_y": res.index_y.tolist(), "max_error_m": res.max_error_m.tolist()}
 
 
 def run_sweep(
-    names: tuple[str, ...], n: int, seed: int, duration_s: float
+    names: tuple[str, ...], n: int, scenario: Scenario, on_done: Callable[[str], None] = lambda _: None
 ) -> dict[str, dict[str, list[float]]]:
-    """Every controller on the same n robots, one process per core."""
-    jobs = [(name, n, seed, duration_s) for name in names]
-    with ProcessPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as pool:
-        return dict(zip(names, pool.map(_sweep_one, jobs), strict=True))
+    """Every controller on the same n robots over the scenario, one process per core."""
+    with ProcessPoolExecutor(max_workers=min(len(names), os.cpu_count() or 1)) as pool:
+        futures = {pool.submit(_sweep_one, (name, n, scenario.seed, scenario)): name for name in names}
+        results = {}
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            on_done(futures[future])
+    return {name: results[name] for name in names}
 
 
-def experiment_full_stack(out: Path, duration_s: float) -> dict:
-    """The experiment scenario through the firmware and the pty (lockstep, pymunk plant)."""
+class PaperError(Exception):
+    """A stage of make paper failed; the message says which and why."""
+
+
+def experiment_full_stack(
+    out: Path, duration_s: float, on_time: Callable[[float], None] = lambda _: None
+) -> dict:
+    """The experiment scenario through the firmware and the pty (lockstep, pymunk plant);
+    on_time gets the run's time as the host's log grows."""
     py = sys.executable
     with tempfile.TemporaryDirectory(prefix="paper-") as tmp:
         link = Path(tmp) / "robot"
+        emu_err = (Path(tmp) / "emulator.err").open("w")
         emu = subprocess.Popen(
             [py, "-m", "sim_mcu", "--link", str(link), "--clock", "lockstep", "--plant", "pymunk"]
             + ["--scenario", "experiment", "--eeprom", str(Path(tmp) / "eeprom")],
             cwd=REPO_ROOT,
             stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
+            stderr=emu_err,
             text=True,
             start_new_session=True,
         )
+        host_err = Path(tmp) / "host.err"
         try:
             ready = emu.stdout.readline()
             if not ready.startswith("READY"):
-                raise RuntimeError(f"the emulator did not start: {ready.strip()} {emu.stderr.read().strip()}")
-            host = subprocess.run(
-                [py, "-m", "host", "run", "--port", str(link), "--trajectory", "experiment"]
-                + ["--duration", f"{duration_s:g}", "--out", str(out)],
-                cwd=REPO_ROOT,
-                capture_output=True,
-                text=True,
-            )
+                emu.wait(timeout=30)
+                raise PaperError(f"experiment: the emulator did not start: {_last_line(Path(emu_err.name))}")
+            with host_err.open("w") as err:
+                host = subprocess.Popen(
+                    [py, "-m", "host", "run", "--port", str(link), "--trajectory", "experiment"]
+                    + ["--duration", f"{duration_s:g}", "--out", str(out)],
+                    cwd=REPO_ROOT,
+                    stdout=subprocess.DEVNULL,
+                    stderr=err,
+                )
+                while host.poll() is None:
+                    time.sleep(0.5)
+                    on_time(_logged_time(out / "log.csv"))
         finally:
             emu.send_signal(signal.SIGINT)
-            emu.communicate(timeout=30)
-    if host.returncode != 0:
-        raise RuntimeError(f"the full-stack run failed: {host.stderr.strip().splitlines()[-1:]}")
+            try:
+                emu.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                emu.kill()
+                emu.communicate()
+            emu_err.close()
+        if host.returncode != 0:
+            raise PaperError(f"experiment: the full-stack run failed: {_last_line(host_err)}")
     return json.loads((out / "summary.json").read_text())
+
+
+def _last_line(path: Path) -> str:
+    lines = path.read_text(errors="replace").strip().splitlines()
+    return lines[-1] if lines else "(no message)"
+
+
+def _logged_time(log: Path) -> float:
+    """The run time of the last whole row of a log.csv being written (0 before any)."""
+    try:
+        with log.open("rb") as f:
+            f.seek(max(0, log.stat().st_size - 4096))
+            lines = f.read().split(b"\n")[:-1]
+        header = log.open().readline().split(",")
+        return float(lines[-1].split(b",")[header.index("t")]) if len(lines) > 1 else 0.0
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def _setup(scenario: Scenario) -> dict:
+    """What a report needs to say about the scenario a result comes from."""
+    d = scenario.disturbance
+    return {
+        "duration_s": scenario.duration_s,
+        "disturbance": f"{d.amplitude:g} sin({d.frequency_rad_s:g} t)" if d.amplitude else "none",
+        "payload": [[e.t_s, e.added_mass_kg] for e in scenario.payload],
+    }
+
+
+def _describe(setup: dict, robot_mass_kg: float) -> str:
+    parts = [f"disturbance {setup['disturbance']}"]
+    mass = robot_mass_kg
+    for t_s, added in setup["payload"]:
+        parts.append(f"{mass:g} → {mass + added:g} kg at {t_s:g} s")
+        mass += added
+    parts.append(f"{setup['duration_s']:g} s")
+    return ", ".join(parts)
 
 
 def _rel(ours: float, paper: float) -> float:
@@ -216,13 +283,21 @@ def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict
         circle = replace(circle, duration_s=30.0, payload=())
         square = replace(square, duration_s=70.0)
         experiment = replace(experiment, duration_s=10.0)
-    stages = ["circle", "square", "experiment", "sweep", "report"]
-    progress = Progress(len(stages), "paper")
-    results: dict = {"quick": quick, "machine_cores": os.cpu_count()}
+    # Progress in percent, each stage weighted by what it costs on two cores.
+    progress = Progress(100.0, "paper")
+    results: dict = {
+        "quick": quick,
+        "machine_cores": os.cpu_count(),
+        "circle_setup": _setup(circle),
+        "square_setup": _setup(square),
+        "experiment_setup": _setup(experiment),
+    }
     started = time.monotonic()
 
-    progress.update(0, "circle: every controller, in-process")
-    runs = circle_runs(robot, settings, circle, CONTROLLERS)
+    runs = {}
+    for i, name in enumerate(CONTROLLERS):
+        progress.update(2.0 * i, f"circle: {name}, in-process")
+        runs[name] = simulate(make_controller(name, robot, settings), robot, circle)
     plot_run(
         runs["proposed"].rows, out / "fig5_circle_proposed.png", "Fig. 5: circle, proposed", pose="_true"
     )
@@ -251,13 +326,18 @@ def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict
     results["table1"] = {"proposed": table["proposed"], "mlp": table["mlp"]}
     results["baselines"] = {k: v for k, v in table.items() if k not in ("proposed", "mlp")}
 
-    progress.update(1, "square: proposed, in-process")
+    progress.update(10.0, "square: proposed, in-process")
     sq = simulate(make_controller("proposed", robot, settings), robot, square)
     plot_run(sq.rows, out / "fig6_square.png", "Fig. 6: square, proposed", pose="_true", panels="AB")
     results["square"] = {**sq.metrics.as_dict(), **square_corners(sq, square)}
 
-    progress.update(2, "experiment: full stack (firmware, pty, pymunk), lockstep")
-    summary = experiment_full_stack(out / "experiment", experiment.duration_s)
+    def on_time(t_s: float) -> None:
+        progress.update(
+            12.0 + 43.0 * t_s / experiment.duration_s, f"experiment on the full stack: t {t_s:.0f} s"
+        )
+
+    on_time(0.0)
+    summary = experiment_full_stack(out / "experiment", experiment.duration_s, on_time)
     rows = read_log(out / "experiment" / "log.csv")
     plot_run(rows, out / "fig9_experiment.png", "Figs. 9-10 analogue: experiment, full stack (odometry)")
     ex = [r["xr"] - r["x"] for r in rows]
@@ -270,27 +350,32 @@ def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict
     }
 
     n = 50 if quick else sweep_runs
-    progress.update(3, f"sweep: {n} robots × {len(CONTROLLERS)} controllers, vectorised")
-    sweep = run_sweep(CONTROLLERS, n, circle.seed, circle.duration_s)
+    finished: list[str] = []
+
+    def on_done(name: str) -> None:
+        finished.append(name)
+        progress.update(55.0 + 43.0 * len(finished) / len(CONTROLLERS), f"sweep: {name} done")
+
+    progress.update(55.0, f"sweep: {n} robots × {len(CONTROLLERS)} controllers, vectorised")
+    sweep = run_sweep(CONTROLLERS, n, circle, on_done)
     _, ranges = sweep_fleet(robot, circle, 1, circle.seed)
     plot_sweep(sweep, out / "sweep.png")
     results["sweep"] = {
         "runs_per_controller": n,
         "ranges": ranges,
-        "payload": [[e.t_s, e.added_mass_kg] for e in circle.payload],
         "controllers": {name: {k: _stats(v) for k, v in data.items()} for name, data in sweep.items()},
     }
 
-    progress.update(4, "report")
+    progress.update(98.0, "report")
     results["elapsed_s"] = time.monotonic() - started
     write_json(out / "results.json", results)
-    (out / "report.md").write_text(report(results, settings), encoding="utf-8")
-    progress.update(5, "done")
+    (out / "report.md").write_text(report(results, settings, robot), encoding="utf-8")
+    progress.update(100.0, "done")
     progress.close()
     return results
 
 
-def report(r: dict, settings: Settings) -> str:
+def report(r: dict, settings: Settings, robot: RobotParams) -> str:
     t1 = r["table1"]
     lines = [
         "# The paper's results, reproduced",
@@ -299,7 +384,7 @@ def report(r: dict, settings: Settings) -> str:
         + (" with --quick: shortened runs, not the paper's set-up." if r["quick"] else "."),
         f"{r['machine_cores']} cores, {r['elapsed_s']:.0f} s.",
         "",
-        "## Table 1: the paper's circle (disturbance, 9 → 10.5 kg at 60 s, 140 s)",
+        f"## Table 1: the paper's circle ({_describe(r['circle_setup'], robot.mass_kg)})",
         "",
         "In-process, analytic plant (23), 16 ms sampling, encoder quantization, duties of ±1023 steps;",
         "indices on the true pose.",
@@ -326,6 +411,12 @@ def report(r: dict, settings: Settings) -> str:
         "",
         "## Practical baselines on the same circle",
         "",
+        "All of them follow the same kinematic controller (26); on this robot the back-EMF",
+        "damping through the 147:1 gear settles the velocity in 2.8 ms, so every dynamic level",
+        "that compensates the back-EMF tracks vc closely, and the indices are set by the",
+        "kinematic loop working off the initial offset. The dynamic levels differ in the",
+        "velocity error (last two columns).",
+        "",
         "| controller | I(xr − x) | I(yr − y) | max error [m] | effort [V RMS] | vc − v RMS [mm/s] | ωc − ω RMS [mrad/s] |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -336,12 +427,18 @@ def report(r: dict, settings: Settings) -> str:
             f"{row['effort_rms_V']:.2f} | {ev * 1e3:.3f} | {ew * 1e3:.3f} |"
         )
     sq = r["square"]
+    outside = [t for t, at in zip(sq["peaks_s"], sq["peaks_at_corners"], strict=True) if not at]
+    where = (
+        f"every peak of the position error comes within {CORNER_WINDOW_S:g} s after a corner (or the start)"
+        if not outside
+        else f"the position error also peaks away from the corners, at {', '.join(f'{t:.1f} s' for t in outside)}"
+    )
     lines += [
         "",
-        "## Fig. 6: the square",
+        f"## Fig. 6: the square ({_describe(r['square_setup'], robot.mass_kg)})",
         "",
-        f"I(xr − x) = {sq['I_x']:.4f}, I(yr − y) = {sq['I_y']:.4f}. The position error peaks right after",
-        f"each corner and has settled before the next (largest error within {CORNER_WINDOW_S:g} s):",
+        f"I(xr − x) = {sq['I_x']:.4f}, I(yr − y) = {sq['I_y']:.4f}; {where}. Largest error within "
+        f"{CORNER_WINDOW_S:g} s of each corner:",
         "",
         "| corner at | before it [m] | after it [m] |",
         "|---|---|---|",
@@ -358,8 +455,8 @@ def report(r: dict, settings: Settings) -> str:
     ex = r["experiment"]
     lines += [
         "Firmware in the emulated PIC, 16 ms loop over the pty (lockstep), rigid-body plant with",
-        "backlash, dead zone, slip, saturation and the caster; +2 kg at 95 s; errors from odometry,",
-        "as the paper's prototype measured them.",
+        f"backlash, dead zone, slip, saturation and the caster; {_describe(r['experiment_setup'], robot.mass_kg)};",
+        "errors from odometry, as the paper's prototype measured them.",
         "",
         f"I(xr − x) = {ex['I_x']:.4f}, I(yr − y) = {ex['I_y']:.4f}, max position error "
         f"{ex['max_position_error_m']:.4f} m; the errors stay within {ex['error_range_m'][0]:.3f} … "
@@ -370,7 +467,7 @@ def report(r: dict, settings: Settings) -> str:
         "",
         f"## Robustness sweep ({r['sweep']['runs_per_controller']} robots, the same for every controller)",
         "",
-        "Circle as above; "
+        f"Circle ({_describe(r['circle_setup'], robot.mass_kg)}); "
         + ", ".join(f"{k} {v[0]:g}…{v[1]:g}" for k, v in r["sweep"]["ranges"].items())
         + ".",
         "",
@@ -392,7 +489,14 @@ def _pct(x: float) -> str:
 
 
 def main(out: Path, sweep_runs: int, quick: bool) -> int:
-    results = run_paper(out, sweep_runs=sweep_runs, quick=quick)
+    try:
+        results = run_paper(out, sweep_runs=sweep_runs, quick=quick)
+    except PaperError as exc:
+        print(f"\npaper: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"\npaper: error: {exc.filename or out}: {exc.strerror}", file=sys.stderr)
+        return 2
     t1 = results["table1"]
     print(
         f"Table 1: proposed I_x {t1['proposed']['I_x']:.4f} I_y {t1['proposed']['I_y']:.4f} "

@@ -93,16 +93,6 @@ class RobotParams:
         """m·r²/(2·N²·KT·Kb/Ra): how fast v settles after a voltage step ((23), no disturbance)."""
         return self.mass_kg * self.wheel_radius_m**2 / (2.0 * self.damping)
 
-    @property
-    def rotational_time_constant_s(self) -> float:
-        """(I − m·d²)·r²/(2·R²·N²·KT·Kb/Ra): how fast ω settles after a voltage step."""
-        return self.reduced_inertia_kgm2 * self.wheel_radius_m**2 / (2.0 * self.half_axle_m**2 * self.damping)
-
-    @property
-    def encoder_rad_per_pulse(self) -> float:
-        """Motor-shaft angle of one encoder pulse."""
-        return 2.0 * math.pi / self.encoder_ppr
-
 
 def load_robot(path: str | Path = DEFAULT_ROBOT) -> RobotParams:
     """Read and check a robot file (default config/robot.toml)."""
@@ -298,10 +288,6 @@ class FigureEightReference:
     def rate_rad_s(self) -> float:
         """Ω."""
         return 2.0 * math.pi / self.period_s
-
-    @property
-    def max_speed_m_s(self) -> float:
-        return self.half_width_m * self.rate_rad_s * math.sqrt(2.0)
 
     def start_pose(self) -> InitialPose:
         return InitialPose(self.center_m[0], self.center_m[1], math.pi / 4.0)

@@ -9,12 +9,12 @@ pyserial opens: the emulator's pty, /dev/ttyUSB0, loop:// ...
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 import protocol as p
 
-from .link import DEFAULT_BAUD, LinkError, RobotLink, count_delta
+from .link import DEFAULT_BAUD, LinkError, RobotLink, count_delta, tick_delta
+from .odometry import wheel_increment_rad
 from .params import ConfigError, load_robot
 
 
@@ -48,10 +48,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"probe: error: {exc}", file=sys.stderr)
         return 2
     first, last, n, travel = measured
-    span_s = count_delta_ticks(first.tick, last.tick) * args.period_ms / 1000.0
-    rad_per_count = 2.0 * math.pi / (info.encoder_cpr * robot.gear_ratio)
+    span_s = tick_delta(first.tick, last.tick) * args.period_ms / 1000.0
     for side, counts, duty in (("right", travel[0], args.duty[0]), ("left", travel[1], args.duty[1])):
-        speed = counts * rad_per_count / span_s if span_s > 0 else 0.0
+        turned = wheel_increment_rad(counts, info.encoder_cpr, robot.gear_ratio)
+        speed = turned / span_s if span_s > 0 else 0.0
         print(
             f"wheel {side:5s}: {speed:+.3f} rad/s = {speed * robot.wheel_radius_m:+.4f} m/s at duty {duty:+d}"
         )
@@ -61,11 +61,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"STATS {stats}")
     return 0
-
-
-def count_delta_ticks(before: int, after: int) -> int:
-    """Ticks between two SAMPLEs (tick wraps at 65536)."""
-    return (after - before) % 0x10000
 
 
 def drive(link: RobotLink, args: argparse.Namespace) -> tuple[p.Sample, p.Sample, int, list[int]]:

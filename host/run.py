@@ -22,7 +22,7 @@ from typing import TypeVar
 import protocol as p
 
 from .gains import LoopSettings
-from .link import LinkError, LinkRefused, LinkTimeout, RobotLink
+from .link import LinkError, LinkRefused, LinkTimeout, RobotLink, tick_delta
 from .session import ControlSession
 
 LINK_DEAD_S = 0.5  # no SAMPLE for this long: the link is dead
@@ -50,7 +50,7 @@ class LoopStats:
 
     arrivals_s: list[float] = field(default_factory=list)  # monotonic time each SAMPLE was read
     latencies_s: list[float] = field(default_factory=list)  # SAMPLE read → PWM written
-    lost_samples: int = 0  # from tick gaps
+    lost_samples: int = 0  # tick gaps not explained by SAMPLEs skipped as stale: lost on the wire
     late_flags: int = 0  # SAMPLEs whose status says the previous PWM came late
     watchdog_flags: int = 0  # SAMPLEs taken while the watchdog held the motors
     clamped_flags: int = 0
@@ -107,16 +107,32 @@ def hello(link: RobotLink) -> p.Info:
             f"{link.port_name}: the MCU speaks protocol version {info.proto_version}; "
             f"this host speaks version {p.PROTO_VERSION} only"
         )
+    if info.pwm_max < 1 or info.encoder_cpr < 1:
+        raise LinkError(
+            f"{link.port_name}: the MCU's INFO is unusable: pwm_max {info.pwm_max} and encoder_cpr "
+            f"{info.encoder_cpr} must both be at least 1"
+        )
     return info
 
 
 def connect(link: RobotLink, loop: LoopSettings) -> p.Info:
-    """HELLO, then CONFIG with streaming on; returns the INFO."""
+    """HELLO, then CONFIG with streaming on; returns the INFO, checked to echo the settings."""
     hello(link)
-    return asked(
-        lambda timeout_s: link.configure(loop.period_ms, loop.watchdog_periods, True, timeout_s),
-        CONFIG_TIMEOUT_S,
-    )
+    try:
+        info = asked(
+            lambda timeout_s: link.configure(loop.period_ms, loop.watchdog_periods, True, timeout_s),
+            CONFIG_TIMEOUT_S,
+        )
+    except LinkTimeout:
+        raise LinkError(f"{link.port_name}: no answer to CONFIG within {CONFIG_TIMEOUT_S:g} s") from None
+    got = (info.period_ms, info.watchdog_periods, bool(info.flags & p.FLAG_STREAM))
+    if got != (loop.period_ms, loop.watchdog_periods, True):
+        raise LinkError(
+            f"{link.port_name}: asked for period {loop.period_ms} ms, watchdog {loop.watchdog_periods}, "
+            f"streaming; the MCU's INFO says period {got[0]} ms, watchdog {got[1]}, "
+            f"streaming {'on' if got[2] else 'off'}"
+        )
+    return info
 
 
 class ControlLoop:
@@ -140,10 +156,12 @@ class ControlLoop:
         self._last_tick: int | None = None
         self._last_sample_at = 0.0
         self._gap_s: float | None = None  # wall time without SAMPLEs across a reboot
+        self._skipped_now = 0  # SAMPLEs the link skipped as stale before the current one
 
     def run(self, duration_s: float) -> None:
-        """Until the session's time reaches duration_s. Raises LinkDead when the link fails or
-        goes silent, LinkError when the MCU refuses the set-up."""
+        """Until the session's time reaches duration_s. Raises LinkError when the MCU cannot be
+        set up, LinkDead when the link fails or goes silent afterwards."""
+        self.info = connect(self.link, self.loop)
         try:
             self._run(duration_s)
         except (LinkDead, LinkRefused):
@@ -152,7 +170,6 @@ class ControlLoop:
             raise LinkDead(f"link dead: {exc}") from None
 
     def _run(self, duration_s: float) -> None:
-        self.info = connect(self.link, self.loop)
         self._last_sample_at = time.monotonic()
         while True:
             got = self._next_sample()
@@ -179,6 +196,7 @@ class ControlLoop:
     def _next_sample(self) -> tuple[int, p.Sample, float] | None:
         """The newest SAMPLE, or None after handling a silence (reboot probe); LinkDead when the
         silence lasts LINK_DEAD_S."""
+        skipped_before = self.link.skipped_samples
         try:
             seq, sample = self.link.next_sample(timeout_s=PROBE_AFTER_S)
         except LinkTimeout:
@@ -187,6 +205,7 @@ class ControlLoop:
         now = time.monotonic()
         self._last_sample_at = now
         self.stats.arrivals_s.append(now)
+        self._skipped_now = self.link.skipped_samples - skipped_before
         st = sample.status
         self.stats.late_flags += bool(st & p.STATUS_LATE)
         self.stats.watchdog_flags += bool(st & p.STATUS_WATCHDOG)
@@ -200,12 +219,13 @@ class ControlLoop:
         if last is None:  # the run's first SAMPLE, or the first after a reboot
             gap, self._gap_s = self._gap_s, None
             return period if gap is None else max(1, round(gap / period)) * period
-        ticks = (sample.tick - last) % 0x10000
+        ticks = tick_delta(last, sample.tick)
         if ticks == 0 or ticks > 0x8000:  # the tick restarted: the MCU was configured afresh
             self.on_event(f"t={self.session.t_s:.3f} s: tick restarted ({last} -> {sample.tick})")
             self.session.rebase()
             return period
-        self.stats.lost_samples += ticks - 1
+        # A tick gap is SAMPLEs lost on the wire, plus those read but skipped as stale.
+        self.stats.lost_samples += max(0, ticks - 1 - self._skipped_now)
         return ticks * period
 
     def _silence(self) -> None:

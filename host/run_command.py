@@ -2,14 +2,16 @@
 
 Prints a live progress bar, then a summary table; writes log.csv (as it goes), summary.json and
 plot.png into the output folder. Exit codes: 0 done, 1 the link died or the MCU failed during
-the run (everything up to then is saved), 2 bad input (nothing was run), 130 Ctrl-C (the
-motors are stopped and everything is saved).
+the run (everything up to then is saved), 2 bad input or a device that cannot be set up
+(nothing was run), 130 Ctrl-C and 143 SIGTERM or SIGHUP (the motors are stopped and everything is
+saved).
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import math
+import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +27,17 @@ from .progress import Progress
 from .run import CONFIG_TIMEOUT_S, LINK_FIELDS, ControlLoop, LinkDead, asked, hello
 from .session import ControlSession
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
+
+
+class Terminated(Exception):
+    """SIGTERM or SIGHUP arrived: handled as Ctrl-C is."""
+
+
+def _terminate(signum: int, _frame: object) -> None:
+    for sig in (signal.SIGTERM, signal.SIGHUP):  # once: a second one must not cut the saving short
+        signal.signal(sig, signal.SIG_IGN)
+    raise Terminated(signal.Signals(signum).name)
 
 
 @dataclass(frozen=True)
@@ -47,6 +59,8 @@ def default_out(trajectory: str, controller: str) -> Path:
 
 
 def run(args: RunArgs) -> int:
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _terminate)
     try:
         settings = load_settings(args.config)
         robot = load_robot(args.robot)
@@ -55,6 +69,13 @@ def run(args: RunArgs) -> int:
         controller = make_controller(args.controller, robot, settings)
     except (ConfigError, ValueError) as exc:
         print(f"host run: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if controller.needs_velocity:
+        print(
+            f"host run: error: controller {args.controller!r} needs a velocity measurement, which the "
+            "robot does not send; it runs in simulations only (make paper)",
+            file=sys.stderr,
+        )
         return EXIT_USAGE
     duration = args.duration_s if args.duration_s is not None else scenario.duration_s
     try:
@@ -112,8 +133,15 @@ def _run_session(link, session, settings, duration, out, args, scenario_name, tr
         loop.run(duration)
     except KeyboardInterrupt:
         outcome, code = "interrupted (Ctrl-C)", EXIT_INTERRUPTED
-    except (LinkDead, LinkError) as exc:
+    except Terminated as exc:
+        outcome, code = f"terminated ({exc})", EXIT_TERMINATED
+    except LinkDead as exc:
         outcome, code = f"failed: {exc}", EXIT_FAILED
+    except LinkError as exc:  # the MCU could not be set up: nothing ran
+        outcome, code = f"failed: {exc}", EXIT_USAGE
+    except BaseException:
+        _finish(link, dead=True)  # a bug in here: the motors still stop, the log stays
+        raise
     finally:
         progress.close()
         log.close()
@@ -138,11 +166,16 @@ def _run_session(link, session, settings, duration, out, args, scenario_name, tr
         "config": {"settings": settings.source, "robot": session.robot.source},
     }
     write_json(out / "summary.json", summary)
+    print(summary_table(summary), flush=True)
+    plotted = False
     if rows:
-        plot_run(rows, out / "plot.png", f"{trajectory_name}, {session.controller.name}: {outcome}")
-    print(summary_table(summary))
-    print(f"outputs: {display_path(out)}/ (log.csv, summary.json{', plot.png' if rows else ''})")
-    if code == EXIT_FAILED:
+        try:
+            plot_run(rows, out / "plot.png", f"{trajectory_name}, {session.controller.name}: {outcome}")
+            plotted = True
+        except (KeyboardInterrupt, Terminated):
+            print("host run: the plot was skipped (interrupted)", file=sys.stderr)
+    print(f"outputs: {display_path(out)}/ (log.csv, summary.json{', plot.png' if plotted else ''})")
+    if code in (EXIT_FAILED, EXIT_USAGE):
         print(f"host run: error: {outcome.removeprefix('failed: ')}", file=sys.stderr)
     return code
 
@@ -175,7 +208,7 @@ def summary_table(s: dict) -> str:
         f"  samples                {tr['samples']}",
         f"  SAMPLE inter-arrival   {ms(lp['inter_arrival_ms'])}",
         f"  response latency       {ms(lp['latency_ms'])}",
-        f"  lost samples           {lp['lost_samples']} (ticks), skipped {ln['skipped_samples']}, reboots {lp['reboots']}",
+        f"  missed samples         {lp['lost_samples']} lost (tick gaps), {ln['skipped_samples']} read late and skipped, reboots {lp['reboots']}",
         f"  SAMPLE flags           late {lp['late_flags']}, watchdog {lp['watchdog_flags']}, clamped {lp['clamped_flags']}",
         f"  host receive           {dec['rx_frames']} frames, {dec['errors']} errors, {dec['lost_frames']} lost (seq)",
     ]

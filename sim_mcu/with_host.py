@@ -5,8 +5,9 @@ Starts `python -m sim_mcu` on a link in a temporary folder, waits for its READY 
 runs COMMAND with every `{port}` replaced by the link, then stops the emulator and prints
 its summary. Exits with COMMAND's exit code.
 
-Ctrl-C reaches COMMAND only (the emulator runs in its own session): the host stops the motors
-and saves its outputs, and the emulator is shut down after it, whatever happened.
+Ctrl-C reaches COMMAND only (the emulator runs in its own session), SIGTERM and SIGHUP are
+passed on to it: the host stops the motors and saves its outputs, and the emulator is shut down
+after it, whatever happened.
 """
 
 from __future__ import annotations
@@ -52,8 +53,16 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _call(command: list[str]) -> int:
-    """Run command to its end; a Ctrl-C meant for it does not cut us loose from it."""
+    """Run command to its end; a Ctrl-C meant for it does not cut us loose from it, and a
+    SIGTERM or SIGHUP is passed on to it, so that it can stop the robot and save."""
     proc = subprocess.Popen(command)
+
+    def pass_on(signum: int, _frame: object) -> None:
+        if proc.poll() is None:
+            proc.send_signal(signum)
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, pass_on)
     while True:
         try:
             return proc.wait()

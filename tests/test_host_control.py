@@ -206,3 +206,53 @@ def test_session_integrates_counts_across_a_16_bit_wrap():
     assert session.pose == pytest.approx((d, 0.0, 0.0))
     assert step.row["t"] == pytest.approx(0.016) and step.row["v"] == pytest.approx(d / 0.016)
     assert -1023 <= step.duty_r <= 1023
+
+
+def test_control_law_31_against_the_papers_matrices():
+    """u = (Ra/(N KT)) B̄⁻¹ [Y(vc') Û + (N² KT Kb/Ra) B̄ X vc + Kv tanh(D Ψ)] with the matrices
+    written out as in the paper, for Û and Ψ away from 0."""
+    import numpy as np
+
+    g = NeuronGains()
+    ctl = NeuronController(ROBOT, gains=g)
+    ctl.weights = [9.5, 4.0, 0.7]
+    ctl.psi = [30.0, -45.0]
+    ref = load_scenario("figure8").reference
+    pose = (0.05, -0.08, 0.9)
+    r_t = reference_at(ref, 10.0)
+    cmd = ctl.step(_measurement(10.0, 0.0, pose, 0.0, 0.0, r_t))  # dt = 0: Ψ and Û stay
+    e = tracking_error(pose, r_t)
+    vc = kinematic_control(e, r_t, GAINS)
+    dv, dw = kinematic_rate(e, vc, r_t, GAINS)
+    r, big_r = ROBOT.wheel_radius_m, ROBOT.half_axle_m
+    n, kt, kb, ra = ROBOT.gear_ratio, ROBOT.kt_Nm_per_A, ROBOT.kb_V_s_per_rad, ROBOT.ra_ohm
+    b_bar = np.array([[1.0, 1.0], [big_r, -big_r]]) / r
+    x_mat = np.array([[1.0 / r, big_r / r], [1.0 / r, -big_r / r]])
+    y_mat = np.array([[dv, 0.0, 0.0], [0.0, dw, -dw]])
+    neuron = g.kv * np.tanh(g.delta * np.array([30.0, -45.0]))
+    inner = y_mat @ np.array([9.5, 4.0, 0.7]) + (n**2 * kt * kb / ra) * b_bar @ x_mat @ np.array(vc) + neuron
+    u = (ra / (n * kt)) * np.linalg.solve(b_bar, inner)
+    assert (cmd.u_r_V, cmd.u_l_V) == pytest.approx(tuple(u), rel=1e-12)
+
+
+def test_learning_law_moves_the_weights_towards_the_robots_inertia():
+    """On the square the corners excite vc' and the robot lags its command: (41) raises Û1 (m)
+    and Û2 − Û3 (I − m d²), whose true values are 9 and 5; Γ negated would lower them."""
+    from host.simulate import simulate
+
+    square = load_scenario("square")
+    res = simulate(NeuronController(ROBOT), ROBOT, square, duration_s=80.0)
+    last = res.rows[-1]
+    assert last["U1"] > 1e-4 and last["U2"] - last["U3"] > 0.05  # measured 0.0014 and 0.21 after 250 s
+
+
+def test_paper_filter_settles_at_vc_over_a():
+    """(35) driven by vc: Ψ → vc/a on the circle's steady state; driven by ec: Ψ stays near 0."""
+    from host.simulate import simulate
+
+    circle = load_scenario("circle")
+    for variant, want in (("vc", 1.0), ("ec", 0.0)):
+        res = simulate(NeuronController(ROBOT, filter_input=variant), ROBOT, circle, duration_s=60.0)
+        last = res.rows[-1]
+        assert last["psi1"] == pytest.approx(want * last["vc"] / 3.0, abs=1e-3)  # vc/a = 0.0167
+        assert last["psi2"] == pytest.approx(want * last["wc"] / 3.0, abs=1e-3)

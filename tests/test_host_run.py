@@ -3,17 +3,21 @@ firmware and the analytic plant in lockstep."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 from simhost import REPO, Sim
 
+import protocol as p
 from host.outputs import read_log
 
 REQUIRED_COLUMNS = {"t", "x", "y", "theta", "xr", "yr", "thetar", "e1", "e2", "e3", "vc", "wc"}
@@ -114,8 +118,9 @@ def test_mcu_reboot_mid_run_is_survived(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "completed"
     assert summary["loop"]["reboots"] == 1
-    assert any("MCU rebooted (boot_id" in e for e in summary["events"])
-    assert summary["link"]["info"]["boot_id"] != 0 or "boot_id 0 -> 1" in summary["events"][0]
+    # a fresh EEPROM: the first boot is 0, the power cycle makes it 1
+    assert any("MCU rebooted (boot_id 0 -> 1)" in e for e in summary["events"]), summary["events"]
+    assert summary["link"]["info"]["boot_id"] == 1
     rows = read_log(out / "log.csv")
     steps = [b["t"] - a["t"] for a, b in zip(rows, rows[1:], strict=False)]
     assert max(steps) > 0.05  # the gap is in the log
@@ -187,6 +192,7 @@ def test_ctrl_c_stops_saves_and_prints_the_summary(tmp_path):
         (["--port", "{pty}", "--controller", "fuzzy"], "unknown controller 'fuzzy'"),
         (["--port", "{pty}", "--config", "{bad_config}"], "proposed.kappa must be a non-negative number"),
         (["--port", "{pty}", "--duration", "-1"], "--duration must be a positive number"),
+        (["--port", "{pty}", "--controller", "mlp"], "needs a velocity measurement"),
     ],
 )
 def test_bad_input_gets_one_line_and_exit_2(tmp_path, args, message):
@@ -211,3 +217,49 @@ def test_bad_input_gets_one_line_and_exit_2(tmp_path, args, message):
     assert r.returncode == 2
     assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert "Traceback" not in r.stderr
+
+
+class FakeMcu(threading.Thread):
+    """Answers HELLO on the master side of a pty with a given INFO (a device we cannot build)."""
+
+    def __init__(self, master: int, info: p.Info) -> None:
+        super().__init__(daemon=True)
+        self.master, self.info, self.done = master, info, threading.Event()
+
+    def run(self) -> None:
+        decoder = p.Decoder("mcu")
+        while not self.done.is_set():
+            if select.select([self.master], [], [], 0.02)[0]:
+                for seq, msg in decoder.feed(os.read(self.master, 256)):
+                    if isinstance(msg, p.Hello):
+                        os.write(self.master, p.encode(self.info, seq))
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"proto_version": 2}, "the MCU speaks protocol version 2; this host speaks version 1 only"),
+        ({"pwm_max": 0}, "INFO is unusable: pwm_max 0 and encoder_cpr 600"),
+        ({"encoder_cpr": 0}, "INFO is unusable: pwm_max 1023 and encoder_cpr 0"),
+    ],
+)
+def test_a_device_with_another_protocol_or_a_bad_info_is_refused(tmp_path, changes, message):
+    info = p.Info(1, 256, 0, 16, 6, 0, 1023, 600)
+    master, slave = os.openpty()
+    fake = FakeMcu(master, dataclasses.replace(info, **changes))
+    fake.start()
+    try:
+        r = subprocess.run(
+            [sys.executable, "-m", "host", "run", "--port", os.ttyname(slave), "--out", str(tmp_path)],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+    finally:
+        fake.done.set()
+        fake.join()
+        os.close(master)
+        os.close(slave)
+    assert r.returncode == 2
+    assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr

@@ -37,6 +37,9 @@ def test_square_errors_peak_only_at_the_corners():
     # measured: 0.180 m after each corner, at most 0.0004 m in the 10 s before it
     assert all(p > 0.1 for p in corners["peak_after_corner_m"])
     assert all(b < 0.005 for b in corners["max_before_corner_m"])
+    # every peak of the error, over the whole run, is right after the start or a corner
+    assert corners["peaks_s"] and all(corners["peaks_at_corners"]), corners["peaks_s"]
+    assert len(corners["peaks_s"]) >= 5
 
 
 def test_paper_command_writes_the_report_and_results(tmp_path):
