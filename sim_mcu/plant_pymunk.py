@@ -72,8 +72,9 @@ poses every 16 ms), the ideal pymunk plant (ideal = true) against the analytic p
 First order (implicit Euler): halving the substep halves it (the analytic plant is good to 2e-8 m).
 For scale, one encoder pulse is 3.7e-06 m at the rim and the paper's tracking errors are ~1e-2 m.
 Cost per simulated second, step(0.001) calls, same command (one core of the development machine):
-    all non-idealities on: 0.079 s at 0.5 ms substeps, 0.16 s at 0.25 ms
-    ideal:                 0.054 s at 0.5 ms,           0.10 s at 0.25 ms
+    all non-idealities on: 0.030 s at 0.5 ms substeps, 0.070 s at 0.25 ms
+    ideal:                 0.021 s at 0.5 ms,           0.038 s at 0.25 ms
+(0.079-0.085 s and 0.054-0.057 s before the substep was flattened; the results are the same floats)
 so 0.5 ms is the default.
 
 Known limits. The tyre force is proportional to slip speed (a damper, not a bristle spring), so
@@ -86,6 +87,7 @@ balance nothing tips over).
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -93,6 +95,12 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import pymunk
+
+# chipmunk's C functions, which pymunk's Body properties wrap: the substep reads and writes the
+# chassis and steps the space through them directly (a Python wrapper call each saved, 2000
+# substeps a second). These are pymunk internals, valid for the version requirements.lock pins
+# (7.3.1); tests/test_plant_pymunk.py would fail on one that moved them.
+from pymunk._chipmunk_cffi import lib as _cp
 
 # TomlTable, read_toml and display_path are host/params.py's TOML readers; using them keeps one style of
 # error message ("<file>: <field> must be ..., got ...") for every configuration file.
@@ -536,31 +544,158 @@ def tyre_force(
     )
 
 
-def _solve(a: list[list[float]], b: list[float]) -> list[float]:
-    """x with a·x = b, Gaussian elimination with partial pivoting (a and b are overwritten)."""
-    n = len(b)
-    for col in range(n):
-        piv = max(range(col, n), key=lambda i: abs(a[i][col]))
-        if piv != col:
-            a[col], a[piv] = a[piv], a[col]
-            b[col], b[piv] = b[piv], b[col]
-        row = a[col]
-        inv = 1.0 / row[col]
-        for i in range(col + 1, n):
-            other = a[i]
-            f = other[col] * inv
-            if f:
-                for j in range(col + 1, n):
-                    other[j] -= f * row[j]
-                b[i] -= f * b[col]
-    x = [0.0] * n
-    for i in range(n - 1, -1, -1):
-        row = a[i]
-        acc = b[i]
-        for j in range(i + 1, n):
-            acc -= row[j] * x[j]
-        x[i] = acc / row[i]
-    return x
+def _solve5(rows: list[tuple[float, ...]]) -> list[float]:
+    """x with a·x = b for five unknowns; rows: [a_i0, ..., a_i4, b_i] each (the list is reordered).
+
+    Gaussian elimination with partial pivoting: the pivot is the first row with the largest
+    |entry|, and each elimination leaves the remaining rows without their first column. Unrolled
+    because it runs every substep; `if f` skips a row with nothing to eliminate.
+    """
+    # unknown 0
+    piv, big = 0, abs(rows[0][0])
+    for i in (1, 2, 3, 4):
+        mag = abs(rows[i][0])
+        if mag > big:
+            piv, big = i, mag
+    if piv:
+        rows[0], rows[piv] = rows[piv], rows[0]
+    a00, a01, a02, a03, a04, b0 = rows[0]
+    inv = 1.0 / a00
+    rest = []
+    for o0, o1, o2, o3, o4, ob in rows[1:]:
+        f = o0 * inv
+        rest.append(
+            (o1 - f * a01, o2 - f * a02, o3 - f * a03, o4 - f * a04, ob - f * b0)
+            if f
+            else (o1, o2, o3, o4, ob)
+        )
+    # unknown 1
+    piv, big = 0, abs(rest[0][0])
+    for i in (1, 2, 3):
+        mag = abs(rest[i][0])
+        if mag > big:
+            piv, big = i, mag
+    if piv:
+        rest[0], rest[piv] = rest[piv], rest[0]
+    a11, a12, a13, a14, b1 = rest[0]
+    inv = 1.0 / a11
+    rows = rest
+    rest = []
+    for o1, o2, o3, o4, ob in rows[1:]:
+        f = o1 * inv
+        rest.append((o2 - f * a12, o3 - f * a13, o4 - f * a14, ob - f * b1) if f else (o2, o3, o4, ob))
+    # unknown 2
+    piv, big = 0, abs(rest[0][0])
+    for i in (1, 2):
+        mag = abs(rest[i][0])
+        if mag > big:
+            piv, big = i, mag
+    if piv:
+        rest[0], rest[piv] = rest[piv], rest[0]
+    a22, a23, a24, b2 = rest[0]
+    inv = 1.0 / a22
+    rows = rest
+    rest = []
+    for o2, o3, o4, ob in rows[1:]:
+        f = o2 * inv
+        rest.append((o3 - f * a23, o4 - f * a24, ob - f * b2) if f else (o3, o4, ob))
+    # unknown 3, and 4 from the last row
+    (a33, a34, b3), (o3, o4, ob) = rest
+    if abs(o3) > abs(a33):
+        (a33, a34, b3), (o3, o4, ob) = (o3, o4, ob), (a33, a34, b3)
+    f = o3 * (1.0 / a33)
+    if f:
+        o4, ob = o4 - f * a34, ob - f * b3
+    # back substitution, the last unknown first; each row subtracts its known terms in order
+    x4 = ob / o4
+    x3 = (b3 - a34 * x4) / a33
+    x2 = (b2 - a23 * x3 - a24 * x4) / a22
+    x1 = (b1 - a12 * x2 - a13 * x3 - a14 * x4) / a11
+    x0 = (b0 - a01 * x1 - a02 * x2 - a03 * x3 - a04 * x4) / a00
+    return [x0, x1, x2, x3, x4]
+
+
+def _tyre_linearisation(
+    slip_long_m_s: float, slip_lat_m_s: float, p: _Effective, limit_N: float
+) -> tuple[float, float, float, float, float, float]:
+    """The tyre force linearised about the slips, F ≈ b + J·slip: (b_long, b_lat, J_ll, J_lt, J_tl, J_tt).
+
+    Without [tyre] the rigid contact: b = 0, J = diag(c_long, c_lat).
+    """
+    if not p.tyre_slips:
+        return (0.0, 0.0, p.c_long, 0.0, 0.0, p.c_lat)
+    s_long, s_lat = slip_long_m_s, slip_lat_m_s
+    fx, fy, jxx, jxy, jyx, jyy = tyre_force(s_long, s_lat, p.c_long, p.c_lat, limit_N)
+    return (fx - jxx * s_long - jxy * s_lat, fy - jyx * s_long - jyy * s_lat, jxx, jxy, jyx, jyy)
+
+
+def _tyre_rows(
+    lin: tuple[float, float, float, float, float, float],
+    ma: tuple[float, ...],
+    mb: tuple[float, ...],
+    q: float,
+    pred_a: float,
+    pred_b: float,
+) -> tuple[list[float], list[float]]:
+    """One wheel's two tyre equations as rows [coefficients of the 5 forces..., right-hand side]:
+    F = b + J·(slip after the substep), slip = (q − ma·F − pred_a, −mb·F − pred_b), with ma, mb
+    the longitudinal and lateral mobility rows (ma including the drive's own compliance). The
+    caller adds the 1 of F itself on the diagonal."""
+    b_l, b_t, jll, jlt, jtl, jtt = lin
+    m0, m1, m2, m3, m4 = ma
+    n0, n1, n2, n3, n4 = mb
+    row_a = [
+        jll * m0 + jlt * n0,
+        jll * m1 + jlt * n1,
+        jll * m2 + jlt * n2,
+        jll * m3 + jlt * n3,
+        jll * m4 + jlt * n4,
+    ]
+    row_b = [
+        jtl * m0 + jtt * n0,
+        jtl * m1 + jtt * n1,
+        jtl * m2 + jtt * n2,
+        jtl * m3 + jtt * n3,
+        jtl * m4 + jtt * n4,
+    ]
+    row_a.append(b_l + jll * (q - pred_a) - jlt * pred_b)
+    row_b.append(b_t + jtl * (q - pred_a) - jtt * pred_b)
+    return row_a, row_b
+
+
+def _mu_under(x_m: float, y_m: float, floor_mu: float, patches: tuple[FloorPatch, ...]) -> float:
+    """Floor friction at the world point (x_m, y_m): the last of the patches containing it, else floor_mu."""
+    mu = floor_mu
+    for patch in patches:
+        if patch.contains(x_m, y_m):
+            mu = patch.mu
+    return mu
+
+
+class _Mobility(NamedTuple):
+    """The chassis' and drives' response over a substep h, the same while the mass is."""
+
+    # h·(e_j · e_k/(m, m, I)): velocity change along wheel contact direction j per unit force along
+    # k, rows and columns right long, right lat, left long, left lat (e = (ex, ey, z = r × e))
+    hw: tuple[tuple[float, float, float, float], ...]
+    z_over_i: tuple[
+        float, float, float
+    ]  # z/I of the directions right long, right lat (= left lat), left long
+    k_engaged: float  # (J_R + J_w)/h + damping: a closed gear's implicit-Euler stiffness
+    k_wheel: float  # J_w/h: a wheel alone in the dead band
+    k_motor: float  # J_R/h + damping: a motor alone in the dead band
+
+
+class _Piece(NamedTuple):
+    """What stays the same over the substeps of one piece of a step (step() splits at every
+    event, so pushes, patches, obstacles and the payload change only between pieces)."""
+
+    mobility: _Mobility
+    push_f: float  # the scenario's pushes: force along the axis, N, and torque, N·m
+    push_t: float
+    patches: tuple[FloorPatch, ...]  # the floor patches there now
+    limit_wheel: float  # μN of each wheel off the patches (math.inf: no limit)
+    limit_caster: float  # μN of the caster off the patches
 
 
 # --- the plant --------------------------------------------------------------------------------------
@@ -586,6 +721,11 @@ class PymunkPlant:
         self.robot = robot
         self.config = cfg = config if config is not None else load_pymunk_config()
         self.params = p = _effective(robot, cfg)
+        # constants of the substep
+        self._wheel_r, self._big_r = robot.wheel_radius_m, robot.half_axle_m
+        cs, c_lat, e = p.caster_swivel, p.caster_c_lat, p.caster_trail_m
+        self._caster_c_eff = c_lat * cs / (cs + c_lat * e * e)  # the caster wheel's sideways damping
+        self._half_gap = 0.5 * p.backlash_rad
         self.floor_mu = cfg.floor.default_mu if floor_mu is None else float(floor_mu)
         if not (math.isfinite(self.floor_mu) and self.floor_mu >= 0.0):
             raise ValueError(f"floor_mu must be a non-negative number, got {floor_mu!r}")
@@ -601,6 +741,9 @@ class PymunkPlant:
         windows = [*self._patches, *obstacles, *(cfg.walls.boxes if cfg.walls.enabled else ())]
         edges = [t for w in windows for t in (w.from_s, w.until_s) if 0.0 < t < math.inf]
         self._timeline = Timeline(payload, pushes, edges)
+        # every time at which step() must split or something changes; the times between are quiet
+        pushes_edges = [e for q in self._timeline.pushes for e in (q.t_s, q.t_s + q.duration_s)]
+        self._changes = sorted({*edges, *pushes_edges, *(ev.t_s for ev in self._timeline.payload)})
         mass = robot.mass_kg
         for event in self._timeline.payload:
             mass += event.added_mass_kg
@@ -620,7 +763,11 @@ class PymunkPlant:
             cfg, m, moment, com_x, (x - d * math.cos(theta), y - d * math.sin(theta), theta), obstacles
         )
         self._body = self.handles.chassis
+        self._cp_body = self._body._body  # chipmunk's cpBody*, for _substep
         self._space = self.handles.space
+        # _substep steps chipmunk's cpSpace directly: pymunk's Space.step adds only the bookkeeping
+        # for callbacks and for adding or removing during a step, which this space never has
+        self._cp_space = self._space._space
         walls = set(self.handles.walls)
         if any(hit.shape in walls for hit in self._space.shape_query(self.handles.outline)):
             raise ValueError(
@@ -642,6 +789,11 @@ class PymunkPlant:
         self._beta = cfg.caster.initial_angle_rad  # caster wheel angle to the body x axis
         self._t = 0.0
         self._apply_due_events()
+        self._next_change = self._change_after(self._t)
+        # caches of step(): the drive torques of the last voltages, the last piece's constants
+        self._voltages: tuple[float, float] | None = None
+        self._drive = (0.0, 0.0)
+        self._last_piece: tuple[float, float, int, float, _Piece] | None = None
 
     @classmethod
     def from_scenario(
@@ -684,17 +836,45 @@ class PymunkPlant:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events
         and at the starts and ends of pushes."""
         check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
-        drive = (self._drive_torque(u_r_V), self._drive_torque(u_l_V))
-        for start, stop in self._timeline.pieces(self._t, self._t + dt_s):
-            span = stop - start
-            if span > 0.0:
-                n = substeps(span, self.max_substep_s)
-                h = span / n
-                for i in range(n):
-                    self._substep(h, start + (i + 0.5) * h, drive)
+        if (u_r_V, u_l_V) != self._voltages:  # the emulator holds them for many steps
+            self._voltages = (u_r_V, u_l_V)
+            self._drive = (self._drive_torque(u_r_V), self._drive_torque(u_l_V))
+        t_end = self._t + dt_s
+        if t_end < self._next_change:
+            # nothing starts, ends or happens within (t, t_end]: one piece, like the last
+            self._integrate(self._t, t_end)
+            self._t = t_end
+            return
+        for start, stop in self._timeline.pieces(self._t, t_end):
+            self._last_piece = None  # pushes, patches or the mass may change at its ends
+            self._integrate(start, stop)
             self._t = stop
             self._apply_due_events()
             self._sync_obstacles()
+        self._last_piece = None
+        self._next_change = self._change_after(self._t)
+
+    def _integrate(self, start: float, stop: float) -> None:
+        """Integrate one piece, from start to stop, in equal substeps."""
+        span = stop - start
+        if span <= 0.0:
+            return
+        last = self._last_piece
+        if last is not None and last[0] == span and last[1] == self.max_substep_s:
+            n, h, piece = last[2], last[3], last[4]
+        else:
+            n = substeps(span, self.max_substep_s)
+            h = span / n
+            piece = self._piece(h, start + 0.5 * h)
+            self._last_piece = (span, self.max_substep_s, n, h, piece)
+        drive = self._drive
+        for i in range(n):
+            self._substep(h, start + (i + 0.5) * h, drive, piece)
+
+    def _change_after(self, t_s: float) -> float:
+        """The first time after t_s at which a push, patch, obstacle or payload starts or ends (inf: none)."""
+        i = bisect.bisect_right(self._changes, t_s)
+        return self._changes[i] if i < len(self._changes) else math.inf
 
     def motor_angles_rad(self) -> tuple[float, float]:
         """Cumulative motor-shaft angles (right, left), the encoder side of the gear and its backlash."""
@@ -767,6 +947,8 @@ class PymunkPlant:
         body.position = pos
         body.velocity = vel
         self._mass, self._moment, self._xg = mass, moment, com_x
+        self._inv_m, self._inv_i = 1.0 / mass, 1.0 / moment
+        self._last_mobility: tuple[float, _Mobility] | None = None  # (h, its _Mobility)
         p = self.params
         weight = mass * GRAVITY_M_S2
         contact = p.caster_pivot_m - p.caster_trail_m  # caster contact, + ahead of the axle
@@ -775,7 +957,7 @@ class PymunkPlant:
 
     def _sync_obstacles(self) -> None:
         """Put in the space exactly the timed boxes that are there now."""
-        present = set(self._space.shapes)
+        present = self._space.shapes  # a view
         for box, shape in self.handles.timed:
             if box.active(self._t) and shape not in present:
                 self._space.add(shape)
@@ -799,44 +981,68 @@ class PymunkPlant:
         c, s = math.cos(th), math.sin(th)
         return (c * vx + s * vy, -s * vx + c * vy, body.angular_velocity)
 
-    def _mu_at(self, bx: float, by: float) -> float:
-        """Floor friction under the body point (bx, by) (body axes, from P)."""
-        if not self._patches:
-            return self.floor_mu
-        body = self._body
-        px, py = body.position
-        th = body.angle
-        c, s = math.cos(th), math.sin(th)
-        x, y = px + c * bx - s * by, py + s * bx + c * by
-        mu = self.floor_mu
-        for patch in self._patches:
-            if patch.active(self._t) and patch.contains(x, y):
-                mu = patch.mu
-        return mu
+    def _piece(self, h: float, t_mid: float) -> _Piece:
+        """The constants of a piece with substep h; t_mid: the middle of its first substep."""
+        # step(0.001) gives one substep length for long stretches (t + dt − t rounds alike)
+        mobility = self._last_mobility
+        if mobility is None or mobility[0] != h:
+            mobility = self._last_mobility = (h, self._mobility(h))
+        # step() splits at the pushes' edges, so t_mid is inside or out for the whole piece
+        push_f, push_t = self._timeline.push(t_mid)
+        return _Piece(
+            mobility[1],
+            push_f,
+            push_t,
+            tuple(patch for patch in self._patches if patch.active(self._t)),
+            self.floor_mu * self._load_wheel if self.params.tyre_slips else math.inf,
+            self.floor_mu * self._load_caster,
+        )
 
-    def _substep(self, h: float, t_mid: float, drive: tuple[float, float]) -> None:
-        """One implicit step of the wheels, tyres and caster, then one pymunk step of length h."""
+    def _mobility(self, h: float) -> _Mobility:
+        """The chassis' mobility at the wheel contacts and the drives' stiffnesses for substep h."""
         p = self.params
-        robot = self.robot
-        body = self._body
-        r = robot.wheel_radius_m
-        big_r = robot.half_axle_m
-        xg, m, moment = self._xg, self._mass, self._moment
-        inv_m, inv_i = 1.0 / m, 1.0 / moment
-        th = body.angle
+        big_r, xg = self._big_r, self._xg
+        inv_m, inv_i = self._inv_m, self._inv_i
+        rows = ((1.0, 0.0, big_r), (0.0, 1.0, -xg), (1.0, 0.0, -big_r), (0.0, 1.0, -xg))
+        weighted = [(ex * inv_m, ey * inv_m, z * inv_i) for ex, ey, z in rows]
+        damp = self.robot.damping + p.viscous_Nms_per_rad
+        return _Mobility(
+            hw=tuple(
+                tuple(h * (ej[0] * wk[0] + ej[1] * wk[1] + ej[2] * wk[2]) for wk in weighted) for ej in rows
+            ),
+            z_over_i=(weighted[0][2], weighted[1][2], weighted[2][2]),
+            k_engaged=(p.rotor_at_wheel_kgm2 + p.wheel_kgm2) / h + damp,
+            k_wheel=p.wheel_kgm2 / h,
+            k_motor=p.rotor_at_wheel_kgm2 / h + damp,
+        )
+
+    def _substep(self, h: float, t_mid: float, drive: tuple[float, float], piece: _Piece) -> None:
+        """One implicit step of the wheels, tyres and caster, then one pymunk step of length h."""
+        # The hot loop (2000 calls per simulated second), hence flat: the body is read and
+        # written through chipmunk directly, what a piece holds constant is in `piece`, the
+        # contact forces are always five (right long, right lat, left long, left lat, caster
+        # lat; without the caster its equation is F = 0) and the 5×5 solve is unrolled. The
+        # arithmetic is that of the plain form: with rows e_k = (ex, ey, z = r × e about the
+        # centre of gravity), w_k = (ex/m, ey/m, z/I), the mobility is h·(e_j·w_k) and the
+        # predicted velocities pred_j = vel_j + h·(e_j·(gx/m, gy/m, gt/I)), each sum taken in
+        # that order; terms that are exactly 1·x or 0·x are written x or left out.
+        p = self.params
+        cp_body = self._cp_body
+        r, big_r = self._wheel_r, self._big_r
+        xg, inv_m, inv_i = self._xg, self._inv_m, self._inv_i
+        mob = piece.mobility
+        th = _cp.cpBodyGetAngle(cp_body)
         c, s = math.cos(th), math.sin(th)
-        vx, vy = body.velocity
-        om = body.angular_velocity
+        v_world = _cp.cpBodyGetVelocity(cp_body)
+        vx, vy = v_world.x, v_world.y
+        om = _cp.cpBodyGetAngularVelocity(cp_body)
         ux, uy = c * vx + s * vy, -s * vx + c * vy
 
         # Explicit forces in body axes (gx, gy) and torque about the centre of gravity (gt):
         # the scenario's τ̄d of (23) (a force against the robot axis and a torque against ω) ...
         dist = self._dist_amp * math.sin(self._dist_freq * t_mid) if self._dist_amp else 0.0
-        gx, gy, gt = -dist, 0.0, -dist
-        # ... the scenario's pushes (step() splits at their edges, so t_mid is inside or out) ...
-        push_f, push_t = self._timeline.push(t_mid)
-        gx += push_f
-        gt += push_t
+        # ... the scenario's pushes (the same over the piece) ...
+        gx, gy, gt = -dist + piece.push_f, 0.0, -dist + piece.push_t
         # ... and the caster's rolling resistance along its wheel.
         caster = p.caster and self._load_caster > 0.0
         if caster:
@@ -853,98 +1059,129 @@ class PymunkPlant:
             gy += roll * sb
             gt += (pcx - xg) * roll * sb - pcy * roll * cb
 
-        # Contact directions: rows (ex, ey, z = r × e about the centre of gravity) of
-        # right long, right lat, left long, left lat [, caster lat]; force k along row k.
-        rows = [(1.0, 0.0, big_r), (0.0, 1.0, -xg), (1.0, 0.0, -big_r), (0.0, 1.0, -xg)]
-        # rigid-body velocity of each contact point along its direction
-        vel = [ux + om * big_r, uy - om * xg, ux - om * big_r, uy - om * xg]
+        # Contact directions: right long (1, 0, R), right lat (0, 1, −x_g), left long (1, 0, −R),
+        # left lat (0, 1, −x_g) [, caster lat (−sin β, cos β, z4)]; force k along direction k.
+        # vel: rigid-body velocity of each contact point along its direction; pred: the same
+        # after the explicit forces alone; hw: mobility, the wheels' part from the piece.
+        vel_rl, vel_rt, vel_ll = ux + om * big_r, uy - om * xg, ux - om * big_r
+        vel_lt = vel_rt
+        gw0, gw1, gw2 = gx * inv_m, gy * inv_m, gt * inv_i
+        pred = (
+            vel_rl + h * (gw0 + big_r * gw2),
+            vel_rt + h * (gw1 - xg * gw2),
+            vel_ll + h * (gw0 - big_r * gw2),
+            vel_lt + h * (gw1 - xg * gw2),
+        )
+        hw0, hw1, hw2, hw3 = mob.hw
         if caster:
-            rows.append((-sb, cb, (pcx - xg) * cb + pcy * sb))
-            vel.append(-sb * vcx + cb * vcy)
-        n = len(rows)
-        # mobility: velocity change along row j per unit impulse along row k
-        weighted = [(ex * inv_m, ey * inv_m, z * inv_i) for ex, ey, z in rows]
-        hw = [[h * (ej[0] * wk[0] + ej[1] * wk[1] + ej[2] * wk[2]) for wk in weighted] for ej in rows]
-        # contact velocities after the explicit forces alone
-        gw = (gx * inv_m, gy * inv_m, gt * inv_i)
-        pred = [vel[j] + h * (rows[j][0] * gw[0] + rows[j][1] * gw[1] + rows[j][2] * gw[2]) for j in range(n)]
+            ex4, ey4, z4 = -sb, cb, (pcx - xg) * cb + pcy * sb
+            vel_c = -sb * vcx + cb * vcy
+            pred_c = vel_c + h * (ex4 * gw0 + ey4 * gw1 + z4 * gw2)
+            wx4, wy4, wz4 = ex4 * inv_m, ey4 * inv_m, z4 * inv_i
+            # the caster's column (each wheel direction against it) and its own row
+            col1 = h * (wy4 - xg * wz4)
+            hw0 = (*hw0, h * (wx4 + big_r * wz4))
+            hw1 = (*hw1, col1)
+            hw2 = (*hw2, h * (wx4 - big_r * wz4))
+            hw3 = (*hw3, col1)
+            zr, zx, zl = mob.z_over_i
+            row1 = h * (ey4 * inv_m + z4 * zx)
+            hw4 = (
+                h * (wx4 + z4 * zr),
+                row1,
+                h * (wx4 + z4 * zl),
+                row1,
+                h * (ex4 * wx4 + ey4 * wy4 + z4 * wz4),
+            )
+        else:
+            hw0, hw1, hw2, hw3 = (*hw0, 0.0), (*hw1, 0.0), (*hw2, 0.0), (*hw3, 0.0)
 
         # tyre linearisations (F ≈ b + J·slip) about the slips at the start of the substep
         w_now = self._w
-        massless = [not self._engaged[i] and p.wheel_kgm2 == 0.0 for i in (0, 1)]
-        limits = [
-            self._mu_at(0.0, -big_r) * self._load_wheel if p.tyre_slips else math.inf,
-            self._mu_at(0.0, big_r) * self._load_wheel if p.tyre_slips else math.inf,
+        engaged, sigma, side = self._engaged, self._sigma, self._side
+        jw = p.wheel_kgm2
+        massless = [not engaged[0] and jw == 0.0, not engaged[1] and jw == 0.0]
+        patches = piece.patches
+        if not p.tyre_slips:
+            limits = (math.inf, math.inf)
+        elif patches:
+            pos = _cp.cpBodyGetPosition(cp_body)
+            px, py = pos.x, pos.y
+            load = self._load_wheel
+            limits = (
+                _mu_under(px + s * big_r, py - c * big_r, self.floor_mu, patches) * load,
+                _mu_under(px - s * big_r, py + c * big_r, self.floor_mu, patches) * load,
+            )
+        else:
+            limits = (piece.limit_wheel, piece.limit_wheel)
+        tyre = [
+            _tyre_linearisation(0.0 if massless[0] else r * w_now[0] - vel_rl, -vel_rt, p, limits[0]),
+            _tyre_linearisation(0.0 if massless[1] else r * w_now[1] - vel_ll, -vel_lt, p, limits[1]),
         ]
-
-        def linearise(i: int) -> tuple[float, float, float, float, float, float]:
-            # a free-rolling massless wheel has no longitudinal slip
-            s_long = 0.0 if massless[i] else r * w_now[i] - vel[2 * i]
-            s_lat = -vel[2 * i + 1]
-            if not p.tyre_slips:
-                return (0.0, 0.0, p.c_long, 0.0, 0.0, p.c_lat)
-            fx, fy, jxx, jxy, jyx, jyy = tyre_force(s_long, s_lat, p.c_long, p.c_lat, limits[i])
-            return (fx - jxx * s_long - jxy * s_lat, fy - jyx * s_long - jyy * s_lat, jxx, jxy, jyx, jyy)
-
-        tyre = [linearise(0), linearise(1)]
         if caster:
             # massless caster with swivel damping cs: the floor's sideways force on its wheel,
             # F = −c_eff·(sideways speed of the chassis point at the contact), saturating at μN
-            cs = p.caster_swivel
-            c_eff = p.caster_c_lat * cs / (cs + p.caster_c_lat * e * e)
-            limit_c = self._mu_at(pcx, pcy) * self._load_caster
+            c_eff = self._caster_c_eff
+            if patches:
+                pos = _cp.cpBodyGetPosition(cp_body)
+                px, py = pos.x, pos.y
+                mu_c = _mu_under(px + c * pcx - s * pcy, py + s * pcx + c * pcy, self.floor_mu, patches)
+                limit_c = mu_c * self._load_caster
+            else:
+                limit_c = piece.limit_caster
             if limit_c > 0.0:
-                th_z = math.tanh(-c_eff * vel[4] / limit_c)
+                th_z = math.tanh(-c_eff * vel_c / limit_c)
                 k_c = c_eff * (1.0 - th_z * th_z)
-                b_c = limit_c * th_z + k_c * vel[4]
+                b_c = limit_c * th_z + k_c * vel_c
             else:
                 k_c = b_c = 0.0
+            row_c = (
+                k_c * hw4[0],
+                k_c * hw4[1],
+                k_c * hw4[2],
+                k_c * hw4[3],
+                k_c * hw4[4] + 1.0,
+                b_c - k_c * pred_c,
+            )
+        else:
+            row_c = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
-        je = p.rotor_at_wheel_kgm2 + p.wheel_kgm2
-        jw = p.wheel_kgm2
-        damp = robot.damping + p.viscous_Nms_per_rad
+        je = p.rotor_at_wheel_kgm2 + jw
         tau_c = p.coulomb_Nm
         for _ in range(_MAX_MODE_PASSES):
             # each drive: wheel speed = (A − r·F_long)/K, i.e. rim slip = q − p·F_long − ground speed
             coef = []
             for i in (0, 1):
-                if self._engaged[i]:
-                    if tau_c > 0.0 and self._sigma[i] == 0:
+                if engaged[i]:
+                    if tau_c > 0.0 and sigma[i] == 0:
                         coef.append((0.0, 0.0, 0.0, 0.0))  # stuck: wheel speed 0
                         continue
-                    k_i = je / h + damp
-                    a_i = je * w_now[i] / h + drive[i] - tau_c * self._sigma[i]
+                    k_i = mob.k_engaged
+                    a_i = je * w_now[i] / h + drive[i] - tau_c * sigma[i]
                 elif jw > 0.0:
-                    k_i = jw / h
+                    k_i = mob.k_wheel
                     a_i = jw * w_now[i] / h
                 else:
                     coef.append((0.0, 0.0, 0.0, 0.0))  # massless free wheel: F_long = 0
                     continue
                 coef.append((r * r / k_i, r * a_i / k_i, k_i, a_i))
-            mat = [[0.0] * n for _ in range(n)]
-            rhs = [0.0] * n
-            for i in (0, 1):
-                la, lb = 2 * i, 2 * i + 1
-                b_l, b_t, jll, jlt, jtl, jtt = tyre[i]
-                p_i, q_i = coef[i][0], coef[i][1]
-                ma, mb = hw[la], hw[lb]
-                row_a, row_b = mat[la], mat[lb]
-                for k in range(n):
-                    mak = ma[k] + (p_i if k == la else 0.0)
-                    row_a[k] = jll * mak + jlt * mb[k]
-                    row_b[k] = jtl * mak + jtt * mb[k]
-                row_a[la] += 1.0
-                row_b[lb] += 1.0
-                rhs[la] = b_l + jll * (q_i - pred[la]) - jlt * pred[lb]
-                rhs[lb] = b_t + jtl * (q_i - pred[la]) - jtt * pred[lb]
-                if massless[i]:
-                    mat[la] = [1.0 if k == la else 0.0 for k in range(n)]
-                    rhs[la] = 0.0
-            if caster:
-                mat[4] = [k_c * v for v in hw[4]]
-                mat[4][4] += 1.0
-                rhs[4] = b_c - k_c * pred[4]
-            force = _solve(mat, rhs)
+            # the linear system, rows [coefficients of the five forces..., right-hand side]
+            p_r, p_l = coef[0][0], coef[1][0]
+            ra, rb = _tyre_rows(
+                tyre[0], (hw0[0] + p_r, hw0[1], hw0[2], hw0[3], hw0[4]), hw1, coef[0][1], pred[0], pred[1]
+            )
+            la, lb = _tyre_rows(
+                tyre[1], (hw2[0], hw2[1], hw2[2] + p_l, hw2[3], hw2[4]), hw3, coef[1][1], pred[2], pred[3]
+            )
+            ra[0] += 1.0
+            rb[1] += 1.0
+            la[2] += 1.0
+            lb[3] += 1.0
+            if massless[0]:
+                ra = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            if massless[1]:
+                la = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+            force = _solve5([ra, rb, la, lb, row_c])
             # the linearisation may overshoot the friction circle within a substep: clip
             for i in (0, 1):
                 f_l, f_t = force[2 * i], force[2 * i + 1]
@@ -960,57 +1197,60 @@ class PymunkPlant:
                 f_l = force[2 * i]
                 k_i, a_i = coef[i][2], coef[i][3]
                 if massless[i]:
-                    w_new[i] = (pred[2 * i] + sum(hw[2 * i][k] * force[k] for k in range(n))) / r
+                    hw_i = (hw0, hw2)[i]
+                    w_new[i] = (pred[2 * i] + sum(hw_i[k] * force[k] for k in range(5))) / r
                     continue
                 w_new[i] = (a_i - r * f_l) / k_i if k_i else 0.0
-                if not self._engaged[i]:
+                if not engaged[i]:
                     continue
                 if tau_c > 0.0:
-                    if self._sigma[i] == 0:
+                    if sigma[i] == 0:
                         need = je * w_now[i] / h + drive[i] - r * f_l  # torque friction must hold
                         if abs(need) > tau_c:
-                            self._sigma[i] = 1 if need > 0.0 else -1
+                            sigma[i] = 1 if need > 0.0 else -1
                             consistent = False
-                    elif w_new[i] * self._sigma[i] < 0.0:
-                        self._sigma[i] = 0
+                    elif w_new[i] * sigma[i] < 0.0:
+                        sigma[i] = 0
                         consistent = False
-                if self._side[i]:
+                if side[i]:
                     gear_torque = jw * (w_new[i] - w_now[i]) / h + r * f_l
-                    if gear_torque * self._side[i] < 0.0:  # the teeth would pull: they part
-                        self._engaged[i] = False
-                        self._side[i] = 0
+                    if gear_torque * side[i] < 0.0:  # the teeth would pull: they part
+                        engaged[i] = False
+                        side[i] = 0
                         if jw == 0.0:
                             massless[i] = True
-                            tyre[i] = linearise(i)
+                            tyre[i] = _tyre_linearisation(0.0, -(vel_rt, vel_lt)[i], p, limits[i])
                         consistent = False
             if consistent:
                 break
 
-        fx_b = force[0] + force[2] + gx
-        fy_b = force[1] + force[3] + gy
-        torque = gt + sum(rows[k][2] * force[k] for k in range(4))
+        f0, f1, f2, f3, f4 = force
+        fx_b = f0 + f2 + gx
+        fy_b = f1 + f3 + gy
+        torque = gt + (big_r * f0 - xg * f1 - big_r * f2 - xg * f3)
         if caster:
-            fx_b += rows[4][0] * force[4]
-            fy_b += rows[4][1] * force[4]
-            torque += rows[4][2] * force[4]
+            fx_b += ex4 * f4
+            fy_b += ey4 * f4
+            torque += z4 * f4
             # swivel: c_s·β' balances the trail's moment of the sideways force
-            self._beta += h * (-e * force[4] / p.caster_swivel)
-        body.force = (c * fx_b - s * fy_b, s * fx_b + c * fy_b)
-        body.torque = torque
-        self._space.step(h)
+            self._beta += h * (-e * f4 / p.caster_swivel)
+        _cp.cpBodySetForce(cp_body, (c * fx_b - s * fy_b, s * fx_b + c * fy_b))
+        _cp.cpBodySetTorque(cp_body, torque)
+        _cp.cpSpaceStep(self._cp_space, h)
 
         # drive trains
-        half_gap = 0.5 * p.backlash_rad
+        half_gap = self._half_gap
+        jr = p.rotor_at_wheel_kgm2
         for i in (0, 1):
-            self._w[i] = w_new[i]
-            self._th_w[i] += h * w_new[i]
-            if self._engaged[i]:
-                self._wm[i] = w_new[i]
-                self._phi_m[i] += h * w_new[i]
+            w_i = w_new[i]
+            self._w[i] = w_i
+            self._th_w[i] += h * w_i
+            if engaged[i]:
+                self._wm[i] = w_i
+                self._phi_m[i] += h * w_i
                 continue
             # open gear: the motor runs on its own (implicit Euler, exact Coulomb stick)
-            jr = p.rotor_at_wheel_kgm2
-            k_m = jr / h + damp
+            k_m = mob.k_motor
             a_m = jr * self._wm[i] / h + drive[i]
             if a_m > tau_c:
                 wm = (a_m - tau_c) / k_m
@@ -1023,14 +1263,14 @@ class PymunkPlant:
             gap = self._phi_m[i] - self._th_w[i]
             if abs(gap) >= half_gap:
                 # the teeth meet: a plastic impact, the two inertias then share one speed
-                side = 1 if gap > 0.0 else -1
-                self._th_w[i] = self._phi_m[i] - side * half_gap
+                side_i = 1 if gap > 0.0 else -1
+                self._th_w[i] = self._phi_m[i] - side_i * half_gap
                 total = jr + jw
                 common = (jr * wm + jw * self._w[i]) / total if total > 0.0 else self._w[i]
                 self._w[i] = self._wm[i] = common
-                self._engaged[i] = True
-                self._side[i] = side
-                self._sigma[i] = (common > 0.0) - (common < 0.0)
+                engaged[i] = True
+                side[i] = side_i
+                sigma[i] = (common > 0.0) - (common < 0.0)
 
 
 # --- agreement with the analytic plant and speed: python -m sim_mcu.plant_pymunk ------------------
