@@ -205,14 +205,16 @@ class AnalyticPlant:
         h6 = h / 6.0
         t0 = self._t
         x, y, th, s, v, w = self._x, self._y, self._th, self._s, self._v, self._w
+        disturbed = bool(dv or dw)
+        s0 = s1 = s2 = 0.0
+        if disturbed:
+            s2 = sin(wf * t0)
         for i in range(n):
             t = t0 + i * h
-            if dv or dw:
-                s0 = sin(wf * t)
+            if disturbed:  # a substep starts where the previous one ended
+                s0 = s2
                 s1 = sin(wf * (t + hh))
                 s2 = sin(wf * (t + h))
-            else:
-                s0 = s1 = s2 = 0.0
             # stage 1
             c, sn = cos(th), sin(th)
             x1 = v * c - d * w * sn
