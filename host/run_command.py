@@ -145,6 +145,8 @@ def _run_session(link, session, settings, duration, out, args, scenario_name, tr
     finally:
         progress.close()
         log.close()
+    if code in (EXIT_FAILED, EXIT_USAGE):  # at once: the saving and the plot take a while
+        print(f"host run: error: {outcome.removeprefix('failed: ')}", file=sys.stderr, flush=True)
     mcu_stats = _finish(link, code == EXIT_FAILED)
     summary = {
         "outcome": outcome,
@@ -175,8 +177,6 @@ def _run_session(link, session, settings, duration, out, args, scenario_name, tr
         except (KeyboardInterrupt, Terminated):
             print("host run: the plot was skipped (interrupted)", file=sys.stderr)
     print(f"outputs: {display_path(out)}/ (log.csv, summary.json{', plot.png' if plotted else ''})")
-    if code in (EXIT_FAILED, EXIT_USAGE):
-        print(f"host run: error: {outcome.removeprefix('failed: ')}", file=sys.stderr)
     return code
 
 
