@@ -369,13 +369,13 @@ def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict
     progress.update(98.0, "report")
     results["elapsed_s"] = time.monotonic() - started
     write_json(out / "results.json", results)
-    (out / "report.md").write_text(report(results, settings, robot), encoding="utf-8")
+    (out / "report.md").write_text(report(results, robot), encoding="utf-8")
     progress.update(100.0, "done")
     progress.close()
     return results
 
 
-def report(r: dict, settings: Settings, robot: RobotParams) -> str:
+def report(r: dict, robot: RobotParams) -> str:
     t1 = r["table1"]
     lines = [
         "# The paper's results, reproduced",
