@@ -326,11 +326,15 @@ def table(results: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench/run.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", help=f"comma-separated sections: {', '.join(SECTIONS)}")
-    ap.add_argument("--out", type=Path, default=BENCH / "results.json")
+    ap.add_argument(
+        "--out", type=Path, help="default bench/results.json, or bench/results-partial.json with --only"
+    )
     ap.add_argument("--codec-bench", default=str(BENCH.parent / "build" / "codec_bench"))
     ap.add_argument("--profile", type=Path, help="write cProfile stats of the lockstep runs here")
     args = ap.parse_args(argv)
     only = args.only.split(",") if args.only else list(SECTIONS)
+    if args.out is None:  # a partial run must not replace the figures of a full one
+        args.out = BENCH / ("results-partial.json" if args.only else "results.json")
     unknown = sorted(set(only) - set(SECTIONS))
     if unknown:
         ap.error(f"unknown section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
