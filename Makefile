@@ -110,10 +110,12 @@ fuzz: $(STAMP) $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
 		echo "libFuzzer: no crash (log $(BUILD)/fuzz/libfuzzer.log)"; \
 	else \
 		echo "clang with libFuzzer not found (apt-get install clang): using the random fuzzer"; \
-		$(BUILD)/proto_fuzz 1000000000000 $$RANDOM $(FUZZ_SECONDS); \
+		seed=$$RANDOM; echo "seed $$seed (rerun: $(BUILD)/proto_fuzz N $$seed)"; \
+		$(BUILD)/proto_fuzz 1000000000000 $$seed $(FUZZ_SECONDS); \
 	fi
 	@echo "== firmware receive path under ASan/UBSan ($(FUZZ_SECONDS) s)"
-	$(BUILD)/fuzz_firmware 1000000000 $$RANDOM $(FUZZ_SECONDS)
+	@seed=$$RANDOM; echo "seed $$seed (rerun: $(BUILD)/fuzz_firmware N $$seed)"; \
+		$(BUILD)/fuzz_firmware 1000000000 $$seed $(FUZZ_SECONDS)
 	@echo "== Python decoder under hypothesis ($(FUZZ_SECONDS) s)"
 	$(PY) tests/test_decoder_fuzz.py --seconds $(FUZZ_SECONDS)
 

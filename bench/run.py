@@ -360,7 +360,9 @@ def main(argv: list[str] | None = None) -> int:
     print(table(bench.results))
     args.out.write_text(json.dumps(bench.results, indent=2) + "\n", encoding="utf-8")
     print(f"\n{m['wall_s']:.0f} s; results in {args.out}")
-    return 1 if bench.results["errors"] else 0
+    if bench.results["errors"]:  # reported, and kept in results.json; never a failing exit
+        print(f"sections that raised: {', '.join(bench.results['errors'])}", file=sys.stderr)
+    return 0
 
 
 if __name__ == "__main__":

@@ -33,6 +33,15 @@ class LinkRefused(LinkError):
     """The MCU answered a request with NACK."""
 
 
+class LinkPortError(LinkError):
+    """Reading or writing the port failed: the device is gone (unplugged, killed, closed)."""
+
+
+def _port_error(port: str, what: str, exc: Exception) -> LinkPortError:
+    text = str(exc)  # pyserial's own messages already start with "read failed" / "write failed"
+    return LinkPortError(f"{port}: {text if text.startswith(what) else f'{what}: {text}'}")
+
+
 class RobotLink:
     def __init__(self, port: str, baudrate: int = DEFAULT_BAUD, record: bool = False) -> None:
         """record: keep every byte read in ``received`` (for byte-for-byte logs)."""
@@ -67,7 +76,7 @@ class RobotLink:
         try:
             self._port.write(data)
         except (serial.SerialException, OSError) as exc:
-            raise LinkError(f"{self.port_name}: write failed: {exc}") from None
+            raise _port_error(self.port_name, "write failed", exc) from None
 
     def send(self, msg: p.Message) -> int:
         """Send one frame; returns its seq."""
@@ -92,7 +101,7 @@ class RobotLink:
         try:
             data = self._port.read(max(1, self._port.in_waiting))
         except (serial.SerialException, OSError) as exc:
-            raise LinkError(f"{self.port_name}: read failed: {exc}") from None
+            raise _port_error(self.port_name, "read failed", exc) from None
         if self.received is not None:
             self.received += data
         for frame in self.decoder.feed(data):

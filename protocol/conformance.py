@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from cobs import cobs
 
 import protocol as p
-from host.link import DEFAULT_BAUD, LinkError, RobotLink, count_delta
+from host.link import DEFAULT_BAUD, LinkError, LinkPortError, LinkTimeout, RobotLink, count_delta
 
 ANSWER_S = 2.5  # a lockstep emulator holds frames up to 1 s while it waits for an answer
 SAMPLE_S = 2.5  # ... and a SAMPLE likewise
@@ -85,7 +85,7 @@ class Device:
         while True:
             try:
                 _, got = link.receive(object, max(0.0, end - time.monotonic()))
-            except LinkError:
+            except LinkTimeout:
                 names = " or ".join(k.__name__.upper() for k in answers)
                 raise CheckFailed(
                     f"no {names} within {ANSWER_S:g} s after {type(msg).__name__.upper()}"
@@ -145,7 +145,6 @@ class Step:
     sample_seq: int
     duty_r: int
     duty_l: int
-    answered_tick: int
     status: int | None  # of the next SAMPLE, if that SAMPLE reflects this PWM (applied_seq)
     late: bool  # by the SPEC's rule, known exactly from applied_seq
 
@@ -164,7 +163,6 @@ class Stream:
     period_ms: int
     watchdog_periods: int
     samples: list[tuple[int, p.Sample, float]] = field(default_factory=list)  # (seq, sample, t)
-    others: list[tuple[int, p.Message]] = field(default_factory=list)
     frames: list[tuple[int, p.Message]] = field(default_factory=list)  # every frame, as numbered
     steps: list[Step] = field(default_factory=list)
     current: tuple[int, p.Sample] | None = None
@@ -179,18 +177,17 @@ class Stream:
         while True:
             try:
                 seq, msg = self.dev.link.receive(object, max(0.0, end - time.monotonic()))
-            except LinkError:
+            except LinkTimeout:
                 raise CheckFailed(f"no SAMPLE within {timeout_s:g} s while streaming") from None
             self.frames.append((seq, msg))
             if isinstance(msg, p.Sample):
                 self.samples.append((seq, msg, time.monotonic()))
                 return seq, msg
-            self.others.append((seq, msg))
 
     def step(self, duty_r: int = 0, duty_l: int = 0, sample_seq: int | None = None) -> Step:
         """Answer the current SAMPLE with a PWM (naming sample_seq instead, if given, which makes
         it late) and wait for the next SAMPLE."""
-        seq, sample = self.current
+        seq, _ = self.current
         named = seq if sample_seq is None else sample_seq
         self.dev.link.pwm(named, duty_r, duty_l)
         self.current = self.next_sample()
@@ -199,7 +196,6 @@ class Stream:
             named,
             duty_r,
             duty_l,
-            sample.tick,
             self.current[1].status if reflected else None,
             late=named != seq or not reflected,
         )
@@ -238,7 +234,7 @@ class Stream:
         while True:
             try:
                 seq, msg = link.receive(object, max(0.0, end - time.monotonic()))
-            except LinkError:
+            except LinkTimeout:
                 raise CheckFailed(f"no INFO within {ANSWER_S:g} s after CONFIG") from None
             self.frames.append((seq, msg))
             if isinstance(msg, p.Info):
@@ -246,8 +242,6 @@ class Stream:
             if isinstance(msg, p.Sample):
                 self.samples.append((seq, msg, time.monotonic()))
                 link.stop()
-            else:
-                self.others.append((seq, msg))
         self.dev.listen(GRACE_S)
 
     def ticks(self) -> list[int]:
@@ -586,6 +580,9 @@ def check_watchdog(dev: Device) -> str:
         f"status {cleared:#04x} after the next PWM, right wheel {moved_after:+d} counts in the {w + 2} periods after the trip"
     )
     expect(abs(periods - w) <= 1, measured)
+    # The trip must stop the motors: the wheels coast down, as after STOP (check_stop).
+    drive = abs(count_delta(got[0].count_r, trip_counts.count_r)) * (w + 2) / max(1, len(got))
+    expect(abs(moved_after) * 4 < drive, f"the motors kept running after the trip: {measured}")
     expect(still, f"watchdog bit cleared without a PWM: {measured}")
     expect(trips == 1, f"trip not counted once: {measured}")
     expect(not cleared & p.STATUS_WATCHDOG, f"watchdog bit not cleared by a PWM: {measured}")
@@ -734,6 +731,11 @@ def run_checks(dev: Device, names: list[str], out=sys.stdout) -> tuple[int, int,
         except Skipped as exc:
             skipped += 1
             print(f"SKIP {name:<{width}}  {exc}", file=out, flush=True)
+        except LinkPortError as exc:
+            failed += 1
+            print(f"FAIL {name:<{width}}  {exc}", file=out, flush=True)
+            print("conformance: the port failed; the other checks were not run", file=out)
+            return passed, failed, skipped
         except (CheckFailed, LinkError, OSError) as exc:
             failed += 1
             print(f"FAIL {name:<{width}}  {exc}", file=out, flush=True)

@@ -8,9 +8,10 @@ mask), duplicated or delayed, independently in each direction:
         --drop 0.01 --corrupt 0.01 --duplicate 0.01 --delay-ms 2 --jitter-ms 3 --seed 7
 
 A rate is one number for both directions, or two separated by a comma, towards the MCU first
-(`--drop 0.02,0`: drop 2 % of the host's bytes, none of the MCU's). Faults are a function of
-the seed and each byte's position in its direction's stream only, so the same bytes in get the
-same faults, however they were chunked or timed. Delays keep the byte order. Prints
+(`--drop 0.02,0`: drop 2 % of the host's bytes, none of the MCU's). Drops, corruptions and
+duplicates are a function of the seed and each byte's position in its direction's stream only,
+so the same bytes in get the same faults, however they were chunked or timed; the jitter of the
+delays is drawn per chunk, so it depends on timing. Delays keep the byte order. Prints
 `READY NEWLINK -> /dev/pts/N` once listening; SIGINT or SIGTERM prints a summary of the faults
 per direction and exits 0. Bad arguments get a one-line error and exit code 2.
 """

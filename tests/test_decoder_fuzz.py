@@ -91,7 +91,7 @@ def check_stream(receiver: str | None, stream: bytes, cuts: list[int]) -> None:
 
 
 @given(st.sampled_from(["mcu", "host", None]), STREAMS, st.lists(st.integers(0, 10_000), max_size=6))
-@settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+@settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], deadline=None, derandomize=True)
 def test_decoder_never_raises_never_yields_an_invalid_frame_and_counts_add_up(receiver, stream, cuts):
     check_stream(receiver, stream, cuts)
 

@@ -120,6 +120,83 @@ VARIANTS = [
         ),
     ),
 ]
+CLAMP_FLAGGED = """    if (duty > HAL_PWM_MAX) {
+        fw.status |= PROTO_STATUS_CLAMPED;
+        return HAL_PWM_MAX;
+    }
+    if (duty < -HAL_PWM_MAX) {
+        fw.status |= PROTO_STATUS_CLAMPED;
+        return -HAL_PWM_MAX;
+    }"""
+VARIANTS += [
+    Variant(
+        "watchdog_no_motors_off",
+        "the watchdog trips (status bit, counter) but leaves the motors running",
+        ("watchdog",),
+        (
+            (
+                "app.c",
+                "    if (fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {\n        motors_off();\n",
+                "    if (fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {\n",
+            ),
+        ),
+    ),
+    Variant(
+        "watchdog_long",
+        "the watchdog waits twice watchdog_periods",
+        ("watchdog",),
+        (
+            (
+                "app.c",
+                "fw.watchdog_ms_left = (uint16_t)((uint16_t)fw.watchdog_periods * fw.period_ms);",
+                "fw.watchdog_ms_left = (uint16_t)(2u * (uint16_t)fw.watchdog_periods * fw.period_ms);",
+            ),
+        ),
+    ),
+    Variant(
+        "stop_ignored",
+        "STOP does nothing",
+        ("stop",),
+        (
+            (
+                "app.c",
+                "        motors_off();\n        fw.watchdog_ms_left = 0;\n",
+                "        /* variant: ignored */\n",
+            ),
+        ),
+    ),
+    Variant(
+        "nack_wrong_reason",
+        "a frame of the wrong length is NACKed as an unknown type",
+        ("err_wrong_length",),
+        (
+            (
+                "app.c",
+                "nack(proto_decoder_type(&rx), PROTO_NACK_BAD_LENGTH);",
+                "nack(proto_decoder_type(&rx), PROTO_NACK_UNKNOWN_TYPE);",
+            ),
+        ),
+    ),
+    Variant(
+        "clamp_never_flagged",
+        "duties beyond pwm_max are clamped without the status bit",
+        ("clamp",),
+        (
+            (
+                "app.c",
+                CLAMP_FLAGGED,
+                CLAMP_FLAGGED.replace("        fw.status |= PROTO_STATUS_CLAMPED;\n", ""),
+            ),
+        ),
+    ),
+    Variant(
+        "boot_id_fixed",
+        "the boot counter never advances",
+        ("boot_id_on_reset",),
+        (("app.c", "    boots++;\n", "    /* variant: not counted */\n"),),
+    ),
+]
+
 BY_NAME = {v.name: v for v in VARIANTS}
 
 
