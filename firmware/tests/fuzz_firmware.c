@@ -6,10 +6,14 @@
  * fields), corrupted frames and garbage at wire speed, runs on, and checks that
  *   - nothing crashes or misbehaves under ASan/UBSan;
  *   - the MCU's STATS receive counters equal those of a reference decoder fed the same bytes
- *     (every bad frame is counted exactly once, under the right counter);
+ *     (every bad frame is counted exactly once, under the right counter; the reference is
+ *     proto.c on its own, which tests/test_protocol_c.py checks against the Python codec);
  *   - every byte the MCU sends decodes as a valid host-bound frame;
  *   - the motor voltages stay within the supply;
- *   - the firmware still answers HELLO afterwards.
+ *   - the application acts on no invalid frame: without a valid PWM in the stream (as the
+ *     reference decoder judges it) the motors stay at 0 V, and without any valid frame the
+ *     MCU sends nothing but NACKs;
+ *   - the firmware still answers GET_STATS afterwards.
  * Deterministic for a given SEED. */
 #include <stdio.h>
 #include <stdlib.h>
@@ -41,6 +45,11 @@ static void fail(unsigned long round, const char *what)
 }
 
 /* Run the MCU for `cycles`, decoding all it sends; returns the last STATS seen, if any. */
+/* What the stream may make the MCU do: drive a motor (a valid PWM was in it), answer with
+ * something other than NACK (a valid frame of any kind was in it). */
+static bool may_drive;
+static bool may_answer;
+
 static bool run(uint32_t cycles, unsigned long round, uint16_t stats[8])
 {
     bool got_stats = false;
@@ -56,11 +65,17 @@ static bool run(uint32_t cycles, unsigned long round, uint16_t stats[8])
             emu_motor_voltage(1) < -24.0) {
             fail(round, "a motor voltage beyond the supply");
         }
+        if (!may_drive && (emu_motor_voltage(0) != 0.0 || emu_motor_voltage(1) != 0.0)) {
+            fail(round, "a motor was driven without a valid PWM");
+        }
         n = emu_host_recv(out, sizeof out);
         for (i = 0; i < n; i++) {
             proto_result_t r = proto_decoder_push(&from_mcu, out[i]);
             if (r == PROTO_FRAME) {
                 frames_out++;
+                if (!may_answer && proto_decoder_type(&from_mcu) != PROTO_NACK) {
+                    fail(round, "the MCU answered a stream without a valid frame");
+                }
                 if (proto_decoder_type(&from_mcu) == PROTO_STATS) {
                     unsigned k;
                     for (k = 0; k < 8u; k++) {
@@ -165,14 +180,19 @@ int main(int argc, char **argv)
         proto_decoder_init(&from_mcu, PROTO_RX_HOST);
         proto_decoder_init(&ref, PROTO_RX_MCU);
         stream[len++] = 0; /* end the last candidate, as the flush before HELLO would */
+        may_drive = may_answer = false;
         for (i = 0; i < len; i++) {
-            (void)proto_decoder_push(&ref, stream[i]);
+            if (proto_decoder_push(&ref, stream[i]) == PROTO_FRAME) {
+                may_answer = true;
+                may_drive = may_drive || proto_decoder_type(&ref) == PROTO_PWM;
+            }
         }
         (void)emu_host_send(stream, len);
         (void)run(5000u * (2u + len / 10u), round, stats);
         if (emu_wire_pending() != 0u) {
             fail(round, "the wire did not drain");
         }
+        may_answer = true; /* the GET_STATS below is valid */
         n = proto_encode(PROTO_GET_STATS, 0, NULL, 0, wire, sizeof wire);
         (void)emu_host_send(wire, n);
         if (!run(5000u * 60u, round, stats)) {
