@@ -619,29 +619,37 @@ def check_stop(dev: Device) -> str:
 
 
 def check_rx_error_status(dev: Device) -> str:
-    """A bad frame while streaming sets status bit3 in the next SAMPLE sent, and the SAMPLE
-    after that has it clear again."""
+    """Each class of bad frame while streaming (a bad CRC, an unknown type, a wrong length) sets
+    status bit3 in the next SAMPLE sent, and the SAMPLE after that has it clear again."""
     dev.settle()
+    bad_frames = (
+        ("bad CRC", raw_frame(0x04, 1, b"", crc_xor=0x0001)),  # a STOP with a spoilt CRC
+        ("unknown type", raw_frame(0x7E, 2, b"")),
+        ("wrong length", raw_frame(0x03, 3, b"\x00\x00\x00\x00")),  # a PWM body of 4 bytes
+    )
     s = Stream(dev, 16, 6)
     s.step()
     s.step()
-    first = len(s.samples)
-    dev.link.send_raw(raw_frame(0x04, 1, b"", crc_xor=0x0001))  # a STOP with a bad CRC
-    # Up to the SAMPLE that reflects a PWM sent after the bad frame, one SAMPLE is flagged.
-    for _ in range(4):
-        if s.step().status is not None:
-            break
-    s.step()
-    s.step()
+    report, problems = [], []
+    for what, frame in bad_frames:
+        first = len(s.samples)
+        dev.link.send_raw(frame)
+        # Up to the SAMPLE that reflects a PWM sent after the bad frame, one SAMPLE is flagged.
+        for _ in range(4):
+            if s.step().status is not None:
+                break
+        s.step()
+        s.step()
+        after = [x.status for _, x, _ in s.samples[first:]]
+        flagged = [i for i, st in enumerate(after) if st & p.STATUS_RX_ERROR]
+        report.append(f"{what}: " + " ".join(f"{st:#04x}" for st in after))
+        if not flagged:
+            problems.append(f"receive-error bit never set after a frame with a {what}")
+        elif not (flagged[0] + 1 < len(after) and not after[flagged[0] + 1] & p.STATUS_RX_ERROR):
+            problems.append(f"receive-error bit not cleared by the SAMPLE after the {what}")
     s.close()
-    after = [x.status for _, x, _ in s.samples[first:]]
-    flagged = [i for i, st in enumerate(after) if st & p.STATUS_RX_ERROR]
-    measured = "statuses after the bad frame " + " ".join(f"{st:#04x}" for st in after)
-    expect(flagged, f"receive-error bit never set: {measured}")
-    expect(
-        flagged[0] + 1 < len(after) and not after[flagged[0] + 1] & p.STATUS_RX_ERROR,
-        f"receive-error bit not cleared by the next SAMPLE: {measured}",
-    )
+    measured = "statuses after each bad frame: " + "; ".join(report)
+    expect(not problems, f"{', '.join(problems)}: {measured}")
     return measured
 
 

@@ -190,6 +190,18 @@ VARIANTS += [
         ),
     ),
     Variant(
+        "rx_error_length_unflagged",
+        "a frame of the wrong length is counted and NACKed but does not set status bit3",
+        ("rx_error_status",),
+        (
+            (
+                "app.c",
+                "            fw.status |= PROTO_STATUS_RX_ERROR;\n            nack(proto_decoder_type(&rx), PROTO_NACK_BAD_LENGTH);",
+                "            nack(proto_decoder_type(&rx), PROTO_NACK_BAD_LENGTH);",
+            ),
+        ),
+    ),
+    Variant(
         "boot_id_fixed",
         "the boot counter never advances",
         ("boot_id_on_reset",),
