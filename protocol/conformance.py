@@ -271,7 +271,8 @@ def check_hello(dev: Device) -> str:
 
 
 def check_config_echo(dev: Device) -> str:
-    """Valid CONFIGs are applied and echoed in INFO; the other INFO fields stay."""
+    """Valid CONFIGs are applied and echoed in INFO, and a HELLO after one reports it too; the
+    other INFO fields stay."""
     dev.settle()
     echoed = []
     for cfg in ((20, 4, 0), (1, 1, 0), (100, 255, 0), (50, 6, 1)):
@@ -279,6 +280,10 @@ def check_config_echo(dev: Device) -> str:
         expect(isinstance(info, p.Info), f"CONFIG {cfg} refused: {info}")
         got = (info.period_ms, info.watchdog_periods, info.flags)
         expect(got == cfg, f"CONFIG {cfg} echoed as {got}")
+        if not cfg[2]:  # not streaming: HELLO reports the settings and keeps them
+            again = dev.hello()
+            kept = (again.period_ms, again.watchdog_periods, again.flags)
+            expect(kept == cfg, f"a HELLO after CONFIG {cfg} reports {kept}")
         fixed = (info.proto_version, info.fw_version, info.boot_id, info.pwm_max, info.encoder_cpr)
         ref = dev.info
         expect(

@@ -202,6 +202,20 @@ VARIANTS += [
         ),
     ),
     Variant(
+        "hello_resets_settings",
+        "HELLO puts period and watchdog back to their defaults",
+        ("config_echo",),
+        (
+            (
+                "app.c",
+                "    case PROTO_HELLO:\n        fw.pending |= PEND_INFO;",
+                "    case PROTO_HELLO:\n        fw.period_ms = 16u; /* variant */\n        fw.watchdog_periods = 6u;\n"
+                "        fw.pending |= PEND_INFO;",
+            ),
+        ),
+        also=("config_bad_values",),
+    ),
+    Variant(
         "boot_id_fixed",
         "the boot counter never advances",
         ("boot_id_on_reset",),
