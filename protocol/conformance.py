@@ -658,6 +658,30 @@ def check_rx_error_status(dev: Device) -> str:
     return measured
 
 
+def check_not_streaming(dev: Device) -> str:
+    """With streaming off: a PWM is applied (the next SAMPLE's applied_seq names it), it is never
+    late, and it arms the watchdog, which trips as it does while streaming."""
+    dev.settle()
+    period, w = 16, 6
+    before = dev.stats()
+    dev.link.pwm(123, 0, 0)  # zero duty: the motors stay still, the watchdog is armed all the same
+    dev.listen(3 * w * period / 1000.0 + GRACE_S)
+    delta = stats_delta(before, dev.stats())
+    dev.link.pwm(77, 0, 0)
+    s = Stream(dev, period, w)
+    first = s.current[1]
+    s.close()
+    measured = (
+        f"after a PWM and {3 * w} silent periods: watchdog_trips +{delta['watchdog_trips']}, "
+        f"late_commands +{delta['late_commands']}; a later PWM's seq 77 reported as applied_seq "
+        f"{first.applied_seq} by the first SAMPLE"
+    )
+    expect(delta["late_commands"] == 0, f"a PWM counted late while not streaming: {measured}")
+    expect(delta["watchdog_trips"] == 1, f"the watchdog did not trip once while not streaming: {measured}")
+    expect(first.applied_seq == 77, f"a PWM sent while not streaming was not applied: {measured}")
+    return measured
+
+
 def check_boot_id_on_reset(dev: Device) -> str:
     """After a reset: a new boot_id, default settings, counters at 0."""
     if dev.reset is None:
@@ -709,6 +733,7 @@ CHECKS: list[Callable[[Device], str]] = [
     check_watchdog,
     check_stop,
     check_rx_error_status,
+    check_not_streaming,
     check_boot_id_on_reset,
 ]
 NAMES = [c.__name__.removeprefix("check_") for c in CHECKS]

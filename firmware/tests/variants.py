@@ -57,6 +57,7 @@ VARIANTS = [
                 "fw.watchdog_ms_left = 0u; /* variant: never armed */",
             ),
         ),
+        also=("not_streaming",),
     ),
     Variant(
         "crc_unchecked",
@@ -214,6 +215,44 @@ VARIANTS += [
             ),
         ),
         also=("config_bad_values",),
+    ),
+    Variant(
+        "watchdog_only_streaming",
+        "the watchdog counts down only while streaming",
+        ("not_streaming",),
+        (
+            (
+                "app.c",
+                "    if (fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {",
+                "    if (streaming() && fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {",
+            ),
+        ),
+    ),
+    Variant(
+        "pwm_ignored_not_streaming",
+        "a PWM is ignored while not streaming",
+        ("not_streaming",),
+        (
+            (
+                "app.c",
+                "    uint8_t sample_seq = body[0];\n    int16_t duty_r;\n    int16_t duty_l;\n",
+                "    uint8_t sample_seq = body[0];\n    int16_t duty_r;\n    int16_t duty_l;\n"
+                "    if (!streaming()) {\n        return; /* variant */\n    }\n",
+            ),
+        ),
+        also=("pwm_direction", "clamp", "watchdog"),
+    ),
+    Variant(
+        "late_when_not_streaming",
+        "a PWM is judged late while not streaming too",
+        ("not_streaming",),
+        (
+            (
+                "app.c",
+                "if (streaming() && (!fw.sample_sent || sample_seq != fw.last_sample_seq)) {",
+                "if (!fw.sample_sent || sample_seq != fw.last_sample_seq) {",
+            ),
+        ),
     ),
     Variant(
         "boot_id_fixed",
