@@ -143,20 +143,16 @@ class AnalyticPlant:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
         check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
         t_end = self._t + dt_s
-        if self._timeline.piece_end(self._t, t_end) >= t_end and dt_s > 0.0:
-            # nothing happens inside the step (the common case): one piece, no generator
-            n = substeps(dt_s, self.max_substep_s)
-            self._integrate(dt_s / n, n, u_r_V, u_l_V, self._timeline.push(self._t + 0.5 * dt_s))
-            self._t = t_end
-            self._apply_due_events()
-            return
-        for start, stop in self._timeline.pieces(self._t, t_end):
-            span = stop - start
+        while True:  # piece by piece (Timeline.pieces() without a generator: this is the hot path)
+            stop = self._timeline.piece_end(self._t, t_end)
+            span = stop - self._t
             if span > 0.0:
                 n = substeps(span, self.max_substep_s)
-                self._integrate(span / n, n, u_r_V, u_l_V, self._timeline.push(start + 0.5 * span))
+                self._integrate(span / n, n, u_r_V, u_l_V, self._timeline.push(self._t + 0.5 * span))
             self._t = stop
             self._apply_due_events()
+            if stop >= t_end:
+                return
 
     def motor_angles_rad(self) -> tuple[float, float]:
         """Cumulative motor-shaft angles (right, left): N × wheel angle, rising when moving forward."""
