@@ -64,17 +64,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             if args.duration is not None and not args.duration > 0:
                 raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
-            names = available_scenarios()
-            for flag, value in (("--trajectory", args.trajectory), ("--scenario", args.scenario)):
-                if (
-                    value is not None
-                    and not value.endswith(".toml")
-                    and "/" not in value
-                    and value not in names
-                ):
-                    raise UsageError(f"unknown {flag[2:]} {value!r}; known: {', '.join(names)}")
-            if args.controller not in CONTROLLERS:
-                raise UsageError(f"unknown controller {args.controller!r}; known: {', '.join(CONTROLLERS)}")
             if not 300 <= args.baud <= 4_000_000:
                 raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
         if args.command == "paper" and args.sweep_runs < 1:

@@ -114,10 +114,9 @@ class RobotLink:
         """The oldest received frame of this kind; frames of other kinds stay queued."""
         end = time.monotonic() + timeout_s
         while True:
-            for i, frame in enumerate(self._pending):
-                if isinstance(frame[1], kind):
-                    del self._pending[i]
-                    return frame
+            frame = self._take(kind)
+            if frame is not None:
+                return frame
             if time.monotonic() > end:
                 kinds = kind if isinstance(kind, tuple) else (kind,)
                 raise LinkTimeout(
@@ -129,6 +128,10 @@ class RobotLink:
     def poll(self, kind: type | tuple[type, ...]) -> tuple[int, p.Message] | None:
         """The oldest frame of this kind received so far, or None; does not wait."""
         self._read()
+        return self._take(kind)
+
+    def _take(self, kind: type | tuple[type, ...]) -> tuple[int, p.Message] | None:
+        """Remove and return the oldest queued frame of this kind, if any."""
         for i, frame in enumerate(self._pending):
             if isinstance(frame[1], kind):
                 del self._pending[i]

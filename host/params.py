@@ -362,9 +362,10 @@ def available_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Read and check a scenario: a bare name ("circle") means scenarios/<name>.toml, else a path."""
-    path = _scenario_path(name_or_path)
+def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
+    """Read and check a scenario: a bare name ("circle") means scenarios/<name>.toml, else a path.
+    what names it in the message for an unknown name (a trajectory is a scenario's reference)."""
+    path = _scenario_path(name_or_path, what)
     top = TomlTable(display_path(path), read_toml(path))
     name = top.string("name")
     seed = top.integer("seed", minimum=0, default=0)
@@ -475,7 +476,7 @@ def read_box(table: TomlTable) -> Box:
     return Box(center, size, angle, from_s, until_s)
 
 
-def _scenario_path(name_or_path: str | Path) -> Path:
+def _scenario_path(name_or_path: str | Path, what: str) -> Path:
     if isinstance(name_or_path, Path):
         return name_or_path
     text = str(name_or_path)
@@ -484,7 +485,7 @@ def _scenario_path(name_or_path: str | Path) -> Path:
     path = SCENARIO_DIR / f"{text}.toml"
     if not path.is_file():
         names = ", ".join(available_scenarios()) or "none"
-        raise ConfigError(f"unknown scenario {text!r}; available in {display_path(SCENARIO_DIR)}/: {names}")
+        raise ConfigError(f"unknown {what} {text!r}; available in {display_path(SCENARIO_DIR)}/: {names}")
     return path
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from typing import TextIO
 
 
@@ -17,7 +18,8 @@ class Progress:
         self._shown_at = 0.0
         self._tenth = -1
 
-    def update(self, done: float, detail: str = "") -> None:
+    def update(self, done: float, detail: str | Callable[[], str] = "") -> None:
+        """detail may be a function, called only when the line is redrawn (cheap in a loop)."""
         fraction = min(1.0, done / self.total) if self.total > 0 else 1.0
         if self.live:
             now = time.monotonic()
@@ -26,12 +28,14 @@ class Progress:
             self._shown_at = now
             filled = round(fraction * self.width)
             bar = "#" * filled + "-" * (self.width - filled)
+            detail = detail() if callable(detail) else detail
             self.stream.write(f"\r{self.label} [{bar}] {fraction * 100:5.1f}% {detail}\x1b[K")
         else:
             tenth = int(fraction * 10)
             if tenth == self._tenth:
                 return
             self._tenth = tenth
+            detail = detail() if callable(detail) else detail
             self.stream.write(f"{self.label} {fraction * 100:5.1f}% {detail}\n")
         self.stream.flush()
 

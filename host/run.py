@@ -13,6 +13,7 @@ Supervision:
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -84,13 +85,10 @@ def _percentiles(values_s: list[float]) -> dict[str, float]:
 def asked(call: Callable[[float], T], within_s: float) -> T:
     """call(timeout_s) tried ASK_ATTEMPTS times within within_s: a request or an answer that
     the wire damaged is asked again (each is idempotent)."""
-    for attempt in range(ASK_ATTEMPTS):
-        try:
+    for _ in range(ASK_ATTEMPTS - 1):
+        with contextlib.suppress(LinkTimeout):
             return call(within_s / ASK_ATTEMPTS)
-        except LinkTimeout:
-            if attempt == ASK_ATTEMPTS - 1:
-                raise
-    raise AssertionError("unreachable")
+    return call(within_s / ASK_ATTEMPTS)
 
 
 def hello(link: RobotLink) -> p.Info:
@@ -156,7 +154,6 @@ class ControlLoop:
         self._last_tick: int | None = None
         self._last_sample_at = 0.0
         self._gap_s: float | None = None  # wall time without SAMPLEs across a reboot
-        self._skipped_now = 0  # SAMPLEs the link skipped as stale before the current one
 
     def run(self, duration_s: float) -> None:
         """Until the session's time reaches duration_s. Raises LinkError when the MCU cannot be
@@ -175,8 +172,8 @@ class ControlLoop:
             got = self._next_sample()
             if got is None:
                 continue
-            seq, sample, arrived = got
-            elapsed = self._elapsed(sample)
+            seq, sample, arrived, skipped = got
+            elapsed = self._elapsed(sample, skipped)
             step = self.session.step(sample.count_r, sample.count_l, elapsed)
             self.link.pwm(seq, step.duty_r, step.duty_l)
             self.stats.latencies_s.append(time.monotonic() - arrived)
@@ -193,9 +190,10 @@ class ControlLoop:
             if self.session.t_s >= duration_s - 1e-9:
                 return
 
-    def _next_sample(self) -> tuple[int, p.Sample, float] | None:
-        """The newest SAMPLE, or None after handling a silence (reboot probe); LinkDead when the
-        silence lasts LINK_DEAD_S."""
+    def _next_sample(self) -> tuple[int, p.Sample, float, int] | None:
+        """(seq, the newest SAMPLE, when it was read, how many older ones were skipped as stale),
+        or None after handling a silence (reboot probe); LinkDead when the silence lasts
+        LINK_DEAD_S."""
         skipped_before = self.link.skipped_samples
         try:
             seq, sample = self.link.next_sample(timeout_s=PROBE_AFTER_S)
@@ -205,15 +203,15 @@ class ControlLoop:
         now = time.monotonic()
         self._last_sample_at = now
         self.stats.arrivals_s.append(now)
-        self._skipped_now = self.link.skipped_samples - skipped_before
         st = sample.status
         self.stats.late_flags += bool(st & p.STATUS_LATE)
         self.stats.watchdog_flags += bool(st & p.STATUS_WATCHDOG)
         self.stats.clamped_flags += bool(st & p.STATUS_CLAMPED)
-        return seq, sample, now
+        return seq, sample, now, self.link.skipped_samples - skipped_before
 
-    def _elapsed(self, sample: p.Sample) -> float:
-        """Time since the previous SAMPLE, from the MCU's tick; counts lost SAMPLEs."""
+    def _elapsed(self, sample: p.Sample, skipped: int) -> float:
+        """Time since the previous SAMPLE, from the MCU's tick; counts the SAMPLEs lost on the
+        wire (a tick gap not explained by the skipped ones)."""
         period = self.loop.period_s
         last, self._last_tick = self._last_tick, sample.tick
         if last is None:  # the run's first SAMPLE, or the first after a reboot
@@ -224,8 +222,7 @@ class ControlLoop:
             self.on_event(f"t={self.session.t_s:.3f} s: tick restarted ({last} -> {sample.tick})")
             self.session.rebase()
             return period
-        # A tick gap is SAMPLEs lost on the wire, plus those read but skipped as stale.
-        self.stats.lost_samples += max(0, ticks - 1 - self._skipped_now)
+        self.stats.lost_samples += max(0, ticks - 1 - skipped)
         return ticks * period
 
     def _silence(self) -> None:

@@ -64,7 +64,7 @@ def run(args: RunArgs) -> int:
     try:
         settings = load_settings(args.config)
         robot = load_robot(args.robot)
-        trajectory = load_scenario(args.trajectory)
+        trajectory = load_scenario(args.trajectory, what="trajectory")
         scenario = load_scenario(args.scenario) if args.scenario else trajectory
         controller = make_controller(args.controller, robot, settings)
     except (ConfigError, ValueError) as exc:
@@ -115,12 +115,14 @@ def _run_session(link, session, settings, duration, out, args, scenario_name, tr
     def on_row(row: dict[str, float]) -> None:
         log.write(row)
         rows.append(row)
+        progress.update(row["t"], lambda: health(row))
+
+    def health(row: dict[str, float]) -> str:
         err = math.hypot(row["xr"] - row["x"], row["yr"] - row["y"])
         st = loop.stats
-        progress.update(
-            row["t"],
+        return (
             f"t {row['t']:6.1f}/{duration:g} s  |e| {err:.4f} m  lost {st.lost_samples}  "
-            f"late {st.late_flags}  reboots {len(st.reboots)}",
+            f"late {st.late_flags}  reboots {len(st.reboots)}"
         )
 
     def on_event(message: str) -> None:
