@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -31,6 +30,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from sim_mcu.with_host import EmulatorDidNotStart, emulator
 
 from .batch import Fleet, run_batch
 from .controllers import CONTROLLERS, make_controller
@@ -159,28 +160,22 @@ def experiment_full_stack(
 ) -> dict:
     """The experiment scenario through the firmware and the pty (lockstep, pymunk plant);
     on_time gets the run's time as the host's log grows."""
-    py = sys.executable
-    with tempfile.TemporaryDirectory(prefix="paper-") as tmp:
-        link = Path(tmp) / "robot"
-        emu_err = (Path(tmp) / "emulator.err").open("w")
-        emu = subprocess.Popen(
-            [py, "-m", "sim_mcu", "--link", str(link), "--clock", "lockstep", "--plant", "pymunk"]
-            + ["--scenario", "experiment", "--eeprom", str(Path(tmp) / "eeprom")],
-            cwd=REPO_ROOT,
-            stdout=subprocess.PIPE,
-            stderr=emu_err,
-            text=True,
-            start_new_session=True,
-        )
-        host_err = Path(tmp) / "host.err"
-        try:
-            ready = emu.stdout.readline()
-            if not ready.startswith("READY"):
-                emu.wait(timeout=30)
-                raise PaperError(f"experiment: the emulator did not start: {_last_line(Path(emu_err.name))}")
+    emu_args = ["--clock", "lockstep", "--plant", "pymunk", "--scenario", "experiment"]
+    try:
+        with emulator(emu_args) as emu, tempfile.TemporaryDirectory(prefix="paper-") as tmp:
+            host_err = Path(tmp) / "host.err"
             with host_err.open("w") as err:
                 host = subprocess.Popen(
-                    [py, "-m", "host", "run", "--port", str(link), "--trajectory", "experiment"]
+                    [
+                        sys.executable,
+                        "-m",
+                        "host",
+                        "run",
+                        "--port",
+                        str(emu.link),
+                        "--trajectory",
+                        "experiment",
+                    ]
                     + ["--duration", f"{duration_s:g}", "--out", str(out)],
                     cwd=REPO_ROOT,
                     stdout=subprocess.DEVNULL,
@@ -189,16 +184,10 @@ def experiment_full_stack(
                 while host.poll() is None:
                     time.sleep(0.5)
                     on_time(_logged_time(out / "log.csv"))
-        finally:
-            emu.send_signal(signal.SIGINT)
-            try:
-                emu.communicate(timeout=30)
-            except subprocess.TimeoutExpired:
-                emu.kill()
-                emu.communicate()
-            emu_err.close()
-        if host.returncode != 0:
-            raise PaperError(f"experiment: the full-stack run failed: {_last_line(host_err)}")
+            if host.returncode != 0:
+                raise PaperError(f"experiment: the full-stack run failed: {_last_line(host_err)}")
+    except EmulatorDidNotStart as exc:
+        raise PaperError(f"experiment: {exc}") from None
     return json.loads((out / "summary.json").read_text())
 
 

@@ -16,7 +16,55 @@ import signal
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+
+
+@dataclass
+class Emulator:
+    link: Path  # the pty's symlink, to give the host as its port
+    ready: str  # the emulator's READY line
+    process: subprocess.Popen
+    summary: str = ""  # its last words, once stopped
+
+
+class EmulatorDidNotStart(Exception):
+    """`python -m sim_mcu` exited instead of printing READY (it said why on stderr)."""
+
+    def __init__(self, returncode: int) -> None:
+        super().__init__(f"the emulator exited with code {returncode} before it was ready")
+        self.returncode = returncode
+
+
+@contextmanager
+def emulator(emu_args: Sequence[str]) -> Iterator[Emulator]:
+    """A fresh `python -m sim_mcu` with emu_args on a link in a temporary folder, in its own
+    session (a Ctrl-C at the terminal reaches the host only), once READY; stopped with SIGINT
+    when the block ends, whatever happened (killed if it takes over 30 s)."""
+    with tempfile.TemporaryDirectory(prefix="robot-") as tmp:
+        link = Path(tmp) / "robot"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sim_mcu", "--link", str(link), *emu_args],
+            stdout=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+        ready = proc.stdout.readline().strip()
+        if not ready.startswith("READY"):
+            proc.wait()
+            raise EmulatorDidNotStart(proc.returncode or 2)
+        emu = Emulator(link, ready, proc)
+        try:
+            yield emu
+        finally:
+            proc.send_signal(signal.SIGINT)
+            try:
+                emu.summary = proc.communicate(timeout=30)[0].strip()
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                emu.summary = proc.communicate()[0].strip()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,27 +76,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cut = argv.index("--")
     emu_args, command = argv[:cut], argv[cut + 1 :]
-    with tempfile.TemporaryDirectory(prefix="robot-") as tmp:
-        link = Path(tmp) / "robot"
-        emu = subprocess.Popen(
-            [sys.executable, "-m", "sim_mcu", "--link", str(link), *emu_args],
-            stdout=subprocess.PIPE,
-            text=True,
-            start_new_session=True,
-        )
-        ready = emu.stdout.readline().strip()
-        if not ready.startswith("READY"):
-            emu.wait()
-            return emu.returncode or 2
-        print(ready, flush=True)
-        try:
-            code = _call([arg.replace("{port}", str(link)) for arg in command])
-        except OSError as exc:
-            print(f"with_host: cannot run {command[0]}: {exc.strerror}", file=sys.stderr)
-            code = 2
-        finally:
-            emu.send_signal(signal.SIGINT)
-            print(emu.communicate(timeout=30)[0].strip(), flush=True)
+    try:
+        with emulator(emu_args) as emu:
+            print(emu.ready, flush=True)
+            try:
+                code = _call([arg.replace("{port}", str(emu.link)) for arg in command])
+            except OSError as exc:
+                print(f"with_host: cannot run {command[0]}: {exc.strerror}", file=sys.stderr)
+                code = 2
+    except EmulatorDidNotStart as exc:
+        return exc.returncode
+    print(emu.summary, flush=True)
     return code
 
 
