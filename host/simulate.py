@@ -62,12 +62,13 @@ def simulate(
     steps = round(duration_s / period_s)
     held = (0.0, 0.0)
     for k in range(steps + 1):
-        step = session.step(*encoder_counts(plant, robot.encoder_ppr), period_s, plant.velocity())
+        velocity = plant.velocity()
+        step = session.step(*encoder_counts(plant, robot.encoder_ppr), period_s, velocity)
         pose = plant.pose()
         truth.add(step.ref, pose, step.u_r_V, step.u_l_V)
         row = step.row
         row["x_true"], row["y_true"], row["theta_true"] = pose
-        row["v_true"], row["w_true"] = plant.velocity()
+        row["v_true"], row["w_true"] = velocity
         rows.append(row)
         if on_step is not None:
             on_step(step)
