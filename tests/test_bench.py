@@ -34,7 +34,7 @@ def test_settings_copy_changes_only_the_period(tmp_path):
 def test_controller_step_cost_and_reference_are_positive():
     assert reference.reference_ns(rounds=1) > 0
     got = micro.controller_step_us("proposed", 0.5, rounds=1)
-    assert got["steps"] == 32 and 0 < got["median"] < 10_000
+    assert got["steps"] == 32 and got["median"] > 0  # a cost, measured: no bound on a busy machine
 
 
 def test_table_marks_missed_targets_and_lists_them(tmp_path):
