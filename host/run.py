@@ -175,18 +175,20 @@ class ControlLoop:
             seq, sample, arrived, skipped = got
             elapsed = self._elapsed(sample, skipped)
             step = self.session.step(sample.count_r, sample.count_l, elapsed)
-            self.link.pwm(seq, step.duty_r, step.duty_l)
-            self.stats.latencies_s.append(time.monotonic() - arrived)
-            row = {
-                "tick": sample.tick,
-                "seq": seq,
-                "count_r": sample.count_r,
-                "count_l": sample.count_l,
-                "status": sample.status,
-                "lost": self.stats.lost_samples,
-            }
-            row.update(step.row)
-            self.on_row(row)
+            try:
+                self.link.pwm(seq, step.duty_r, step.duty_l)
+                self.stats.latencies_s.append(time.monotonic() - arrived)
+            finally:  # the sample is in the metrics: its row is logged even if the PWM failed
+                row = {
+                    "tick": sample.tick,
+                    "seq": seq,
+                    "count_r": sample.count_r,
+                    "count_l": sample.count_l,
+                    "status": sample.status,
+                    "lost": self.stats.lost_samples,
+                }
+                row.update(step.row)
+                self.on_row(row)
             if self.session.t_s >= duration_s - 1e-9:
                 return
 
