@@ -38,7 +38,7 @@ help:
 	@echo "make paper | bench | fuzz    paper figures | benchmarks | fuzzers (FUZZ_SECONDS=60 each)"
 	@echo "make variants                broken firmware builds for the conformance tests"
 	@echo "make faults                  tracking under byte faults on the wire (0-5 %)"
-	@echo "make lint | clean"
+	@echo "make lint | clean           ruff, and the import-linter layers (pyproject.toml)"
 
 # The venv is rebuilt when the lock file or the project metadata changes.
 $(STAMP): requirements.lock pyproject.toml
@@ -120,9 +120,11 @@ fuzz: $(STAMP) $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
 	$(PY) tests/test_decoder_fuzz.py --seconds $(FUZZ_SECONDS)
 
 test: $(STAMP) ctest $(SLOT) variants
+	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m pytest
 
 lint: $(STAMP)
+	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 
@@ -176,7 +178,7 @@ faults: $(STAMP) $(SLOT)
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SLOT)
-	$(PY) -m host paper --out $(PAPER_OUT)
+	$(PY) -m experiments paper --out $(PAPER_OUT)
 
 clean:
 	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

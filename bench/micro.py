@@ -10,11 +10,12 @@ import time
 from pathlib import Path
 
 import protocol as p
-from host.controller import Command, Measurement
-from host.controllers import make_controller
-from host.gains import load_settings
-from host.params import load_robot, load_scenario
-from host.simulate import simulate
+from experiments.simulate import simulate
+from host.control.gains import load_settings
+from host.control.interface import Command, Measurement
+from host.control.registry import make_controller
+from model.robot import load_robot
+from model.scenario import load_scenario
 
 
 class _Recorder:
@@ -94,7 +95,7 @@ def codec_c_fps(program: Path, seconds: float) -> float | None:
 def inprocess_rtf(
     controller: str = "proposed", plant: str = "analytic", seconds: float | None = None
 ) -> float:
-    """Simulated seconds per wall second of host.simulate.simulate on the paper's circle (the whole
+    """Simulated seconds per wall second of experiments.simulate.simulate on the paper's circle (the whole
     140 s when seconds is None)."""
     robot, scenario = load_robot(), load_scenario("circle")
     ctrl = make_controller(controller, robot, load_settings())
@@ -105,9 +106,9 @@ def inprocess_rtf(
 
 
 def batch_steps_per_s(n: int, seconds: float, controller: str = "proposed") -> dict[str, float]:
-    """host.batch.run_batch on n nominal robots over the first `seconds` of the circle: robot-steps
+    """experiments.batch.run_batch on n nominal robots over the first `seconds` of the circle: robot-steps
     (one 1 ms plant substep of one robot, controller included) per second, as the batch counts them."""
-    from host.batch import Fleet, run_batch
+    from experiments.batch import Fleet, run_batch
 
     robot, scenario = load_robot(), load_scenario("circle")
     res = run_batch(controller, robot, scenario, Fleet.nominal(robot, scenario, n), duration_s=seconds)

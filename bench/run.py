@@ -9,10 +9,10 @@ timed just before and just after that figure's section, so that it holds on a no
   2. codec: frames encoded + decoded per second, Python (protocol/) and C (bench/codec_bench.c)
   3. full stack in lockstep (host run <-> pty <-> emulated firmware <-> plant) on the paper's
      140 s circle: real-time factor with each plant, and each process's peak memory (VmHWM)
-  4. in-process simulation (host.simulate.simulate): real-time factor
+  4. in-process simulation (experiments.simulate.simulate): real-time factor
   5. real time over the pty at 115200 baud: SAMPLE inter-arrival, response latency, late
      commands; the shortest period whose runs have no late command, beside the wire-time limit
-  6. vectorised batch simulation (host.batch): robot-steps per second for N = 1, 100, 10,000
+  6. vectorised batch simulation (experiments.batch): robot-steps per second for N = 1, 100, 10,000
 
 Writes bench/results.json (see RESULT KEYS in the table's footer). BENCH_QUICK=1 runs every
 section with short durations (about a minute in all). Options: --only SECTION,... (controller,

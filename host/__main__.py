@@ -1,7 +1,8 @@
 """python -m host COMMAND: the host side of the robot.
 
 run     the controller on the robot at the end of a serial port (see host/run_command.py)
-paper   the paper's results reproduced, with the baselines (see host/paper.py)
+
+The experiments (`make paper`) are `python -m experiments`.
 """
 
 from __future__ import annotations
@@ -10,10 +11,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from .controllers import CONTROLLERS
-from .gains import DEFAULT_SETTINGS
-from .link import DEFAULT_BAUD
-from .params import DEFAULT_ROBOT, available_scenarios
+from host.control.gains import DEFAULT_SETTINGS
+from host.control.registry import CONTROLLERS
+from model.robot import DEFAULT_ROBOT
+from model.scenario import available_scenarios
+from protocol.link import DEFAULT_BAUD
 
 
 class UsageError(Exception):
@@ -49,12 +51,6 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--robot", type=Path, default=DEFAULT_ROBOT, help="robot parameters (config/robot.toml)")
     run.add_argument("--out", type=Path, help="output folder (default runs/DATE-TIME-TRAJECTORY-CONTROLLER)")
     run.add_argument("--baud", type=int, default=DEFAULT_BAUD)
-    paper = sub.add_parser("paper", help="reproduce the paper's results and the baselines")
-    paper.add_argument(
-        "--out", type=Path, default=Path("runs/paper"), help="output folder (default runs/paper)"
-    )
-    paper.add_argument("--sweep-runs", type=int, default=1000, help="robots per controller in the sweep")
-    paper.add_argument("--quick", action="store_true", help="a short smoke run, not the paper's set-up")
     return top
 
 
@@ -66,8 +62,6 @@ def main(argv: list[str] | None = None) -> int:
                 raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
             if not 300 <= args.baud <= 4_000_000:
                 raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
-        if args.command == "paper" and args.sweep_runs < 1:
-            raise UsageError(f"--sweep-runs must be at least 1, got {args.sweep_runs}")
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -79,10 +73,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
-    if args.command == "paper":
-        from .paper import main as paper_main
-
-        return paper_main(args.out, args.sweep_runs, args.quick)
     from .run_command import RunArgs, run
 
     return run(

@@ -12,10 +12,10 @@ import argparse
 import sys
 
 import protocol as p
-
-from .link import DEFAULT_BAUD, LinkError, RobotLink, count_delta, tick_delta
-from .odometry import wheel_increment_rad
-from .params import ConfigError, load_robot
+from host.control.odometry import wheel_increment_rad
+from model.config_file import ConfigError
+from model.robot import load_robot
+from protocol.link import DEFAULT_BAUD, LinkError, RobotLink, count_delta, tick_delta
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 import protocol as p
+from host.control.gains import LoopSettings
+from protocol.link import LinkError, LinkRefused, LinkTimeout, RobotLink, tick_delta
 
-from .gains import LoopSettings
-from .link import LinkError, LinkRefused, LinkTimeout, RobotLink, tick_delta
 from .session import ControlSession
 
 LINK_DEAD_S = 0.5  # no SAMPLE for this long: the link is dead

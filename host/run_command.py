@@ -17,12 +17,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import protocol as p
+from host.control.gains import load_settings
+from host.control.registry import make_controller
+from model.config_file import REPO_ROOT, ConfigError, display_path
+from model.robot import load_robot
+from model.scenario import load_scenario
+from protocol.link import LinkError, RobotLink
 
-from .controllers import make_controller
-from .gains import load_settings
-from .link import LinkError, RobotLink
 from .outputs import RunLog, plot_run, write_json
-from .params import REPO_ROOT, ConfigError, display_path, load_robot, load_scenario
 from .progress import Progress
 from .run import CONFIG_TIMEOUT_S, LINK_FIELDS, ControlLoop, LinkDead, asked, hello
 from .session import ControlSession

@@ -1,7 +1,7 @@
 """What the host does with one SAMPLE, wherever it came from: counts → wheel increments →
 odometry → reference → controller → saturated, quantized duties, plus the log row and the
 tracking metrics. The serial loop (host/run.py) and the in-process simulation
-(host/simulate.py) both drive this one class, so they run the very same code.
+(experiments/simulate.py) both drive this one class, so they run the very same code.
 """
 
 from __future__ import annotations
@@ -9,12 +9,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .actuator import duty_voltage, to_duty
-from .controller import Command, Controller, Measurement
-from .link import count_delta
-from .odometry import Pose, advance, displacement, wheel_increment_rad
-from .params import Reference, RobotParams
-from .trajectory import RefPoint, reference_at
+from host.control.actuator import duty_voltage, to_duty
+from host.control.interface import Command, Controller, Measurement
+from host.control.odometry import Pose, advance, displacement, wheel_increment_rad
+from model.robot import RobotParams
+from model.scenario import Reference
+from model.trajectory import RefPoint, reference_at
+from protocol.link import count_delta
 
 # v and w are the encoders' mean velocity over the interval that just ended (0 at the first sample).
 CORE_FIELDS = ("t", "x", "y", "theta", "xr", "yr", "thetar", "e1", "e2", "e3", "vc", "wc", "v", "w")

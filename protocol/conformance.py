@@ -1,7 +1,7 @@
 """python -m protocol.conformance --port PORT: check a device against protocol v1 (SPEC.md).
 
 Talks to whatever is on the port (a real board, the emulator's pty in either clock, a
-fault-injecting proxy) through ``host.link.RobotLink`` and knows nothing else about it. Each
+fault-injecting proxy) through ``protocol.link.RobotLink`` and knows nothing else about it. Each
 check prints one line, ``PASS``, ``FAIL`` or ``SKIP``, its name and what it measured; the
 process exits 0 when no check failed, 1 when one did and 2 when the port cannot be opened.
 
@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from cobs import cobs
 
 import protocol as p
-from host.link import DEFAULT_BAUD, LinkError, LinkPortError, LinkTimeout, RobotLink, count_delta
+from protocol.link import DEFAULT_BAUD, LinkError, LinkPortError, LinkTimeout, RobotLink, count_delta
 
 ANSWER_S = 2.5  # a lockstep emulator holds frames up to 1 s while it waits for an answer
 SAMPLE_S = 2.5  # ... and a SAMPLE likewise

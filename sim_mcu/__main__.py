@@ -13,7 +13,9 @@ import signal
 import sys
 from pathlib import Path
 
-from host.params import ConfigError, load_robot, load_scenario
+from model.config_file import ConfigError
+from model.robot import load_robot
+from model.scenario import load_scenario
 
 from .eeprom_file import EepromError, EepromFile
 from .faults import TO_HOST, TO_MCU, FaultModel, FaultRates, parse_rates

@@ -21,7 +21,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from host.params import REPO_ROOT
+from model.config_file import REPO_ROOT
 
 from .mcu import ABI_VERSION, REQUIRED_SYMBOLS
 

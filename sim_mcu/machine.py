@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 
-from host.params import RobotParams
+from model.robot import RobotParams
 
 from .mcu import EV_DRIVE, LEFT, RIGHT, TCY_HZ, Mcu
 from .plant import Plant
@@ -24,7 +24,7 @@ class Machine:
     def __init__(self, mcu: Mcu, plant: Plant, robot: RobotParams) -> None:
         self.mcu = mcu
         self.plant = plant
-        self._quarters_per_rad = 4 * robot.encoder_ppr / (2.0 * math.pi)
+        self._quarters_per_rad = 4 * robot.encoder_cpr / (2.0 * math.pi)
         self._started = False
         self._voltages: tuple[float, float] | None = None  # motor voltages, until the drive changes
         self._quarters: tuple[int, int] | None = None  # encoder positions last given to the MCU

@@ -11,7 +11,9 @@ import math
 from collections.abc import Iterable, Iterator
 from typing import Protocol, runtime_checkable
 
-from host.params import PayloadEvent, Push, RobotParams, Scenario, push_totals
+from model.elementwise import SCALAR, Ops
+from model.robot import RobotParams
+from model.scenario import PayloadEvent, Push, Scenario, push_totals
 
 PLANT_KINDS = ("analytic", "pymunk")
 
@@ -128,3 +130,10 @@ def substeps(span_s: float, max_substep_s: float) -> int:
     the rounding of t_end − t, which grows with plant time: without it a 1 ms step late in a
     run would take three 0.33 ms substeps instead of two of 0.5 ms."""
     return max(1, math.ceil(span_s / max_substep_s - 1e-6))
+
+
+def encoder_counts(motor_angle_rad, encoder_cpr: int, ops: Ops = SCALAR):
+    """What the MCU reports of a motor shaft at this angle, as the firmware counts it (x1, whole
+    counts, encoder_cpr per revolution), 16-bit wrapped as in SAMPLE; one robot or N (ops ARRAY).
+    For simulations without the firmware; the emulated MCU counts its own encoder edges."""
+    return ops.floor(motor_angle_rad * (encoder_cpr / (2.0 * math.pi))) & 0xFFFF

@@ -43,7 +43,9 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 
-from host.params import Disturbance, InitialPose, PayloadEvent, Push, RobotParams, Scenario
+from model.elementwise import SCALAR
+from model.robot import RobotParams
+from model.scenario import Disturbance, InitialPose, PayloadEvent, Push, Scenario
 
 from .plant import Timeline, check_step, substeps
 
@@ -156,9 +158,7 @@ class AnalyticPlant:
 
     def motor_angles_rad(self) -> tuple[float, float]:
         """Cumulative motor-shaft angles (right, left): N × wheel angle, rising when moving forward."""
-        wr, wl = self.wheel_angles_rad()
-        n = self.robot.gear_ratio
-        return (n * wr, n * wl)
+        return motor_angles_rad(self.robot, self._s, self._th, self._th0)
 
     def wheel_angles_rad(self) -> tuple[float, float]:
         """Cumulative wheel angles (right, left) since t = 0."""
@@ -187,67 +187,96 @@ class AnalyticPlant:
         """n RK4 substeps of length h from self._t; voltages, mass and pushes constant (no event inside)."""
         m = self._mass
         j = self.robot.inertia_kgm2 - m * self.robot.com_offset_m**2
-        d = self.robot.com_offset_m
-        # v' = av − kv v − dv sin(wf t),  ω' = aw − kw ω − dw sin(wf t)
-        av = (self._force_per_V * (u_r + u_l) + push[0]) / m
-        aw = (self._torque_per_V * (u_r - u_l) + push[1]) / j
-        kv = self._damp_v / m
-        kw = self._damp_w / j
-        dv = self._dist_amp / m
-        dw = self._dist_amp / j
-        wf = self._dist_freq
-        sin, cos = math.sin, math.cos
-        hh = 0.5 * h
-        h6 = h / 6.0
-        t0 = self._t
-        x, y, th, s, v, w = self._x, self._y, self._th, self._s, self._v, self._w
-        disturbed = bool(dv or dw)
-        s0 = s1 = s2 = 0.0
-        if disturbed:
-            s2 = sin(wf * t0)
-        for i in range(n):
-            t = t0 + i * h
-            if disturbed:  # a substep starts where the previous one ended
-                s0 = s2
-                s1 = sin(wf * (t + hh))
-                s2 = sin(wf * (t + h))
-            # stage 1
-            c, sn = cos(th), sin(th)
-            x1 = v * c - d * w * sn
-            y1 = v * sn + d * w * c
-            v1 = av - kv * v - dv * s0
-            w1 = aw - kw * w - dw * s0
-            # stage 2
-            vb = v + hh * v1
-            wb = w + hh * w1
-            c, sn = cos(th + hh * w), sin(th + hh * w)
-            x2 = vb * c - d * wb * sn
-            y2 = vb * sn + d * wb * c
-            v2 = av - kv * vb - dv * s1
-            w2 = aw - kw * wb - dw * s1
-            # stage 3
-            vc = v + hh * v2
-            wc = w + hh * w2
-            c, sn = cos(th + hh * wb), sin(th + hh * wb)
-            x3 = vc * c - d * wc * sn
-            y3 = vc * sn + d * wc * c
-            v3 = av - kv * vc - dv * s1
-            w3 = aw - kw * wc - dw * s1
-            # stage 4
-            vd = v + h * v3
-            wd = w + h * w3
-            c, sn = cos(th + h * wc), sin(th + h * wc)
-            x4 = vd * c - d * wd * sn
-            y4 = vd * sn + d * wd * c
-            v4 = av - kv * vd - dv * s2
-            w4 = aw - kw * wd - dw * s2
-            x += h6 * (x1 + 2.0 * (x2 + x3) + x4)
-            y += h6 * (y1 + 2.0 * (y2 + y3) + y4)
-            th += h6 * (w + 2.0 * (wb + wc) + wd)
-            s += h6 * (v + 2.0 * (vb + vc) + vd)
-            v += h6 * (v1 + 2.0 * (v2 + v3) + v4)
-            w += h6 * (w1 + 2.0 * (w2 + w3) + w4)
-        self._x, self._y, self._th, self._s, self._v, self._w = x, y, th, s, v, w
+        coefficients = (
+            (self._force_per_V * (u_r + u_l) + push[0]) / m,
+            (self._torque_per_V * (u_r - u_l) + push[1]) / j,
+            self._damp_v / m,
+            self._damp_w / j,
+            self._dist_amp / m,
+            self._dist_amp / j,
+        )
+        state = (self._x, self._y, self._th, self._s, self._v, self._w)
+        disturbed = bool(coefficients[4] or coefficients[5])
+        state = rk4(state, coefficients, self.robot.com_offset_m, self._dist_freq, self._t, h, n, disturbed)
+        self._x, self._y, self._th, self._s, self._v, self._w = state
+
+
+def motor_angles_rad(robot: RobotParams, s_m, theta_rad, theta0_rad):
+    """Cumulative motor-shaft angles (right, left) of a robot whose axle midpoint has travelled
+    s_m and turned from theta0_rad to theta_rad: N × (s ± R (θ − θ0))/r."""
+    r, big_r, n = robot.wheel_radius_m, robot.half_axle_m, robot.gear_ratio
+    turn = big_r * (theta_rad - theta0_rad)
+    return (n * ((s_m + turn) / r), n * ((s_m - turn) / r))
+
+
+def rk4(
+    state,
+    coefficients,
+    d_m: float,
+    wf_rad_s: float,
+    t0_s: float,
+    h: float,
+    n: int,
+    disturbed: bool,
+    ops=SCALAR,
+):
+    """n classical RK4 substeps of length h from t0_s of (9) and (23) written out:
+        v' = av − kv v − dv sin(wf t),  ω' = aw − kw ω − dw sin(wf t),
+    state (x, y, θ, s, v, ω) and coefficients (av, aw, kv, kw, dv, dw) held over the substeps;
+    for one robot (floats) or N (arrays of shape (N,), ops ARRAY). Returns the new state."""
+    av, aw, kv, kw, dv, dw = coefficients
+    d = d_m
+    wf = wf_rad_s
+    sin, cos = ops.sin, ops.cos
+    hh = 0.5 * h
+    h6 = h / 6.0
+    x, y, th, s, v, w = state
+    s0 = s1 = s2 = 0.0
+    if disturbed:
+        s2 = math.sin(wf * t0_s)
+    for i in range(n):
+        t = t0_s + i * h
+        if disturbed:  # a substep starts where the previous one ended
+            s0 = s2
+            s1 = math.sin(wf * (t + hh))
+            s2 = math.sin(wf * (t + h))
+        # stage 1
+        c, sn = cos(th), sin(th)
+        x1 = v * c - d * w * sn
+        y1 = v * sn + d * w * c
+        v1 = av - kv * v - dv * s0
+        w1 = aw - kw * w - dw * s0
+        # stage 2
+        vb = v + hh * v1
+        wb = w + hh * w1
+        c, sn = cos(th + hh * w), sin(th + hh * w)
+        x2 = vb * c - d * wb * sn
+        y2 = vb * sn + d * wb * c
+        v2 = av - kv * vb - dv * s1
+        w2 = aw - kw * wb - dw * s1
+        # stage 3
+        vc = v + hh * v2
+        wc = w + hh * w2
+        c, sn = cos(th + hh * wb), sin(th + hh * wb)
+        x3 = vc * c - d * wc * sn
+        y3 = vc * sn + d * wc * c
+        v3 = av - kv * vc - dv * s1
+        w3 = aw - kw * wc - dw * s1
+        # stage 4
+        vd = v + h * v3
+        wd = w + h * w3
+        c, sn = cos(th + h * wc), sin(th + h * wc)
+        x4 = vd * c - d * wd * sn
+        y4 = vd * sn + d * wd * c
+        v4 = av - kv * vd - dv * s2
+        w4 = aw - kw * wd - dw * s2
+        x += h6 * (x1 + 2.0 * (x2 + x3) + x4)
+        y += h6 * (y1 + 2.0 * (y2 + y3) + y4)
+        th += h6 * (w + 2.0 * (wb + wc) + wd)
+        s += h6 * (v + 2.0 * (vb + vc) + vd)
+        v += h6 * (v1 + 2.0 * (v2 + v3) + v4)
+        w += h6 * (w1 + 2.0 * (w2 + w3) + w4)
+    return (x, y, th, s, v, w)
 
 
 # --- accuracy and speed check: python -m sim_mcu.plant_analytic ----------------------------------
@@ -270,7 +299,8 @@ def main() -> None:
     import time
     from dataclasses import replace
 
-    from host.params import load_robot, load_scenario
+    from model.robot import load_robot
+    from model.scenario import load_scenario
 
     robot = load_robot()
     scenario = load_scenario("circle")

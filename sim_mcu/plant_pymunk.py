@@ -102,23 +102,20 @@ import pymunk
 # (7.3.1); tests/test_plant_pymunk.py would fail on one that moved them.
 from pymunk._chipmunk_cffi import lib as _cp
 
-# TomlTable, read_toml and display_path are host/params.py's TOML readers; using them keeps one style of
+# TomlTable, read_toml and display_path are model/config_file.py's TOML readers; using them keeps one style of
 # error message ("<file>: <field> must be ..., got ...") for every configuration file.
-from host.params import (
-    REPO_ROOT,
+from model.config_file import REPO_ROOT, TomlTable, display_path, read_toml
+from model.robot import RobotParams
+from model.scenario import (
     Box,
     Disturbance,
     FloorPatch,
     InitialPose,
     PayloadEvent,
     Push,
-    RobotParams,
     Scenario,
-    TomlTable,
-    display_path,
     read_box,
     read_floor_patch,
-    read_toml,
 )
 
 from .plant import Timeline, check_step, substeps
@@ -1334,7 +1331,8 @@ def compare_with_analytic(
 def main() -> None:
     import time
 
-    from host.params import load_robot, load_scenario
+    from model.robot import load_robot
+    from model.scenario import load_scenario
 
     robot = load_robot()
     scenario = load_scenario("circle")

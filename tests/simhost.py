@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import protocol as p
-from host.link import RobotLink
+from protocol.link import RobotLink
 
 REPO = Path(__file__).resolve().parent.parent
 

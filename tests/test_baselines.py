@@ -1,5 +1,5 @@
-"""The MLP baseline (host/mlp.py), the practical baselines (host/baselines.py), the controller
-factory (host/controllers.py) and the batch engine (host/batch.py)."""
+"""The MLP baseline (host/control/mlp.py), the practical baselines (host/control/baselines.py), the controller
+factory (host/control/registry.py) and the batch engine (experiments/batch.py)."""
 
 from __future__ import annotations
 
@@ -10,17 +10,20 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from host import batch
-from host.baselines import ComputedTorqueController, PIController
-from host.controller import Measurement
-from host.controllers import CONTROLLERS, make_controller
-from host.gains import DEFAULT_SETTINGS, load_settings
-from host.kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
-from host.mlp import MLPController, MlpGains, initial_weights
-from host.neuron import NeuronController
-from host.params import ConfigError, Disturbance, InitialPose, PayloadEvent, load_robot, load_scenario
-from host.simulate import simulate
-from host.trajectory import RefPoint
+from experiments import batch
+from experiments.simulate import simulate
+from host.control.baselines import ComputedTorqueController, PIController
+from host.control.gains import DEFAULT_SETTINGS, load_settings
+from host.control.interface import Measurement
+from host.control.kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
+from host.control.mlp import MLPController, MlpGains, initial_weights
+from host.control.neuron import NeuronController
+from host.control.registry import CONTROLLERS, make_controller
+from model.config_file import ConfigError
+from model.elementwise import ARRAY
+from model.robot import load_robot
+from model.scenario import Disturbance, InitialPose, PayloadEvent, load_scenario
+from model.trajectory import RefPoint
 from sim_mcu.plant_analytic import AnalyticPlant
 
 ROBOT = load_robot()
@@ -146,7 +149,7 @@ def test_a_bad_mlp_gain_is_reported_by_its_field(tmp_path):
 # --- the batch engine ------------------------------------------------------------------------------
 
 
-def test_batch_kinematics_agree_with_the_scalar_kinematic_controller():
+def test_kinematic_laws_on_arrays_agree_with_the_scalar_path():
     rng = random.Random(3)
     gains = KinematicGains()
     for _ in range(50):
@@ -155,29 +158,39 @@ def test_batch_kinematics_agree_with_the_scalar_kinematic_controller():
         e = tracking_error(pose, ref)
         vc = kinematic_control(e, ref, gains)
         dvc = kinematic_rate(e, vc, ref, gains)
-        eb = batch.tracking_error(*(np.array([c]) for c in pose), ref)
-        vcb = batch.kinematic_control(eb, ref, gains)
-        dvcb = batch.kinematic_rate(eb, vcb, ref, gains)
+        eb = tracking_error(tuple(np.array([c]) for c in pose), ref, ARRAY)
+        vcb = kinematic_control(eb, ref, gains, ARRAY)
+        dvcb = kinematic_rate(eb, vcb, ref, gains, ARRAY)
         assert [float(c[0]) for c in (*eb[:2], *vcb, *dvcb)] == pytest.approx([*e[:2], *vc, *dvc], abs=1e-12)
         assert math.remainder(float(eb[2][0]) - e[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+        assert -math.pi <= e[2] <= math.pi and -math.pi < float(eb[2][0]) <= math.pi
 
 
-@pytest.mark.parametrize("filter_input", ["vc", "ec"])
-def test_batch_proposed_law_agrees_with_neuron_controller_step_by_step(filter_input):
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_each_controller_stepping_n_robots_gives_each_the_commands_of_its_own_scalar_run(name):
+    """One implementation, two representations: reset for 3 robots on arrays, the controller
+    commands each robot as a scalar controller of its own does, step by step."""
     rng = random.Random(7)
-    scalar = NeuronController(ROBOT, filter_input=filter_input)
-    vector = batch.BatchProposed(ROBOT, KinematicGains(), scalar.gains, filter_input)
-    vector.reset(1)
+    scalars = [make_controller(name, ROBOT, SETTINGS) for _ in range(3)]
+    vector = make_controller(name, ROBOT, SETTINGS)
+    vector.reset(3)
     for k in range(40):
-        pose = (1.0 + rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), math.pi / 2 + rng.uniform(-0.3, 0.3))
-        ds, dth = rng.uniform(0.0, 0.002), rng.uniform(-0.002, 0.002)
-        ref = RefPoint(1.0, 0.05 * k, math.pi / 2, 0.05, 0.05)
+        rows = []
+        for _ in range(3):
+            pose = (1.0 + rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), math.pi / 2 + rng.uniform(-0.3, 0.3))
+            rows.append((*pose, rng.uniform(0.0, 0.002), rng.uniform(-0.002, 0.002), 0.05, rng.uniform(-0.1, 0.1)))
+        ref = RefPoint(1.0, 0.05 * k, math.pi / 2, 0.05, 0.05, 0.001, -0.002)
         dt = 0.016 if k else 0.0
-        cmd = scalar.step(Measurement(k * 0.016, dt, pose, ds, dth, ref))
-        one = [np.array([c]) for c in (*pose, ds, dth, 0.0, 0.0)]
-        u_r, u_l = vector.step(batch.Sample(dt, *one[:5], ref, *one[5:]))
-        assert (float(u_r[0]), float(u_l[0])) == pytest.approx((cmd.u_r_V, cmd.u_l_V), rel=1e-12, abs=1e-12)
-    assert list(vector.weights[:, 0]) == pytest.approx(scalar.weights, rel=1e-12, abs=1e-15)
+        want = [
+            c.step(Measurement(k * 0.016, dt, row[:3], row[3], row[4], ref, row[5:]))
+            for c, row in zip(scalars, rows, strict=True)
+        ]
+        col = [np.array(c) for c in zip(*rows, strict=True)]
+        got = vector.step(Measurement(k * 0.016, dt, tuple(col[:3]), col[3], col[4], ref, tuple(col[5:])))
+        for i, cmd in enumerate(want):
+            assert (got.u_r_V[i], got.u_l_V[i]) == pytest.approx((cmd.u_r_V, cmd.u_l_V), rel=1e-9, abs=1e-9)
+            for key, value in cmd.extras.items():
+                assert np.broadcast_to(got.extras[key], (3,))[i] == pytest.approx(value, rel=1e-9, abs=1e-12), key
 
 
 def test_batch_with_one_nominal_robot_reproduces_simulate_on_the_whole_circle():

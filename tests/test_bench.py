@@ -20,7 +20,7 @@ def test_wire_limit_is_one_sample_and_one_pwm_at_113636_baud():
 
 
 def test_settings_copy_changes_only_the_period(tmp_path):
-    from host.gains import load_settings
+    from host.control.gains import load_settings
 
     copy = stack.settings_with_period(tmp_path, 5)
     changed, default = load_settings(copy), load_settings()

@@ -12,7 +12,7 @@ import pytest
 from simhost import REPO, Host, Sim
 
 import protocol as p
-from host.link import LinkError, count_delta
+from protocol.link import LinkError, count_delta
 from sim_mcu.faults import DelayLine, FaultModel, FaultRates
 
 STREAM = bytes(range(256)) * 400  # 102,400 bytes
@@ -172,7 +172,7 @@ def test_the_watchdog_stops_the_motors_when_the_host_stops_answering(tmp_path):
 HOST_THAT_DIES = """
 import sys
 import protocol as p
-from host.link import RobotLink
+from protocol.link import RobotLink
 link = RobotLink(sys.argv[1])
 link.configure(16, 6, stream=True)
 while True:

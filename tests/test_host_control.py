@@ -8,14 +8,15 @@ import math
 
 import pytest
 
-from host.actuator import back_emf_torque, duty_voltage, to_duty, voltages_for
-from host.controller import Measurement
-from host.kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
-from host.neuron import NeuronController, NeuronGains
-from host.odometry import advance, displacement, wheel_increment_rad
-from host.params import load_robot, load_scenario
+from host.control.actuator import back_emf_torque, duty_voltage, to_duty, voltages_for
+from host.control.interface import Measurement
+from host.control.kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
+from host.control.neuron import NeuronController, NeuronGains
+from host.control.odometry import advance, displacement, wheel_increment_rad
 from host.session import ControlSession
-from host.trajectory import RefPoint, reference_at
+from model.robot import load_robot
+from model.scenario import load_scenario
+from model.trajectory import RefPoint, reference_at
 
 ROBOT = load_robot()
 GAINS = KinematicGains()
@@ -63,7 +64,7 @@ def test_figure_eight_derivatives_agree_with_finite_differences():
         assert (c.theta_rad - a.theta_rad) / (2 * h) == pytest.approx(b.omega_rad_s, abs=1e-7)
         assert math.hypot(c.x_m - a.x_m, c.y_m - a.y_m) / (2 * h) == pytest.approx(b.v_m_s, rel=1e-6)
         assert (c.v_m_s - a.v_m_s) / (2 * h) == pytest.approx(b.dv_m_s2, abs=1e-8)
-        assert (c.omega_rad_s - a.omega_rad_s) / (2 * h) == pytest.approx(b.domega_rad_s3, abs=1e-8)
+        assert (c.omega_rad_s - a.omega_rad_s) / (2 * h) == pytest.approx(b.domega_rad_s2, abs=1e-8)
         heading = math.atan2(c.y_m - a.y_m, c.x_m - a.x_m)
         assert math.remainder(heading - b.theta_rad, 2 * math.pi) == pytest.approx(0.0, abs=1e-6)
     # θr is continuous over the whole loop (no 2π jumps)
@@ -238,7 +239,7 @@ def test_control_law_31_against_the_papers_matrices():
 def test_learning_law_moves_the_weights_towards_the_robots_inertia():
     """On the square the corners excite vc' and the robot lags its command: (41) raises Û1 (m)
     and Û2 − Û3 (I − m d²), whose true values are 9 and 5; Γ negated would lower them."""
-    from host.simulate import simulate
+    from experiments.simulate import simulate
 
     square = load_scenario("square")
     res = simulate(NeuronController(ROBOT), ROBOT, square, duration_s=80.0)
@@ -248,7 +249,7 @@ def test_learning_law_moves_the_weights_towards_the_robots_inertia():
 
 def test_paper_filter_settles_at_vc_over_a():
     """(35) driven by vc: Ψ → vc/a on the circle's steady state; driven by ec: Ψ stays near 0."""
-    from host.simulate import simulate
+    from experiments.simulate import simulate
 
     circle = load_scenario("circle")
     for variant, want in (("vc", 1.0), ("ec", 0.0)):

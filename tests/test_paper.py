@@ -10,11 +10,12 @@ import sys
 import pytest
 from simhost import REPO
 
-from host.controllers import make_controller
-from host.gains import load_settings
-from host.paper import square_corners
-from host.params import load_robot, load_scenario
-from host.simulate import simulate
+from experiments.paper import square_corners
+from experiments.simulate import simulate
+from host.control.gains import load_settings
+from host.control.registry import make_controller
+from model.robot import load_robot
+from model.scenario import load_scenario
 
 ROBOT, SETTINGS = load_robot(), load_settings()
 
@@ -45,7 +46,7 @@ def test_square_errors_peak_only_at_the_corners():
 def test_paper_command_writes_the_report_and_results(tmp_path):
     out = tmp_path / "paper"
     r = subprocess.run(
-        [sys.executable, "-m", "host", "paper", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "experiments", "paper", "--quick", "--out", str(out)],
         cwd=REPO,
         capture_output=True,
         text=True,

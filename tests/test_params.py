@@ -1,4 +1,4 @@
-"""Behaviour of host/params.py: the robot and scenario files load, and bad ones fail clearly."""
+"""Behaviour of model/: the robot and scenario files load, and bad ones fail clearly."""
 
 from __future__ import annotations
 
@@ -7,16 +7,15 @@ from pathlib import Path
 
 import pytest
 
-from host.params import (
-    DEFAULT_ROBOT,
+from model.config_file import ConfigError
+from model.robot import DEFAULT_ROBOT, load_robot
+from model.scenario import (
     SCENARIO_DIR,
     CircleReference,
-    ConfigError,
     PayloadEvent,
     PolygonReference,
     Push,
     available_scenarios,
-    load_robot,
     load_scenario,
     push_totals,
 )
@@ -58,7 +57,7 @@ def test_robot_file_holds_the_paper_values():
     robot = load_robot()
     assert (robot.mass_kg, robot.inertia_kgm2) == (9.0, 5.0)
     assert robot.axle_m == pytest.approx(0.306)
-    assert (robot.wheel_radius_m, robot.gear_ratio, robot.supply_V, robot.encoder_ppr) == (
+    assert (robot.wheel_radius_m, robot.gear_ratio, robot.supply_V, robot.encoder_cpr) == (
         0.052,
         147,
         24,
@@ -180,11 +179,11 @@ def test_unknown_table_is_reported(tmp_path):
         ("mass_kg = 9.0", "mass_kg = nan", "robot.mass_kg must be a finite number, got nan"),
         ("supply_V = 24.0", "supply_V = inf", "motor.supply_V must be a finite number, got inf"),
         (
-            "encoder_ppr = 600",
-            "encoder_ppr = 600.5",
-            "encoder.encoder_ppr must be an integer, got 600.5 (float)",
+            "encoder_cpr = 600",
+            "encoder_cpr = 600.5",
+            "encoder.encoder_cpr must be an integer, got 600.5 (float)",
         ),
-        ("encoder_ppr = 600", "encoder_ppr = 0", "encoder.encoder_ppr must be an integer >= 1, got 0"),
+        ("encoder_cpr = 600", "encoder_cpr = 0", "encoder.encoder_cpr must be an integer >= 1, got 0"),
         ("com_offset_m = 0.0", "com_offset_m = -0.1", "robot.com_offset_m must be a non-negative number"),
         ("com_offset_m = 0.0", "com_offset_m = 1.0", "robot.com_offset_m must be below sqrt(I/m) = 0.7454 m"),
     ],

@@ -8,7 +8,8 @@ from dataclasses import replace
 
 import pytest
 
-from host.params import Disturbance, PayloadEvent, Push, load_robot, load_scenario
+from model.robot import load_robot
+from model.scenario import Disturbance, PayloadEvent, Push, load_scenario
 from sim_mcu.plant import Plant, make_plant
 from sim_mcu.plant_analytic import AnalyticPlant
 

@@ -9,16 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from host.params import (
-    Box,
-    ConfigError,
-    Disturbance,
-    FloorPatch,
-    PayloadEvent,
-    Push,
-    load_robot,
-    load_scenario,
-)
+from model.config_file import ConfigError
+from model.robot import load_robot
+from model.scenario import Box, Disturbance, FloorPatch, PayloadEvent, Push, load_scenario
 from sim_mcu.plant import Plant, make_plant
 from sim_mcu.plant_pymunk import (
     DEFAULT_CONFIG,

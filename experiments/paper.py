@@ -1,4 +1,4 @@
-"""`python -m host paper --out DIR` (`make paper`): the paper's results, reproduced side by side.
+"""`python -m experiments paper --out DIR` (`make paper`): the paper's results, reproduced side by side.
 
 - Fig. 5 A-C and Table 1: the paper's circle (disturbance, 9 → 10.5 kg at 60 s, 140 s) with the
   proposed controller and the MLP controller of Fierro & Lewis; the same table for the practical
@@ -9,9 +9,9 @@
   firmware in the emulator, the 16 ms loop over the pty, the rigid-body plant with the
   prototype's non-idealities. The errors are the host's (odometry), as on the real robot.
 - A robustness sweep: Monte Carlo over mass, inertia, disturbance amplitude and initial offset,
-  every controller on the same robots (host/batch.py).
+  every controller on the same robots (experiments/batch.py).
 
-Everything but the experiment runs in-process (host/simulate.py: the same controller and plant
+Everything but the experiment runs in-process (experiments/simulate.py: the same controller and plant
 code, no pty, no firmware). The indices are on the true pose, as in the paper's simulations.
 """
 
@@ -31,15 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.batch import Fleet, run_batch
+from experiments.simulate import simulate
+from host.control.gains import Settings, load_settings
+from host.control.registry import CONTROLLERS, make_controller
+from host.outputs import plot_run, read_log, write_json
+from host.progress import Progress
+from model.config_file import REPO_ROOT, display_path
+from model.robot import RobotParams, load_robot
+from model.scenario import Scenario, load_scenario
 from sim_mcu.with_host import EmulatorDidNotStart, emulator
-
-from .batch import Fleet, run_batch
-from .controllers import CONTROLLERS, make_controller
-from .gains import Settings, load_settings
-from .outputs import plot_run, read_log, write_json
-from .params import REPO_ROOT, RobotParams, Scenario, display_path, load_robot, load_scenario
-from .progress import Progress
-from .simulate import simulate
 
 # Table 1 of the paper (circle, disturbance on, same gains and initial conditions).
 PAPER_TABLE1 = {
@@ -369,7 +370,7 @@ def report(r: dict, robot: RobotParams) -> str:
     lines = [
         "# The paper's results, reproduced",
         "",
-        "Made by `make paper` (`python -m host paper`)"
+        "Made by `make paper` (`python -m experiments paper`)"
         + (" with --quick: shortened runs, not the paper's set-up." if r["quick"] else "."),
         f"{r['machine_cores']} cores, {r['elapsed_s']:.0f} s.",
         "",
@@ -394,7 +395,7 @@ def report(r: dict, robot: RobotParams) -> str:
         "",
         f"The MLP is {'worse' if better else 'not worse'} than the proposed controller here "
         f"({'as' if better else 'unlike'} the paper's Table 1). The MLP's weight count is "
-        f"{t1['mlp']['weights']}, not 46: see `host/mlp.py` for why.",
+        f"{t1['mlp']['weights']}, not 46: see `host/control/mlp.py` for why.",
         "",
         "![Fig. 5](fig5_circle_proposed.png)",
         "",

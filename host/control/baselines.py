@@ -9,7 +9,7 @@ encoders measured over the interval that just ended, plus back-EMF feedforward:
     u(k) = N Kb ξc(k) + Kp ε(k) + Ki Σ_{j<k} ε(j) T                volts per motor
 No velocity sensor and no robot parameter but N Kb (the motor's speed constant, on its data
 sheet). ε pairs the measurement with the command that was in force while it was taken, as the
-proposed controller's ec does (host/neuron.py). The sum stops growing while the wheel's demand
+proposed controller's ec does (host/control/neuron.py). The sum stops growing while the wheel's demand
 is beyond the supply (conditional integration, against windup).
 
 "computed-torque": the ideal reference, computed torque with exactly known parameters and a
@@ -21,19 +21,24 @@ pole 1 − τ Kd (1 − e^(−T/τ)) per period, τ the channel's open-loop time
 66 ms for ω on the paper's robot), so Kd is set per channel.
 
 Each law is written once for N robots at a time (arrays of shape (N,)); the Controller classes
-here run it with N = 1, host.batch with many.
+here run it with N = 1, experiments.batch with many.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
-from .actuator import back_emf_torque, voltages_for
-from .controller import Command, Measurement
-from .kinematic import PAPER_KINEMATIC, KinematicGains, kinematic_control, kinematic_rate, tracking_error
-from .params import RobotParams
+from host.control.actuator import back_emf_torque, voltages_for
+from host.control.interface import Command, Measurement
+from host.control.kinematic import (
+    PAPER_KINEMATIC,
+    KinematicGains,
+    kinematic_control,
+    kinematic_rate,
+    tracking_error,
+)
+from model.elementwise import ops_for
+from model.robot import RobotParams
 
 
 @dataclass(frozen=True)
@@ -74,7 +79,7 @@ def pi_voltages(robot: RobotParams, gains: PiGains, xi_c, error, integral):
     where the unsaturated demand is within the supply or the error would reduce it."""
     nkb = robot.gear_ratio * robot.kb_V_s_per_rad
     u = [nkb * xi_c[i] + gains.kp * error[i] + gains.ki * integral[i] for i in range(2)]
-    grow = [(np.abs(u[i]) < robot.supply_V) | (u[i] * error[i] < 0.0) for i in range(2)]
+    grow = [(abs(u[i]) < robot.supply_V) | (u[i] * error[i] < 0.0) for i in range(2)]
     return u, grow
 
 
@@ -92,7 +97,7 @@ def computed_torque(robot: RobotParams, gains: ComputedTorqueGains, mass_kg, ine
 
 
 class PIController:
-    """Implements host.controller.Controller; uses the encoders only."""
+    """Implements host.control.interface.Controller; uses the encoders only."""
 
     name = "pi"
     needs_velocity = False
@@ -106,27 +111,30 @@ class PIController:
         self.gains = gains
         self.reset()
 
-    def reset(self) -> None:
-        self.integral = [0.0, 0.0]  # Σ ε T per wheel, rad
-        self._xi_prev: tuple[float, float] | None = None
+    def reset(self, robots: int | None = None) -> None:
+        ops = self.ops = ops_for(robots)
+        self.integral = [ops.full(robots, 0.0), ops.full(robots, 0.0)]  # Σ ε T per wheel, rad
+        self._xi_prev = None
 
     def step(self, m: Measurement) -> Command:
-        e = tracking_error(m.pose, m.ref)
-        vc = kinematic_control(e, m.ref, self.kinematic)
+        ops = self.ops
+        e = tracking_error(m.pose, m.ref, ops)
+        vc = kinematic_control(e, m.ref, self.kinematic, ops)
         xi_c = wheel_speeds(self.robot, *vc)
         error = (0.0, 0.0)
         if self._xi_prev is not None and m.dt_s > 0.0:
             xi = wheel_speeds(self.robot, m.ds_m / m.dt_s, m.dtheta_rad / m.dt_s)
             error = (self._xi_prev[0] - xi[0], self._xi_prev[1] - xi[1])
         u, grow = pi_voltages(self.robot, self.gains, xi_c, error, self.integral)
-        self.integral = [s + error[i] * m.dt_s if grow[i] else s for i, s in enumerate(self.integral)]
+        self.integral = [ops.where(grow[i], s + error[i] * m.dt_s, s) for i, s in enumerate(self.integral)]
         self._xi_prev = xi_c
         values = (*xi_c, *error, *self.integral)
-        return Command(float(u[0]), float(u[1]), e, vc, dict(zip(self.log_fields, values, strict=True)))
+        return Command(u[0], u[1], e, vc, dict(zip(self.log_fields, values, strict=True)))
 
 
 class ComputedTorqueController:
-    """Implements host.controller.Controller; needs Measurement.velocity and knows the robot."""
+    """Implements host.control.interface.Controller; needs Measurement.velocity and knows the
+    robot: robot's m and I, or per robot the arrays mass_kg and inertia_kgm2 when given."""
 
     name = "computed-torque"
     needs_velocity = True
@@ -137,13 +145,18 @@ class ComputedTorqueController:
         robot: RobotParams,
         kinematic: KinematicGains = PAPER_KINEMATIC,
         gains: ComputedTorqueGains = ComputedTorqueGains(),
+        mass_kg=None,
+        inertia_kgm2=None,
     ) -> None:
         self.robot = robot
         self.kinematic = kinematic
         self.gains = gains
+        self.mass_kg = robot.mass_kg if mass_kg is None else mass_kg
+        self.inertia_kgm2 = robot.inertia_kgm2 if inertia_kgm2 is None else inertia_kgm2
+        self.reset()
 
-    def reset(self) -> None:
-        pass
+    def reset(self, robots: int | None = None) -> None:
+        self.ops = ops_for(robots)
 
     def step(self, m: Measurement) -> Command:
         if m.velocity is None:
@@ -151,11 +164,12 @@ class ComputedTorqueController:
                 "the computed-torque controller needs the measured velocity (Measurement.velocity), "
                 "which only simulations provide"
             )
-        e = tracking_error(m.pose, m.ref)
-        vc = kinematic_control(e, m.ref, self.kinematic)
-        dvc = kinematic_rate(e, vc, m.ref, self.kinematic)
+        ops = self.ops
+        e = tracking_error(m.pose, m.ref, ops)
+        vc = kinematic_control(e, m.ref, self.kinematic, ops)
+        dvc = kinematic_rate(e, vc, m.ref, self.kinematic, ops)
         ec = (vc[0] - m.velocity[0], vc[1] - m.velocity[1])
         r = self.robot
-        force, torque = computed_torque(r, self.gains, r.mass_kg, r.inertia_kgm2, dvc, ec, m.velocity)
+        force, torque = computed_torque(r, self.gains, self.mass_kg, self.inertia_kgm2, dvc, ec, m.velocity)
         u_r, u_l = voltages_for(r, force, torque)
         return Command(u_r, u_l, e, vc, {"ec1": ec[0], "ec2": ec[1]})

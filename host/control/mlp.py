@@ -24,10 +24,10 @@ Fierro & Lewis's x = [vcᵀ, vc'ᵀ, vᵀ] with biases in both layers.
 Gains (config/controller.toml [mlp]): tuned on the paper's circle with its disturbance and payload
 change (analytic plant, 16 ms) over f ∈ {0, 100, 500, 2000}, g ∈ {0, 50}, kd ∈ {0, (1000, 150),
 (2000, 300)}, then checked for bounded weights on 200 robots of 6-15 kg, 2.5-10 kg·m², up to ten
-times the paper's disturbance and ±0.2 m, ±0.5 rad initial offsets (host.batch); the reasons are
+times the paper's disturbance and ±0.2 m, ±0.5 rad initial offsets (experiments.batch); the reasons are
 in MlpGains' comments. The position indices hardly move with these gains (the initial offset and
 the odometry dominate them); the velocity error does, so it chose them. The law is written once for
-N robots at a time (arrays with a leading axis N); MLPController runs it with N = 1, host.batch with
+N robots at a time (arrays with a leading axis N); MLPController runs it with N = 1, experiments.batch with
 many.
 """
 
@@ -37,10 +37,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .actuator import back_emf_torque, voltages_for
-from .controller import Command, Measurement
-from .kinematic import PAPER_KINEMATIC, KinematicGains, kinematic_control, kinematic_rate, tracking_error
-from .params import RobotParams
+from host.control.actuator import back_emf_torque, voltages_for
+from host.control.interface import Command, Measurement
+from host.control.kinematic import (
+    PAPER_KINEMATIC,
+    KinematicGains,
+    kinematic_control,
+    kinematic_rate,
+    tracking_error,
+)
+from model.elementwise import ARRAY, SCALAR
+from model.robot import RobotParams
 
 INPUTS = 6  # vc, ωc, vc', ωc', v, ω
 
@@ -118,7 +125,7 @@ def generalised_torque(robot: RobotParams, gains: MlpGains, f_hat: np.ndarray, v
 
 
 class MLPController:
-    """Implements host.controller.Controller; needs Measurement.velocity."""
+    """Implements host.control.interface.Controller; needs Measurement.velocity."""
 
     name = "mlp"
     needs_velocity = True
@@ -132,8 +139,9 @@ class MLPController:
         self.gains = gains
         self.reset()
 
-    def reset(self) -> None:
-        self.W, self.V = initial_weights(self.gains, 1)
+    def reset(self, robots: int | None = None) -> None:
+        self._scalar = robots is None
+        self.W, self.V = initial_weights(self.gains, 1 if robots is None else robots)
 
     def step(self, m: Measurement) -> Command:
         if m.velocity is None:
@@ -141,17 +149,28 @@ class MLPController:
                 "the MLP controller needs the measured velocity (Measurement.velocity), which only "
                 "simulations provide"
             )
-        e = tracking_error(m.pose, m.ref)
-        vc = kinematic_control(e, m.ref, self.kinematic)
-        dvc = kinematic_rate(e, vc, m.ref, self.kinematic)
-        ec = np.array([[vc[0] - m.velocity[0], vc[1] - m.velocity[1]]])
-        x = network_input(self.gains, np.array([vc]).T, np.array([dvc]).T, np.array([m.velocity]).T)
+        ops = SCALAR if self._scalar else ARRAY
+        e = tracking_error(m.pose, m.ref, ops)
+        vc = kinematic_control(e, m.ref, self.kinematic, ops)
+        dvc = kinematic_rate(e, vc, m.ref, self.kinematic, ops)
+        column = np.atleast_1d  # one robot's floats as arrays of shape (1,)
+        vc_n, dvc_n = (column(vc[0]), column(vc[1])), (column(dvc[0]), column(dvc[1]))
+        v_n = (column(m.velocity[0]), column(m.velocity[1]))
+        ec = np.stack([vc_n[0] - v_n[0], vc_n[1] - v_n[1]], axis=-1)
+        x = network_input(self.gains, vc_n, dvc_n, v_n)
         z, sig, dsig = hidden_layer(self.V, x)
         f_hat = np.einsum("nij,ni->nj", self.W, sig)
-        force, torque = generalised_torque(self.robot, self.gains, f_hat, np.array([vc]).T, ec)
-        u_r, u_l = voltages_for(self.robot, float(force[0]), float(torque[0]))
+        force, torque = generalised_torque(self.robot, self.gains, f_hat, vc_n, ec)
+        if self._scalar:
+            force, torque = float(force[0]), float(torque[0])
+        u_r, u_l = voltages_for(self.robot, force, torque)
         if m.dt_s > 0.0:
             self.W, self.V = tune(self.W, self.V, x, z, sig, dsig, ec, m.dt_s, self.gains)
-        values = (np.linalg.norm(self.W), np.linalg.norm(self.V), *f_hat[0], *ec[0])
-        extras = {k: float(v) for k, v in zip(self.log_fields, values, strict=True)}
-        return Command(u_r, u_l, e, vc, extras)
+        if self._scalar:
+            values = tuple(
+                float(v) for v in (np.linalg.norm(self.W), np.linalg.norm(self.V), *f_hat[0], *ec[0])
+            )
+        else:
+            norms = (np.linalg.norm(self.W, axis=(1, 2)), np.linalg.norm(self.V, axis=(1, 2)))
+            values = (*norms, f_hat[:, 0], f_hat[:, 1], ec[:, 0], ec[:, 1])
+        return Command(u_r, u_l, e, vc, dict(zip(self.log_fields, values, strict=True)))

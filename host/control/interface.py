@@ -4,6 +4,10 @@ returning a command. The loop (host/session.py) turns the command's voltages int
 A controller sees only what the host has: the odometry pose, the encoder displacement over the
 interval that just ended and the reference. `velocity` is filled in by simulations only, for
 controllers that need a velocity measurement (the MLP baseline, the ideal computed torque).
+
+A controller reset with robots=None steps one robot on Python floats (the host's loop); reset
+with robots=N it steps N robots at once, every float of Measurement and Command then an array of
+shape (N,) (the batch engine). The same code runs both ways: there is no second copy of a law.
 """
 
 from __future__ import annotations
@@ -11,8 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from .odometry import Pose
-from .trajectory import RefPoint
+from host.control.odometry import Pose
+from model.trajectory import RefPoint
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,6 @@ class Controller(Protocol):
     log_fields: tuple[str, ...]  # the keys of Command.extras, for the log's columns
     needs_velocity: bool  # True: step() needs Measurement.velocity, which only simulations have
 
-    def reset(self) -> None: ...
+    def reset(self, robots: int | None = None) -> None: ...
 
     def step(self, m: Measurement) -> Command: ...

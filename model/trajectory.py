@@ -13,13 +13,7 @@ import math
 from functools import cache
 from typing import NamedTuple
 
-from .params import (
-    CircleReference,
-    FigureEightReference,
-    LineReference,
-    PolygonReference,
-    Reference,
-)
+from model.scenario import CircleReference, FigureEightReference, LineReference, PolygonReference, Reference
 
 
 class RefPoint(NamedTuple):
@@ -31,7 +25,7 @@ class RefPoint(NamedTuple):
     v_m_s: float
     omega_rad_s: float
     dv_m_s2: float = 0.0
-    domega_rad_s3: float = 0.0  # ωr', rad/s²
+    domega_rad_s2: float = 0.0  # ωr', rad/s²
 
 
 def reference_at(ref: Reference, t_s: float) -> RefPoint:

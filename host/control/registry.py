@@ -3,20 +3,23 @@ its MLP baseline and the two practical baselines, built from the settings' gains
 
 from __future__ import annotations
 
-from .baselines import ComputedTorqueController, PIController
-from .controller import Controller
-from .gains import Settings
-from .mlp import MLPController
-from .neuron import NeuronController
-from .params import RobotParams
+from host.control.baselines import ComputedTorqueController, PIController
+from host.control.gains import Settings
+from host.control.interface import Controller
+from host.control.mlp import MLPController
+from host.control.neuron import NeuronController
+from model.robot import RobotParams
 
 CONTROLLERS = ("proposed", "proposed-ec", "mlp", "pi", "computed-torque")
 
 
-def make_controller(name: str, robot: RobotParams, settings: Settings) -> Controller:
+def make_controller(
+    name: str, robot: RobotParams, settings: Settings, *, true_mass_kg=None, true_inertia_kgm2=None
+) -> Controller:
     """The controller called name for this robot with the settings' gains. The MLP and
-    computed-torque controllers need Measurement.velocity (simulations only). Raises ValueError
-    listing the known names when name is not one of them."""
+    computed-torque controllers need Measurement.velocity (simulations only); computed torque,
+    the ideal reference, knows the true m and I (robot's, or per robot true_mass_kg and
+    true_inertia_kgm2). Raises ValueError listing the known names when name is not one of them."""
     kin = settings.kinematic
     if name == "proposed":
         return NeuronController(robot, kin, settings.proposed, filter_input="vc")
@@ -27,5 +30,5 @@ def make_controller(name: str, robot: RobotParams, settings: Settings) -> Contro
     if name == "pi":
         return PIController(robot, kin, settings.pi)
     if name == "computed-torque":
-        return ComputedTorqueController(robot, kin, settings.computed_torque)
+        return ComputedTorqueController(robot, kin, settings.computed_torque, true_mass_kg, true_inertia_kgm2)
     raise ValueError(f"unknown controller {name!r}; known controllers: {', '.join(CONTROLLERS)}")

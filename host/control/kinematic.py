@@ -1,13 +1,13 @@
 """The kinematic level of the controller: tracking error (25), the kinematic controller (26) of
-Kanayama et al., and its time derivative (Remark 3). Pure functions, SI units."""
+Kanayama et al., and its time derivative (Remark 3). Pure functions, SI units, written once for
+one robot (Python floats, ops SCALAR) or N robots (arrays of shape (N,), ops ARRAY)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from .odometry import Pose
-from .trajectory import RefPoint
+from model.elementwise import SCALAR, Ops
+from model.trajectory import RefPoint
 
 
 @dataclass(frozen=True)
@@ -22,33 +22,29 @@ class KinematicGains:
 PAPER_KINEMATIC = KinematicGains()  # the paper's k1, k2, k3, the default of every controller
 
 
-def tracking_error(pose: Pose, ref: RefPoint) -> tuple[float, float, float]:
+def tracking_error(pose, ref: RefPoint, ops: Ops = SCALAR):
     """(e1_m, e2_m, e3_rad) of (25): the reference's offset in the robot frame. e3 = θr − θ is
-    wrapped to (−π, π]; the controller uses only its sine and cosine."""
+    wrapped to within π of 0; the controller uses only its sine and cosine."""
     x, y, th = pose
-    c, s = math.cos(th), math.sin(th)
+    c, s = ops.cos(th), ops.sin(th)
     dx, dy = ref.x_m - x, ref.y_m - y
-    return (c * dx + s * dy, -s * dx + c * dy, math.remainder(ref.theta_rad - th, 2.0 * math.pi))
+    return (c * dx + s * dy, -s * dx + c * dy, ops.wrap(ref.theta_rad - th))
 
 
-def kinematic_control(
-    e: tuple[float, float, float], ref: RefPoint, gains: KinematicGains
-) -> tuple[float, float]:
+def kinematic_control(e, ref: RefPoint, gains: KinematicGains, ops: Ops = SCALAR):
     """(vc_m_s, ωc_rad_s) of (26): vc = vr cos e3 + k1 e1, ωc = ωr + k2 vr e2 + k3 vr sin e3."""
     e1, e2, e3 = e
     vr, wr = ref.v_m_s, ref.omega_rad_s
-    return (vr * math.cos(e3) + gains.k1 * e1, wr + gains.k2 * vr * e2 + gains.k3 * vr * math.sin(e3))
+    return (vr * ops.cos(e3) + gains.k1 * e1, wr + gains.k2 * vr * e2 + gains.k3 * vr * ops.sin(e3))
 
 
-def kinematic_rate(
-    e: tuple[float, float, float], vc: tuple[float, float], ref: RefPoint, gains: KinematicGains
-) -> tuple[float, float]:
+def kinematic_rate(e, vc, ref: RefPoint, gains: KinematicGains, ops: Ops = SCALAR):
     """(vc', ωc') of (26), with the error rates of Remark 3 (d = 0) evaluated at v = vc, ω = ωc:
     e1' = ωc e2 − vc + vr cos e3,  e2' = −ωc e1 + vr sin e3,  e3' = ωr − ωc."""
     e1, e2, e3 = e
     v, w = vc
-    vr, wr, dvr, dwr = ref.v_m_s, ref.omega_rad_s, ref.dv_m_s2, ref.domega_rad_s3
-    c, s = math.cos(e3), math.sin(e3)
+    vr, wr, dvr, dwr = ref.v_m_s, ref.omega_rad_s, ref.dv_m_s2, ref.domega_rad_s2
+    c, s = ops.cos(e3), ops.sin(e3)
     de1 = w * e2 - v + vr * c
     de2 = -w * e1 + vr * s
     de3 = wr - w

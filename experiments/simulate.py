@@ -10,15 +10,14 @@ paper's simulations.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from sim_mcu.plant import Plant, make_plant
-
-from .controller import Controller
-from .params import Reference, RobotParams, Scenario
-from .session import ControlSession, Metrics, Step
+from host.control.interface import Controller
+from host.session import ControlSession, Metrics, Step
+from model.robot import RobotParams
+from model.scenario import Reference, Scenario
+from sim_mcu.plant import Plant, encoder_counts, make_plant
 
 
 @dataclass
@@ -26,13 +25,6 @@ class SimResult:
     rows: list[dict[str, float]]  # the session's rows, plus the true pose and velocity
     metrics: Metrics  # on the true pose (what the paper's simulations report)
     odometry_metrics: Metrics  # on the host's odometry
-
-
-def encoder_counts(plant: Plant, counts_per_rev: int) -> tuple[int, int]:
-    """What the MCU would report: whole encoder pulses of each motor shaft, 16-bit wrapped."""
-    right, left = plant.motor_angles_rad()
-    scale = counts_per_rev / (2.0 * math.pi)
-    return (math.floor(right * scale) & 0xFFFF, math.floor(left * scale) & 0xFFFF)
 
 
 def simulate(
@@ -55,7 +47,7 @@ def simulate(
     reference = reference or scenario.reference
     duration_s = scenario.duration_s if duration_s is None else duration_s
     session = ControlSession(
-        controller, robot, reference, scenario.robot_initial_pose.as_tuple(), robot.encoder_ppr, pwm_max
+        controller, robot, reference, scenario.robot_initial_pose.as_tuple(), robot.encoder_cpr, pwm_max
     )
     truth = Metrics()
     rows = []
@@ -63,7 +55,9 @@ def simulate(
     held = (0.0, 0.0)
     for k in range(steps + 1):
         velocity = plant.velocity()
-        step = session.step(*encoder_counts(plant, robot.encoder_ppr), period_s, velocity)
+        right, left = plant.motor_angles_rad()
+        counts = (encoder_counts(right, robot.encoder_cpr), encoder_counts(left, robot.encoder_cpr))
+        step = session.step(*counts, period_s, velocity)
         pose = plant.pose()
         truth.add(step.ref, pose, step.u_r_V, step.u_l_V)
         row = step.row

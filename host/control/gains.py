@@ -6,11 +6,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .baselines import ComputedTorqueGains, PiGains
-from .kinematic import KinematicGains
-from .mlp import INPUTS, MlpGains
-from .neuron import NeuronGains
-from .params import REPO_ROOT, TomlTable, display_path, read_toml
+from host.control.baselines import ComputedTorqueGains, PiGains
+from host.control.kinematic import KinematicGains
+from host.control.mlp import INPUTS, MlpGains
+from host.control.neuron import NeuronGains
+from model.config_file import REPO_ROOT, TomlTable, display_path, read_toml
 
 DEFAULT_SETTINGS = REPO_ROOT / "config" / "controller.toml"
 

@@ -26,10 +26,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .actuator import back_emf_torque, voltages_for
-from .controller import Command, Measurement
-from .kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
-from .params import RobotParams
+from host.control.actuator import back_emf_torque, voltages_for
+from host.control.interface import Command, Measurement
+from host.control.kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
+from model.elementwise import ops_for
+from model.robot import RobotParams
 
 FILTER_INPUTS = ("vc", "ec")
 
@@ -48,7 +49,7 @@ class NeuronGains:
 
 
 class NeuronController:
-    """Implements host.controller.Controller."""
+    """Implements host.control.interface.Controller, for one robot or for N at once."""
 
     log_fields = ("U1", "U2", "U3", "psi1", "psi2", "ec1", "ec2")
     needs_velocity = False
@@ -69,17 +70,18 @@ class NeuronController:
         self.name = "proposed" if filter_input == "vc" else "proposed-ec"
         self.reset()
 
-    def reset(self) -> None:
-        self.weights = list(self.gains.initial_weights)  # Û
-        self.psi = [0.0, 0.0]  # Ψ
-        self._vc_prev: tuple[float, float] | None = None
+    def reset(self, robots: int | None = None) -> None:
+        ops = self.ops = ops_for(robots)
+        self.weights = [ops.full(robots, w) for w in self.gains.initial_weights]  # Û
+        self.psi = [ops.full(robots, 0.0), ops.full(robots, 0.0)]  # Ψ
+        self._vc_prev = None
         self._dvc_prev = (0.0, 0.0)
 
     def step(self, m: Measurement) -> Command:
-        g = self.gains
-        e = tracking_error(m.pose, m.ref)
-        vc = kinematic_control(e, m.ref, self.kinematic)
-        dvc = kinematic_rate(e, vc, m.ref, self.kinematic)
+        g, ops = self.gains, self.ops
+        e = tracking_error(m.pose, m.ref, ops)
+        vc = kinematic_control(e, m.ref, self.kinematic, ops)
+        dvc = kinematic_rate(e, vc, m.ref, self.kinematic, ops)
 
         ec = (0.0, 0.0)
         if self._vc_prev is not None and m.dt_s > 0.0:
@@ -92,20 +94,20 @@ class NeuronController:
 
         u1, u2, u3 = self.weights
         emf_f, emf_t = back_emf_torque(self.robot, *vc)
-        force = dvc[0] * u1 + emf_f + g.kv * math.tanh(g.delta * self.psi[0])
-        torque = dvc[1] * (u2 - u3) + emf_t + g.kv * math.tanh(g.delta * self.psi[1])
+        force = dvc[0] * u1 + emf_f + g.kv * ops.tanh(g.delta * self.psi[0])
+        torque = dvc[1] * (u2 - u3) + emf_t + g.kv * ops.tanh(g.delta * self.psi[1])
         u_r, u_l = voltages_for(self.robot, force, torque)
 
         self._vc_prev, self._dvc_prev = vc, dvc
         extras = dict(zip(self.log_fields, (u1, u2, u3, *self.psi, *ec), strict=True))
         return Command(u_r, u_l, e, vc, extras)
 
-    def _learn(self, ec: tuple[float, float], dt_s: float) -> None:
+    def _learn(self, ec, dt_s: float) -> None:
         """One Euler step of (41) with the regressor of the interval ec belongs to."""
         g = self.gains
         dv, dw = self._dvc_prev
         yt_ec = (dv * ec[0], dw * ec[1], -dw * ec[1])  # Yᵀ ec
-        norm = math.hypot(*ec)
+        norm = self.ops.hypot(*ec)
         self.weights = [
             w + dt_s * g.gamma[i] * (yt_ec[i] - g.kappa * norm * w) for i, w in enumerate(self.weights)
         ]

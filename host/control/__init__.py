@@ -1,0 +1,1 @@
+"""The control laws and the controllers built on them; no I/O."""
