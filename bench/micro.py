@@ -27,8 +27,8 @@ class _Recorder:
         self.log_fields = inner.log_fields
         self.measurements: list[Measurement] = []
 
-    def reset(self) -> None:
-        self.inner.reset()
+    def reset(self, robots: int | None = None) -> None:
+        self.inner.reset(robots)
 
     def step(self, m: Measurement) -> Command:
         self.measurements.append(m)

@@ -13,23 +13,15 @@ from pathlib import Path
 
 from host.control.gains import DEFAULT_SETTINGS
 from host.control.registry import CONTROLLERS
+from model.cli import OneLineParser, UsageError
 from model.robot import DEFAULT_ROBOT
 from model.scenario import available_scenarios
 from protocol.link import DEFAULT_BAUD
 
 
-class UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, not argparse's usage block
-        raise UsageError(f"{self.prog}: {message}")
-
-
 def _parser() -> argparse.ArgumentParser:
-    top = _Parser(prog="python -m host", description="The host side of the robot.")
-    sub = top.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    top = OneLineParser(prog="python -m host", description="The host side of the robot.")
+    sub = top.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     run = sub.add_parser("run", help="run the controller over a serial port")
     run.add_argument(
         "--port", required=True, help="serial port or pyserial URL: a pty, /dev/ttyUSB0, socket://..."

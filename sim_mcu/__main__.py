@@ -13,6 +13,7 @@ import signal
 import sys
 from pathlib import Path
 
+from model.cli import OneLineParser, UsageError
 from model.config_file import ConfigError
 from model.robot import load_robot
 from model.scenario import load_scenario
@@ -27,17 +28,8 @@ from .pty_link import LinkError, PtyLink
 from .runner import Runner
 
 
-class UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, not argparse's usage block
-        raise UsageError(message)
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m sim_mcu", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m sim_mcu", description=__doc__.split("\n\n")[0])
     p.add_argument("--link", type=Path, required=True, help="symlink to create for the pty, e.g. /tmp/robot")
     p.add_argument("--plant", default="analytic", help=f"simulated robot: {', '.join(PLANT_KINDS)}")
     p.add_argument(

@@ -17,7 +17,6 @@ from host.control.gains import DEFAULT_SETTINGS, load_settings
 from host.control.interface import Measurement
 from host.control.kinematic import KinematicGains, kinematic_control, kinematic_rate, tracking_error
 from host.control.mlp import MLPController, MlpGains, initial_weights
-from host.control.neuron import NeuronController
 from host.control.registry import CONTROLLERS, make_controller
 from model.config_file import ConfigError
 from model.elementwise import ARRAY

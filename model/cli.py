@@ -1,0 +1,15 @@
+"""Command-line parsing for every entry point: a mistake is one clear line, never argparse's
+usage block or a traceback."""
+
+from __future__ import annotations
+
+import argparse
+
+
+class UsageError(Exception):
+    """A bad command line; the message says what is wrong. Entry points print it and exit 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:
+        raise UsageError(f"{self.prog}: {message}")
