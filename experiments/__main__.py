@@ -1,6 +1,7 @@
 """python -m experiments COMMAND: the experiments built on the host and the emulator.
 
-paper   the paper's results reproduced, with the baselines (see experiments/paper.py)
+paper     the paper's results reproduced, with the baselines (see experiments/paper.py)
+figures   every figure of a finished `paper` folder redrawn from its files (experiments/figures.py)
 """
 
 from __future__ import annotations
@@ -9,39 +10,44 @@ import argparse
 import sys
 from pathlib import Path
 
-
-class UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, not argparse's usage block
-        raise UsageError(f"{self.prog}: {message}")
+from model.cli import OneLineParser, UsageError
 
 
 def _parser() -> argparse.ArgumentParser:
-    top = _Parser(prog="python -m experiments", description="The experiments.")
-    sub = top.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    top = OneLineParser(prog="python -m experiments", description="The experiments.")
+    sub = top.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     paper = sub.add_parser("paper", help="reproduce the paper's results and the baselines")
     paper.add_argument(
         "--out", type=Path, default=Path("runs/paper"), help="output folder (default runs/paper)"
     )
     paper.add_argument("--sweep-runs", type=int, default=1000, help="robots per controller in the sweep")
     paper.add_argument("--quick", action="store_true", help="a short smoke run, not the paper's set-up")
+    figures = sub.add_parser("figures", help="redraw the figures of a paper folder, running nothing")
+    figures.add_argument(
+        "--from",
+        dest="folder",
+        type=Path,
+        default=Path("runs/paper"),
+        help="the output folder of `paper` (default runs/paper)",
+    )
     return top
 
 
 def main(argv: list[str] | None = None) -> int:
     try:
         args = _parser().parse_args(argv)
-        if args.sweep_runs < 1:
+        if args.command == "paper" and args.sweep_runs < 1:
             raise UsageError(f"--sweep-runs must be at least 1, got {args.sweep_runs}")
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    from .paper import main as paper_main
-
     try:
+        if args.command == "figures":
+            from .figures import main as figures_main
+
+            return figures_main(args.folder)
+        from .paper import main as paper_main
+
         return paper_main(args.out, args.sweep_runs, args.quick)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

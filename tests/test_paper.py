@@ -1,16 +1,18 @@
 """The paper's figures as `make paper` reproduces them: Table 1's proposed controller on the
-circle, the square's corner peaks, and the command's outputs (a quick run)."""
+circle, the square's corner peaks, and the commands' outputs (one quick run, its figures redrawn)."""
 
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
 import pytest
 from simhost import REPO
 
-from experiments.paper import square_corners
+from experiments.analysis import square_corners
+from experiments.figures import RUN_FIGURES, SWEEP_PNG
 from experiments.simulate import simulate
 from host.control.gains import load_settings
 from host.control.registry import make_controller
@@ -43,16 +45,27 @@ def test_square_errors_peak_only_at_the_corners():
     assert len(corners["peaks_s"]) >= 5
 
 
-def test_paper_command_writes_the_report_and_results(tmp_path):
-    out = tmp_path / "paper"
-    r = subprocess.run(
-        [sys.executable, "-m", "experiments", "paper", "--quick", "--out", str(out)],
+def _experiments(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "experiments", *args],
         cwd=REPO,
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=timeout,
     )
+
+
+@pytest.fixture(scope="module")
+def quick_paper(tmp_path_factory):
+    """The output folder of one `paper --quick` run, shared by the tests below."""
+    out = tmp_path_factory.mktemp("quick") / "paper"
+    r = _experiments("paper", "--quick", "--out", str(out))
     assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_paper_command_writes_the_report_and_results(quick_paper):
+    out = quick_paper
     results = json.loads((out / "results.json").read_text())
     for who in ("proposed", "mlp"):
         for key in ("I_x", "I_y", "weights"):
@@ -63,3 +76,33 @@ def test_paper_command_writes_the_report_and_results(tmp_path):
     assert "## Table 1" in report and "## Robustness sweep" in report
     for png in ("fig5_circle_proposed.png", "fig6_square.png", "fig9_experiment.png", "sweep.png"):
         assert (out / png).stat().st_size > 10_000
+
+
+def test_figures_command_redraws_every_figure_from_the_files_alone(quick_paper, tmp_path):
+    out = tmp_path / "paper"
+    shutil.copytree(quick_paper, out)
+    pngs = [f.png for f in RUN_FIGURES] + [SWEEP_PNG]
+    for png in pngs:
+        (out / png).unlink()
+    inputs = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    results = json.loads((out / "results.json").read_text())
+    assert all(len(results["sweep"]["robots"][n]["I_x"]) == 50 for n in results["sweep"]["controllers"])
+    r = _experiments("figures", "--from", str(out), timeout=120)
+    assert r.returncode == 0, r.stderr
+    for png in pngs:
+        assert (out / png).stat().st_size > 10_000
+    assert all(p.read_bytes() == data for p, data in inputs.items())  # nothing rerun or rewritten
+
+
+def test_figures_command_names_a_missing_folder_or_file(quick_paper, tmp_path):
+    r = _experiments("figures", "--from", str(tmp_path / "nowhere"), timeout=60)
+    assert r.returncode == 2 and "nowhere: no such folder" in r.stderr and "Traceback" not in r.stderr
+    out = tmp_path / "paper"
+    shutil.copytree(quick_paper, out)
+    (out / "square" / "log.csv").unlink()
+    r = _experiments("figures", "--from", str(out), timeout=60)
+    assert r.returncode == 2 and "missing square/log.csv" in r.stderr and "Traceback" not in r.stderr
+    (out / "results.json").write_text("{}")
+    shutil.copy(quick_paper / "square" / "log.csv", out / "square" / "log.csv")
+    r = _experiments("figures", "--from", str(out), timeout=60)
+    assert r.returncode == 2 and "no sweep.robots" in r.stderr and "Traceback" not in r.stderr
