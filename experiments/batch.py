@@ -23,7 +23,8 @@ Speed: a robot-step is one 1 ms RK4 substep of one robot (16 per control period)
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
@@ -35,10 +36,10 @@ from host.control.registry import CONTROLLERS, make_controller
 from model.elementwise import ARRAY
 from model.robot import RobotParams
 from model.scenario import Scenario
-from model.trajectory import reference_at
+from model.trajectory import RefPoint, reference_at
 from protocol.link import count_delta
 from sim_mcu.plant import encoder_counts, substeps
-from sim_mcu.plant_analytic import motor_angles_rad, rk4
+from sim_mcu.plant_analytic import SUBSTEP_PER_TIME_CONSTANT, motor_angles_rad, rk4, time_constants_s
 
 SUBSTEP_S = 1e-3
 
@@ -70,20 +71,42 @@ class Fleet:
         return len(self.mass_kg)
 
 
+@dataclass(frozen=True)
+class Conditions:
+    """What the robots meet beyond the nominal run; a float is the same for every robot, an array
+    of shape (N,) gives each its own value. The defaults are the nominal run."""
+
+    controller_robot: RobotParams | None = None  # what the controllers believe (default: the robot)
+    coulomb_Nm: object = 0.0  # Coulomb friction torque at each wheel
+    dead_zone_V: object = 0.0  # the driver gives 0 V below this, u − sign(u)·dead_zone above
+    command_delay_s: object = 0.0  # from a sample to its command taking effect, 0 to 2 periods
+    sample_loss: object = 0.0  # probability that a SAMPLE does not reach the host
+    reference_speed_scale: object = 1.0  # the circle's speed (and so ωr) scaled, same radius
+    watchdog_periods: int = 6  # the firmware's: this many periods without a PWM stop the motors
+    seed: int = 0  # of the lost SAMPLEs
+
+
 @dataclass
 class BatchResult:
     index_x: np.ndarray  # I(xr − x), m, on the true pose
     index_y: np.ndarray  # I(yr − y), m
     max_error_m: np.ndarray  # largest ‖(xr − x, yr − y)‖ over the samples
     samples: int
-    robot_steps: int  # N × 1 ms substeps
+    robot_steps: int  # N × plant substeps
     elapsed_s: float
     final: dict[str, np.ndarray] = field(default_factory=dict)  # the controller's state at the end
+    effort_V: np.ndarray | None = None  # RMS applied motor voltage over both motors
+    saturated: np.ndarray | None = None  # fraction of samples with a duty at ±pwm_max
+    diverged: np.ndarray | None = None  # error over 1 m, a NaN, or a wheel over no-load speed > 1 s
+    weights_norm: np.ndarray | None = None  # ‖Û‖ (proposed), ‖W‖ (MLP) at the end; NaN for others
 
     @property
     def robot_steps_per_s(self) -> float:
         return self.robot_steps / self.elapsed_s
 
+
+DIVERGED_ERROR_M = 1.0
+OVERSPEED_LIMIT_S = 1.0
 
 # --- the loop ------------------------------------------------------------------------------------
 
@@ -99,6 +122,28 @@ def _final(name: str, ctrl, last) -> dict[str, np.ndarray]:
     return {}
 
 
+def _hold(lost: np.ndarray, before, after):
+    """after, with the robots that lost their SAMPLE given back their value from before: a
+    controller's state (arrays with a leading robot axis, and lists or tuples of them)."""
+    if type(after) in (list, tuple) and type(before) is type(after) and len(after) == len(before):
+        return type(after)(_hold(lost, b, a) for b, a in zip(before, after, strict=True))
+    if isinstance(after, np.ndarray) and after.ndim and after.shape[0] == lost.shape[0]:
+        return np.where(lost.reshape(lost.shape + (1,) * (after.ndim - 1)), before, after)
+    return after
+
+
+def _references(reference, scales: np.ndarray):
+    """reference_at(t) for each robot when the circle's speed is scaled per robot."""
+    unique, index = np.unique(scales, return_inverse=True)
+    refs = [replace(reference, speed_m_s=reference.speed_m_s * float(s)) for s in unique]
+
+    def at(t_s: float) -> RefPoint:
+        points = np.array([reference_at(r, t_s) for r in refs])  # (unique, 7)
+        return RefPoint(*points[index].T)
+
+    return at
+
+
 def run_batch(
     controller: str,
     robot: RobotParams,
@@ -109,23 +154,34 @@ def run_batch(
     duration_s: float | None = None,
     period_s: float = 0.016,
     pwm_max: int = 1023,
+    conditions: Conditions = Conditions(),
 ) -> BatchResult:
     """Run the named controller (host.control.registry.CONTROLLERS) on every robot of the fleet
-    (default: the nominal robot) over the scenario; the reference is the scenario's."""
+    (default: the nominal robot) over the scenario; the reference is the scenario's. robot is the
+    true robot (its fields may be arrays of shape (N,): a gear ratio or an encoder per robot);
+    conditions says what else differs from the nominal run."""
     if scenario.pushes or scenario.obstacles:
         raise ValueError(
             f"scenario {scenario.name!r} has pushes or obstacles, which the batch does not model"
         )
     fleet = fleet or Fleet.nominal(robot, scenario)
     settings = settings or load_settings()
+    cond = conditions
     n = fleet.size
     mass = np.asarray(fleet.mass_kg, float).copy()
     inertia = np.asarray(fleet.inertia_kgm2, float)
-    ctrl = make_controller(controller, robot, settings, true_mass_kg=mass.copy(), true_inertia_kgm2=inertia)
+    believed = cond.controller_robot or robot
+    ctrl = make_controller(
+        controller, believed, settings, true_mass_kg=mass.copy(), true_inertia_kgm2=inertia
+    )
     ctrl.reset(n)
     duration_s = scenario.duration_s if duration_s is None else duration_s
     steps = round(duration_s / period_s)
-    nsub = substeps(period_s, SUBSTEP_S)
+    masses = [mass]
+    for _, added in fleet.payload:
+        masses.append(masses[-1] + added)
+    tau_min = min(float(np.min(time_constants_s(robot, m, inertia))) for m in masses)
+    nsub = substeps(period_s, min(SUBSTEP_S, SUBSTEP_PER_TIME_CONSTANT * tau_min))
     h = period_s / nsub
 
     r, big_r, d = robot.wheel_radius_m, robot.half_axle_m, robot.com_offset_m
@@ -138,6 +194,25 @@ def run_batch(
     disturbed = bool(wf) and bool(np.any(amp))
     cpr, supply = robot.encoder_cpr, robot.supply_V
     events = sorted(fleet.payload, key=lambda ev: ev[0])
+    no_load_wheel = robot.no_load_speed_rad_s / robot.gear_ratio  # rad/s at the wheel
+
+    delay = np.broadcast_to(np.asarray(cond.command_delay_s, float), (n,))
+    dead_zone = np.broadcast_to(np.asarray(cond.dead_zone_V, float), (n,))
+    friction_V = cond.coulomb_Nm / robot.torque_gain  # the friction torque in volts of drive
+    friction_V = np.broadcast_to(np.asarray(friction_V, float), (n,))
+    loss = np.broadcast_to(np.asarray(cond.sample_loss, float), (n,))
+    if np.any((delay < 0.0) | (delay > 2.0 * period_s + 1e-12)):
+        raise ValueError(f"command_delay_s must be 0 to 2 periods ({2 * period_s} s)")
+    per_substep = bool(np.any(delay) or np.any(dead_zone) or np.any(friction_V))
+    lossy = bool(np.any(loss))
+    rng = np.random.default_rng(cond.seed)
+    scales = np.broadcast_to(np.asarray(cond.reference_speed_scale, float), (n,))
+    if np.all(scales == 1.0):
+        ref_at = partial(reference_at, scenario.reference)
+    elif scenario.reference.kind == "circle":
+        ref_at = _references(scenario.reference, scales)
+    else:
+        raise ValueError("reference_speed_scale applies to a circle reference only")
 
     pose0 = np.asarray(fleet.initial_pose, float)
     x, y, th = (pose0[:, i].copy() for i in range(3))
@@ -150,55 +225,112 @@ def run_batch(
         right, left = motor_angles_rad(robot, s, th, th0)
         return encoder_counts(right, cpr, ARRAY), encoder_counts(left, cpr, ARRAY)
 
+    def coefficients(u_r, u_l):
+        jr = inertia - mass * d * d
+        return (
+            force_per_V * (u_r + u_l) / mass,
+            torque_per_V * (u_r - u_l) / jr,
+            damp_v / mass,
+            damp_w / jr,
+            amp / mass,
+            amp / jr,
+        )
+
+    def at_motor(u, xi):
+        """The driver's dead zone, then the Coulomb friction as the voltage it takes away."""
+        u = np.where(np.abs(u) <= dead_zone, 0.0, u - np.sign(u) * dead_zone)
+        moving = np.abs(xi) > 1e-6
+        stuck = np.sign(u) * np.maximum(np.abs(u) - friction_V, 0.0)
+        return np.where(moving, u - np.sign(xi) * friction_V, stuck)
+
     c_r, c_l = counts()
-    sx, sy, emax = zero.copy(), zero.copy(), zero.copy()
+    sx, sy, su, emax = zero.copy(), zero.copy(), zero.copy(), zero.copy()
+    sat = np.zeros(n, dtype=np.int64)
+    over_s, diverged = zero.copy(), np.zeros(n, dtype=bool)
+    since = np.zeros(n)  # time since the last SAMPLE that reached the host
+    silent = np.zeros(n, dtype=np.int64)  # periods without a PWM, for the watchdog
+    history = np.zeros((4, 2, n))  # the duty voltages sent at samples k, k−1, k−2, k−3
     t = 0.0  # summed period by period, as host.session and the plant do
     cmd = None
     start = time.perf_counter()
-    for k in range(steps + 1):
-        ds = dth = zero
-        dt = 0.0
-        if k > 0:
-            n_r, n_l = counts()
-            dphi_r = wheel_increment_rad(count_delta(c_r, n_r), cpr, robot.gear_ratio)
-            dphi_l = wheel_increment_rad(count_delta(c_l, n_l), cpr, robot.gear_ratio)
-            c_r, c_l = n_r, n_l
-            ds, dth = displacement(dphi_r, dphi_l, r, big_r)
-            pose = advance(pose, ds, dth, ARRAY)
-            dt = period_s
-            t += period_s
-        ref = reference_at(scenario.reference, t)
-        cmd = ctrl.step(Measurement(t, dt, pose, ds, dth, ref, (v, w)))
-        u_r = duty_voltage(to_duty(cmd.u_r_V, supply, pwm_max, ARRAY), supply, pwm_max)
-        u_l = duty_voltage(to_duty(cmd.u_l_V, supply, pwm_max, ARRAY), supply, pwm_max)
-        ex, ey = ref.x_m - x, ref.y_m - y
-        sx += ex * ex
-        sy += ey * ey
-        np.maximum(emax, np.hypot(ex, ey), out=emax)
-        if k == steps:
-            break
-        i = 0
-        while i < nsub:  # the period in runs of substeps between payload events
-            while events and events[0][0] <= t + i * h + 1e-9:
-                mass = mass + events.pop(0)[1]
-            j = i + 1
-            while j < nsub and not (events and events[0][0] <= t + j * h + 1e-9):
-                j += 1
-            jr = inertia - mass * d * d
-            coefficients = (
-                force_per_V * (u_r + u_l) / mass,
-                torque_per_V * (u_r - u_l) / jr,
-                damp_v / mass,
-                damp_w / jr,
-                amp / mass,
-                amp / jr,
-            )
-            x, y, th, s, v, w = rk4(
-                (x, y, th, s, v, w), coefficients, d, wf, t + i * h, h, j - i, disturbed, ARRAY
-            )
-            i = j
+    with np.errstate(all="ignore"):  # a diverging robot overflows; it is flagged, not raised
+        for k in range(steps + 1):
+            ds = dth = zero
+            dt = 0.0
+            lost = np.zeros(n, dtype=bool)
+            if k > 0:
+                t += period_s
+                since = since + period_s
+                if lossy:
+                    lost = rng.random(n) < loss
+                n_r, n_l = counts()
+                dphi_r = wheel_increment_rad(count_delta(c_r, n_r), cpr, believed.gear_ratio)
+                dphi_l = wheel_increment_rad(count_delta(c_l, n_l), cpr, believed.gear_ratio)
+                ds, dth = displacement(dphi_r, dphi_l, believed.wheel_radius_m, believed.half_axle_m)
+                dt = since.copy() if lossy else period_s
+                if lossy:
+                    ds, dth = np.where(lost, 0.0, ds), np.where(lost, 0.0, dth)
+                    c_r, c_l = np.where(lost, c_r, n_r), np.where(lost, c_l, n_l)
+                    pose = _hold(lost, pose, advance(pose, ds, dth, ARRAY))
+                else:
+                    c_r, c_l = n_r, n_l
+                    pose = advance(pose, ds, dth, ARRAY)
+            ref = ref_at(t)
+            before = dict(vars(ctrl)) if lossy else None
+            cmd = ctrl.step(Measurement(t, dt, pose, ds, dth, ref, (v, w)))
+            duty_r = to_duty(cmd.u_r_V, supply, pwm_max, ARRAY)
+            duty_l = to_duty(cmd.u_l_V, supply, pwm_max, ARRAY)
+            sent = np.stack([duty_voltage(duty_r, supply, pwm_max), duty_voltage(duty_l, supply, pwm_max)])
+            saturated_now = (np.abs(duty_r) >= pwm_max) | (np.abs(duty_l) >= pwm_max)
+            if lossy:
+                for key, value in before.items():
+                    setattr(ctrl, key, _hold(lost, value, getattr(ctrl, key)))
+                since = np.where(lost, since, 0.0)
+                silent = np.where(lost, silent + 1, 0)
+                sent = np.where(lost, history[0], sent)
+                sent = np.where(silent >= cond.watchdog_periods, 0.0, sent)
+                saturated_now = saturated_now & ~lost
+            history = np.concatenate([sent[None], history[:-1]])
+            ex, ey = ref.x_m - x, ref.y_m - y
+            err = np.hypot(ex, ey)
+            sx += ex * ex
+            sy += ey * ey
+            su += 0.5 * (sent[0] * sent[0] + sent[1] * sent[1])
+            sat += saturated_now
+            np.maximum(emax, err, out=emax)
+            fast = np.maximum(np.abs(v + big_r * w), np.abs(v - big_r * w)) / r > no_load_wheel
+            over_s = np.where(fast, over_s + period_s, 0.0)
+            diverged |= (err > DIVERGED_ERROR_M) | ~np.isfinite(err) | (over_s > OVERSPEED_LIMIT_S)
+            if k == steps:
+                break
+            i = 0
+            while i < nsub:  # the period in runs of substeps with nothing changing inside
+                t_sub = t + i * h
+                while events and events[0][0] <= t_sub + 1e-9:
+                    mass = mass + events.pop(0)[1]
+                if per_substep:
+                    lag = np.clip(np.ceil((delay - i * h) / period_s - 1e-9), 0, 3).astype(np.int64)
+                    u = history[lag, :, np.arange(n)].T
+                    xi_r, xi_l = (v + big_r * w) / r, (v - big_r * w) / r
+                    u = (at_motor(u[0], xi_r), at_motor(u[1], xi_l))
+                    j = i + 1
+                else:
+                    u = (history[0, 0], history[0, 1])
+                    j = i + 1
+                    while j < nsub and not (events and events[0][0] <= t + j * h + 1e-9):
+                        j += 1
+                state = rk4((x, y, th, s, v, w), coefficients(*u), d, wf, t_sub, h, j - i, disturbed, ARRAY)
+                x, y, th, s, v, w = state
+                i = j
     elapsed = time.perf_counter() - start
     samples = steps + 1
+    final = _final(controller, ctrl, cmd)
+    if "U1" in final:
+        norm = np.sqrt(final["U1"] ** 2 + final["U2"] ** 2 + final["U3"] ** 2)
+    elif "W_norm" in final:
+        norm = np.asarray(final["W_norm"])
+    else:
+        norm = np.full(n, np.nan)
     return BatchResult(
         np.sqrt(sx / samples),
         np.sqrt(sy / samples),
@@ -206,7 +338,11 @@ def run_batch(
         samples,
         n * steps * nsub,
         elapsed,
-        _final(controller, ctrl, cmd),
+        final,
+        np.sqrt(su / samples),
+        sat / samples,
+        diverged,
+        norm,
     )
 
 

@@ -19,6 +19,7 @@ class Ops(NamedTuple):
     sin: Any
     cos: Any
     tanh: Any
+    exp: Any
     hypot: Any
     floor: Any  # to an integer count (int for SCALAR, int64 for ARRAY)
     round: Any  # half to even, to an integer
@@ -26,6 +27,7 @@ class Ops(NamedTuple):
     where: Any  # where(condition, a, b)
     wrap: Any  # an angle to within π of 0 (the two differ only at an exact ±π)
     full: Any  # full(n, value): n copies of value (just value for SCALAR)
+    positive: Any  # positive(x): True when x (every element of it) is above 0
 
 
 def _wrap_scalar(a: float) -> float:
@@ -41,6 +43,7 @@ SCALAR = Ops(
     sin=math.sin,
     cos=math.cos,
     tanh=math.tanh,
+    exp=math.exp,
     hypot=math.hypot,
     floor=math.floor,
     round=round,
@@ -48,12 +51,14 @@ SCALAR = Ops(
     where=lambda c, a, b: a if c else b,
     wrap=_wrap_scalar,
     full=lambda n, value: value,
+    positive=lambda x: x > 0.0,
 )
 
 ARRAY = Ops(
     sin=np.sin,
     cos=np.cos,
     tanh=np.tanh,
+    exp=np.exp,
     hypot=np.hypot,
     floor=lambda x: np.floor(x).astype(np.int64),
     round=lambda x: np.round(x).astype(np.int64),
@@ -61,6 +66,7 @@ ARRAY = Ops(
     where=np.where,
     wrap=_wrap_array,
     full=lambda n, value: np.full(n, float(value)),
+    positive=lambda x: bool(np.all(np.asarray(x) > 0.0)),
 )
 
 

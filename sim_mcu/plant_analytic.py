@@ -88,7 +88,7 @@ class AnalyticPlant:
             raise ValueError(f"payload events make the mass {min(masses)!r} kg; it must stay positive")
         if robot.inertia_kgm2 - max(masses) * robot.com_offset_m**2 <= 0.0:
             raise ValueError("payload events make I − m·d² non-positive")
-        tau_min = min(min(self._time_constants(m)) for m in masses)
+        tau_min = min(min(time_constants_s(robot, m, robot.inertia_kgm2)) for m in masses)
         if max_substep_s is None:
             max_substep_s = min(DEFAULT_MAX_SUBSTEP_S, SUBSTEP_PER_TIME_CONSTANT * tau_min)
         if not (math.isfinite(max_substep_s) and max_substep_s > 0.0):
@@ -120,14 +120,6 @@ class AnalyticPlant:
             scenario.pushes,
             **options,
         )
-
-    def _time_constants(self, mass_kg: float) -> tuple[float, float]:
-        robot = self.robot
-        tau_v = mass_kg * robot.wheel_radius_m**2 / (2.0 * robot.damping)
-        tau_w = (
-            (robot.inertia_kgm2 - mass_kg * robot.com_offset_m**2) / mass_kg * tau_v / robot.half_axle_m**2
-        )
-        return tau_v, tau_w
 
     # --- Plant interface -------------------------------------------------------------------------
 
@@ -199,6 +191,14 @@ class AnalyticPlant:
         disturbed = bool(coefficients[4] or coefficients[5])
         state = rk4(state, coefficients, self.robot.com_offset_m, self._dist_freq, self._t, h, n, disturbed)
         self._x, self._y, self._th, self._s, self._v, self._w = state
+
+
+def time_constants_s(robot: RobotParams, mass_kg, inertia_kgm2):
+    """(τv, τω): how fast v and ω settle after a voltage step, m r²/(2 N² KT Kb/Ra) and its ω
+    counterpart; one robot or N (arrays)."""
+    tau_v = mass_kg * robot.wheel_radius_m**2 / (2.0 * robot.damping)
+    tau_w = (inertia_kgm2 - mass_kg * robot.com_offset_m**2) / mass_kg * tau_v / robot.half_axle_m**2
+    return tau_v, tau_w
 
 
 def motor_angles_rad(robot: RobotParams, s_m, theta_rad, theta0_rad):

@@ -122,7 +122,7 @@ class PIController:
         vc = kinematic_control(e, m.ref, self.kinematic, ops)
         xi_c = wheel_speeds(self.robot, *vc)
         error = (0.0, 0.0)
-        if self._xi_prev is not None and m.dt_s > 0.0:
+        if self._xi_prev is not None and ops.positive(m.dt_s):
             xi = wheel_speeds(self.robot, m.ds_m / m.dt_s, m.dtheta_rad / m.dt_s)
             error = (self._xi_prev[0] - xi[0], self._xi_prev[1] - xi[1])
         u, grow = pi_voltages(self.robot, self.gains, xi_c, error, self.integral)

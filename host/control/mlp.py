@@ -105,7 +105,7 @@ def hidden_layer(V: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return z, sig, s * (1.0 - s)
 
 
-def tune(W, V, x, z, sig, dsig, ec: np.ndarray, dt_s: float, gains: MlpGains):
+def tune(W, V, x, z, sig, dsig, ec: np.ndarray, dt_s, gains: MlpGains):
     """One Euler step of Lewis's laws; ec is (n, 2). Returns the new (W, V)."""
     norm = np.sqrt(np.sum(ec * ec, axis=-1))[:, None, None]
     dsig_z = np.concatenate([np.zeros(z.shape[:-1] + (1,)), dsig * z], axis=-1)  # σ̂' Vᵀ x
@@ -164,8 +164,9 @@ class MLPController:
         if self._scalar:
             force, torque = float(force[0]), float(torque[0])
         u_r, u_l = voltages_for(self.robot, force, torque)
-        if m.dt_s > 0.0:
-            self.W, self.V = tune(self.W, self.V, x, z, sig, dsig, ec, m.dt_s, self.gains)
+        if ops.positive(m.dt_s):  # a dt per robot multiplies each robot's (hidden, 2) weights
+            dt_s = m.dt_s if np.ndim(m.dt_s) == 0 else np.reshape(m.dt_s, (-1, 1, 1))
+            self.W, self.V = tune(self.W, self.V, x, z, sig, dsig, ec, dt_s, self.gains)
         if self._scalar:
             values = tuple(
                 float(v) for v in (np.linalg.norm(self.W), np.linalg.norm(self.V), *f_hat[0], *ec[0])

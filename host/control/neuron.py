@@ -23,7 +23,6 @@ Discrete form, once per sampling interval T (the MCU's period):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from host.control.actuator import back_emf_torque, voltages_for
@@ -84,11 +83,11 @@ class NeuronController:
         dvc = kinematic_rate(e, vc, m.ref, self.kinematic, ops)
 
         ec = (0.0, 0.0)
-        if self._vc_prev is not None and m.dt_s > 0.0:
+        if self._vc_prev is not None and ops.positive(m.dt_s):
             ec = (self._vc_prev[0] - m.ds_m / m.dt_s, self._vc_prev[1] - m.dtheta_rad / m.dt_s)
             self._learn(ec, m.dt_s)
         drive = vc if self.filter_input == "vc" else ec
-        decay = math.exp(-g.a * g.k * m.dt_s)
+        decay = ops.exp(-g.a * g.k * m.dt_s)
         gain = (1.0 - decay) / g.a
         self.psi = [self.psi[i] * decay + gain * drive[i] for i in range(2)]
 
@@ -102,7 +101,7 @@ class NeuronController:
         extras = dict(zip(self.log_fields, (u1, u2, u3, *self.psi, *ec), strict=True))
         return Command(u_r, u_l, e, vc, extras)
 
-    def _learn(self, ec, dt_s: float) -> None:
+    def _learn(self, ec, dt_s) -> None:
         """One Euler step of (41) with the regressor of the interval ec belongs to."""
         g = self.gains
         dv, dw = self._dvc_prev
