@@ -1,3 +1,2 @@
-"""PC side: robot and scenario parameters, the serial link to the MCU, and the probe tool (the
-conformance suite is protocol/conformance.py). The paper's controller and its 16 ms loop will
-live here too."""
+"""PC side: the control laws (host/control/) and the 16 ms loop that runs them over the serial
+link, with its outputs and the open-loop probe."""

@@ -138,18 +138,23 @@ class RobotLink:
                 return frame
         return None
 
+    def drop_queued(self, kind: type | tuple[type, ...]) -> list[tuple[int, p.Message]]:
+        """Remove and return, oldest first, every queued frame of this kind (received, not yet
+        taken by receive, poll or drain); other kinds stay queued. Does not read the port."""
+        dropped = [f for f in self._pending if isinstance(f[1], kind)]
+        self._pending = [f for f in self._pending if not isinstance(f[1], kind)]
+        return dropped
+
     def request(self, msg: p.Message, answer: type, timeout_s: float = ANSWER_TIMEOUT_S) -> p.Message:
         """Send msg and return its answer; a NACK in between raises LinkError."""
         self.nacks.clear()
         # An unread answer of this kind from before cannot be the answer to this request.
-        self._pending = [f for f in self._pending if not isinstance(f[1], (answer, p.Nack))]
+        self.drop_queued((answer, p.Nack))
         self.send(msg)
         _, got = self.receive((answer, p.Nack), timeout_s)
         if isinstance(got, p.Nack) and answer is not p.Nack:
-            reasons = {1: "bad length", 2: "bad value", 3: "unknown type"}
-            raise LinkRefused(
-                f"{self.port_name}: MCU refused {type(msg).__name__} ({reasons.get(got.reason, got.reason)})"
-            )
+            reason = p.NACK_REASONS.get(got.reason, got.reason)
+            raise LinkRefused(f"{self.port_name}: MCU refused {type(msg).__name__} ({reason})")
         return got
 
     def hello(self, timeout_s: float = ANSWER_TIMEOUT_S) -> p.Info:
@@ -158,8 +163,8 @@ class RobotLink:
 
     def configure(
         self,
-        period_ms: int = 16,
-        watchdog_periods: int = 6,
+        period_ms: int = p.DEFAULT_PERIOD_MS,
+        watchdog_periods: int = p.DEFAULT_WATCHDOG_PERIODS,
         stream: bool = True,
         timeout_s: float = ANSWER_TIMEOUT_S,
     ) -> p.Info:
@@ -179,9 +184,8 @@ class RobotLink:
         """The newest SAMPLE: older ones still queued are dropped (counted in skipped_samples),
         since a control loop answers the latest measurement."""
         frame = self.receive(p.Sample, timeout_s)
-        newer = [f for f in self._pending if isinstance(f[1], p.Sample)]
+        newer = self.drop_queued(p.Sample)
         if newer:
-            self._pending = [f for f in self._pending if not isinstance(f[1], p.Sample)]
             self.skipped_samples += len(newer)
             frame = newer[-1]
         return frame

@@ -20,10 +20,16 @@ STATUS_RX_ERROR = 0x08
 # CONFIG.flags bits.
 FLAG_STREAM = 0x01
 
-# NACK reasons.
+# The settings in force after boot (SPEC §4), which CONFIG's fields default to.
+DEFAULT_PERIOD_MS = 16
+DEFAULT_WATCHDOG_PERIODS = 6
+DEFAULT_FLAGS = 0
+
+# NACK reasons, and their names as SPEC §3 gives them.
 NACK_BAD_LENGTH = 1
 NACK_BAD_VALUE = 2
 NACK_UNKNOWN_TYPE = 3
+NACK_REASONS = {NACK_BAD_LENGTH: "bad length", NACK_BAD_VALUE: "bad value", NACK_UNKNOWN_TYPE: "unknown type"}
 
 
 @dataclass(frozen=True)
@@ -33,9 +39,9 @@ class Hello:
 
 @dataclass(frozen=True)
 class Config:
-    period_ms: int = 16
-    watchdog_periods: int = 6
-    flags: int = 0
+    period_ms: int = DEFAULT_PERIOD_MS
+    watchdog_periods: int = DEFAULT_WATCHDOG_PERIODS
+    flags: int = DEFAULT_FLAGS
 
 
 @dataclass(frozen=True)

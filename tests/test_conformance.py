@@ -1,4 +1,4 @@
-"""The conformance suite (protocol/conformance.py) against the emulator: the real firmware
+"""The conformance suite (protocol/conformance/) against the emulator: the real firmware
 passes every check in both clocks, and each deliberately broken firmware variant
 (firmware/tests/variants.py, built by `make variants`) fails the check meant to catch it."""
 

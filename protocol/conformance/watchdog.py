@@ -1,0 +1,106 @@
+"""Checks of stopping the motors: the watchdog (streaming or not) and STOP."""
+
+from __future__ import annotations
+
+import protocol as p
+from protocol.link import count_delta, tick_delta
+
+from .harness import GRACE_S, CheckFailed, Device, expect, stats_delta
+from .stream import Stream
+
+
+def check_watchdog(dev: Device) -> str:
+    """With the host silent after a PWM, the motors stop after watchdog_periods (±1, counted in
+    the MCU's ticks from the SAMPLE that first reflects the PWM): status bit0, watchdog_trips
+    +1 exactly, cleared by the next PWM."""
+    dev.settle()
+    period, w = 20, 5
+    before = dev.stats()
+    s = Stream(dev, period, w)
+    d = max(1, dev.pwm_max // 4)
+    for _ in range(8):
+        s.step(d, d)
+    arming = s.step(d, d)
+    # The SAMPLE that first reflects the arming PWM: the PWM arrived in the period before it.
+    got = s.wait(3 * w + 3, until=lambda x: x.applied_seq == arming.sample_seq)
+    k_a = got[-1].tick
+    expect(got[-1].applied_seq == arming.sample_seq, "the last PWM never took effect")
+    got = s.wait(3 * w + 3, until=lambda x: bool(x.status & p.STATUS_WATCHDOG))
+    if not got[-1].status & p.STATUS_WATCHDOG:
+        s.close()
+        raise CheckFailed(f"no watchdog stop within {3 * w + 3} periods of silence (watchdog_periods {w})")
+    k_f = got[-1].tick
+    periods = tick_delta(k_a, k_f)
+    trip_counts = got[-1]
+    later = s.wait(w + 2)  # more silence: a disarmed watchdog does not trip again
+    still = all(x.status & p.STATUS_WATCHDOG for x in later)
+    moved_after = count_delta(trip_counts.count_r, later[-1].count_r)
+    cleared = s.observe(0, 0)
+    s.close()
+    trips = stats_delta(before, dev.stats())["watchdog_trips"]
+    measured = (
+        f"tripped {periods} periods after the PWM took effect (watchdog_periods {w}), watchdog_trips +{trips}, "
+        f"status {cleared:#04x} after the next PWM, right wheel {moved_after:+d} counts in the {w + 2} periods after the trip"
+    )
+    expect(abs(periods - w) <= 1, measured)
+    # The trip must stop the motors: the wheels coast down, as after STOP (check_stop).
+    drive = abs(count_delta(got[0].count_r, trip_counts.count_r)) * (w + 2) / max(1, len(got))
+    expect(abs(moved_after) * 4 < drive, f"the motors kept running after the trip: {measured}")
+    expect(still, f"watchdog bit cleared without a PWM: {measured}")
+    expect(trips == 1, f"trip not counted once: {measured}")
+    expect(not cleared & p.STATUS_WATCHDOG, f"watchdog bit not cleared by a PWM: {measured}")
+    return measured
+
+
+def check_stop(dev: Device) -> str:
+    """STOP stops the motors and disarms the watchdog: no trip in 2·watchdog_periods of
+    silence, and the wheels slow to under a quarter of their speed."""
+    dev.settle()
+    period, w = 20, 4
+    before = dev.stats()
+    s = Stream(dev, period, w)
+    d = max(1, dev.pwm_max // 3)
+    for _ in range(15):
+        s.step(d, d)
+    a = s.current[1]
+    s.step(d, d)
+    b = s.current[1]
+    drive = abs(count_delta(a.count_r, b.count_r)) + abs(count_delta(a.count_l, b.count_l))
+    dev.link.stop()  # the answer to the current SAMPLE
+    got = s.wait(2 * w + 8)
+    tail = got[-2:]
+    coast = abs(count_delta(tail[0].count_r, tail[1].count_r)) + abs(
+        count_delta(tail[0].count_l, tail[1].count_l)
+    )
+    tripped = any(x.status & p.STATUS_WATCHDOG for x in got)
+    s.close()
+    trips = stats_delta(before, dev.stats())["watchdog_trips"]
+    measured = f"counts per period {drive} driving, {coast} after {2 * w + 8} periods stopped; watchdog_trips +{trips}"
+    expect(not tripped and trips == 0, f"the watchdog tripped after STOP: {measured}")
+    expect(drive > 0 and coast * 4 < drive, f"the wheels did not slow down: {measured}")
+    return measured
+
+
+def check_not_streaming(dev: Device) -> str:
+    """With streaming off: a PWM is applied (the next SAMPLE's applied_seq names it), it is never
+    late, and it arms the watchdog, which trips as it does while streaming."""
+    dev.settle()
+    # settle() left the boot settings in force: the watchdog times out after w periods of these
+    period, w = p.DEFAULT_PERIOD_MS, p.DEFAULT_WATCHDOG_PERIODS
+    before = dev.stats()
+    dev.link.pwm(123, 0, 0)  # zero duty: the motors stay still, the watchdog is armed all the same
+    dev.listen(3 * w * period / 1000.0 + GRACE_S)
+    delta = stats_delta(before, dev.stats())
+    dev.link.pwm(77, 0, 0)
+    s = Stream(dev, period, w)
+    first = s.current[1]
+    s.close()
+    measured = (
+        f"after a PWM and {3 * w} silent periods: watchdog_trips +{delta['watchdog_trips']}, "
+        f"late_commands +{delta['late_commands']}; a later PWM's seq 77 reported as applied_seq "
+        f"{first.applied_seq} by the first SAMPLE"
+    )
+    expect(delta["late_commands"] == 0, f"a PWM counted late while not streaming: {measured}")
+    expect(delta["watchdog_trips"] == 1, f"the watchdog did not trip once while not streaming: {measured}")
+    expect(first.applied_seq == 77, f"a PWM sent while not streaming was not applied: {measured}")
+    return measured
