@@ -171,9 +171,8 @@ def run_batch(
     mass = np.asarray(fleet.mass_kg, float).copy()
     inertia = np.asarray(fleet.inertia_kgm2, float)
     believed = cond.controller_robot or robot
-    ctrl = make_controller(
-        controller, believed, settings, true_mass_kg=mass.copy(), true_inertia_kgm2=inertia
-    )
+    known = (mass.copy(), inertia) if cond.computed_torque_knows_mass else (None, None)
+    ctrl = make_controller(controller, believed, settings, true_mass_kg=known[0], true_inertia_kgm2=known[1])
     ctrl.reset(n)
     duration_s = scenario.duration_s if duration_s is None else duration_s
     steps = round(duration_s / period_s)

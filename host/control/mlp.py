@@ -108,10 +108,11 @@ def hidden_layer(V: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 def tune(W, V, x, z, sig, dsig, ec: np.ndarray, dt_s, gains: MlpGains):
     """One Euler step of Lewis's laws; ec is (n, 2). Returns the new (W, V)."""
     norm = np.sqrt(np.sum(ec * ec, axis=-1))[:, None, None]
+    f, g = (np.reshape(k, (-1, 1, 1)) if np.ndim(k) else k for k in (gains.f, gains.g))  # per robot
     dsig_z = np.concatenate([np.zeros(z.shape[:-1] + (1,)), dsig * z], axis=-1)  # σ̂' Vᵀ x
-    w_dot = gains.f * (np.einsum("ni,nj->nij", sig - dsig_z, ec) - gains.kappa * norm * W)
+    w_dot = f * (np.einsum("ni,nj->nij", sig - dsig_z, ec) - gains.kappa * norm * W)
     back = dsig * np.einsum("nij,nj->ni", W[:, 1:, :], ec)  # σ̂'ᵀ W ec
-    v_dot = gains.g * (np.einsum("ni,nj->nij", x, back) - gains.kappa * norm * V)
+    v_dot = g * (np.einsum("ni,nj->nij", x, back) - gains.kappa * norm * V)
     return W + dt_s * w_dot, V + dt_s * v_dot
 
 
