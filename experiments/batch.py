@@ -83,6 +83,9 @@ class Conditions:
     sample_loss: object = 0.0  # probability that a SAMPLE does not reach the host
     reference_speed_scale: object = 1.0  # the circle's speed (and so ωr) scaled, same radius
     watchdog_periods: int = 6  # the firmware's: this many periods without a PWM stop the motors
+    # computed torque, the ideal reference, knows each robot's own m and I; False: only what
+    # controller_robot says (a payload not told to the controllers)
+    computed_torque_knows_mass: bool = True
     seed: int = 0  # of the lost SAMPLEs
 
 
