@@ -27,7 +27,7 @@ FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
 IMAGE   := $(BUILD)/firmware.img
 SLOT    := $(BUILD)/flash/firmware.img
 
-.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper bench faults lint clean
+.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas bench faults lint clean
 
 help:
 	@echo "make run                     run the main job"
@@ -36,6 +36,7 @@ help:
 	@echo "make firmware | flash        build the emulation image | write it to the emulator's flash"
 	@echo "make conformance PORT=...    check a serial device against protocol v1"
 	@echo "make paper | bench | fuzz    paper figures | benchmarks | fuzzers (FUZZ_SECONDS=60 each)"
+	@echo "make atlas [QUICK=1]         where each controller breaks: runs/atlas/report.md"
 	@echo "make variants                broken firmware builds for the conformance tests"
 	@echo "make faults                  tracking under byte faults on the wire (0-5 %)"
 	@echo "make lint | clean           ruff, and the import-linter layers (pyproject.toml)"
@@ -175,6 +176,11 @@ bench: $(STAMP) $(SLOT) $(BUILD)/codec_bench
 # The circle on the full stack with 0, 0.1, 1 and 5 % of the wire's bytes damaged (README table).
 faults: $(STAMP) $(SLOT)
 	$(PY) bench/fault_table.py
+
+# The robustness atlas: every controller along each axis, two maps, the full-stack subset.
+ATLAS_OUT ?= runs/atlas
+atlas: $(STAMP) $(SLOT)
+	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick)
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SLOT)

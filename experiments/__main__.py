@@ -1,6 +1,7 @@
 """python -m experiments COMMAND: the experiments built on the host and the emulator.
 
 paper     the paper's results reproduced, with the baselines (see experiments/paper.py)
+atlas     where each controller breaks, axis by axis (see experiments/atlas.py)
 figures   every figure of a finished `paper` folder redrawn from its files (experiments/figures.py)
 """
 
@@ -22,6 +23,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     paper.add_argument("--sweep-runs", type=int, default=1000, help="robots per controller in the sweep")
     paper.add_argument("--quick", action="store_true", help="a short smoke run, not the paper's set-up")
+    atlas = sub.add_parser("atlas", help="where each controller breaks: the robustness atlas")
+    atlas.add_argument(
+        "--out", type=Path, default=Path("runs/atlas"), help="output folder (default runs/atlas)"
+    )
+    atlas.add_argument("--quick", action="store_true", help="3 values per axis, 10 s runs: a smoke run")
     figures = sub.add_parser("figures", help="redraw the figures of a paper folder, running nothing")
     figures.add_argument(
         "--from",
@@ -42,6 +48,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
+        if args.command == "atlas":
+            from .atlas_run import main as atlas_main
+
+            return atlas_main(args.out, args.quick)
         if args.command == "figures":
             from .figures import main as figures_main
 

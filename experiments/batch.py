@@ -102,6 +102,8 @@ class BatchResult:
     saturated: np.ndarray | None = None  # fraction of samples with a duty at ±pwm_max
     diverged: np.ndarray | None = None  # error over 1 m, a NaN, or a wheel over no-load speed > 1 s
     weights_norm: np.ndarray | None = None  # ‖Û‖ (proposed), ‖W‖ (MLP) at the end; NaN for others
+    odometry_index_x: np.ndarray | None = None  # I(xr − x) on the odometry pose, as the host sees it
+    odometry_index_y: np.ndarray | None = None
 
     @property
     def robot_steps_per_s(self) -> float:
@@ -247,6 +249,7 @@ def run_batch(
 
     c_r, c_l = counts()
     sx, sy, su, emax = zero.copy(), zero.copy(), zero.copy(), zero.copy()
+    ox, oy = zero.copy(), zero.copy()
     sat = np.zeros(n, dtype=np.int64)
     over_s, diverged = zero.copy(), np.zeros(n, dtype=bool)
     since = np.zeros(n)  # time since the last SAMPLE that reached the host
@@ -297,6 +300,8 @@ def run_batch(
             err = np.hypot(ex, ey)
             sx += ex * ex
             sy += ey * ey
+            ox += (ref.x_m - pose[0]) ** 2
+            oy += (ref.y_m - pose[1]) ** 2
             su += 0.5 * (sent[0] * sent[0] + sent[1] * sent[1])
             sat += saturated_now
             np.maximum(emax, err, out=emax)
@@ -345,6 +350,8 @@ def run_batch(
         sat / samples,
         diverged,
         norm,
+        np.sqrt(ox / samples),
+        np.sqrt(oy / samples),
     )
 
 

@@ -27,13 +27,35 @@ def experiment_full_stack(
     host's outputs into out; returns its summary.json. on_time gets the run's time as the
     host's log grows."""
     emu_args = ["--clock", "lockstep", "--plant", "pymunk", "--scenario", "experiment"]
-    host_args = ["--trajectory", "experiment", "--duration", f"{duration_s:g}", "--out", str(out)]
+    host_args = ["--trajectory", "experiment", "--duration", f"{duration_s:g}"]
+    return host_on_emulator(out, emu_args, host_args, "experiment", on_time)
+
+
+def host_on_emulator(
+    out: Path,
+    emu_args: list[str],
+    host_args: list[str],
+    what: str,
+    on_time: Callable[[float], None] = lambda _: None,
+) -> dict:
+    """`python -m host run HOST_ARGS --out OUT` against a fresh `python -m sim_mcu EMU_ARGS`;
+    returns the host's summary.json. Raises FullStackError naming `what` when either fails."""
     try:
-        with emulator(emu_args) as emu, tempfile.TemporaryDirectory(prefix="paper-") as tmp:
+        with emulator(emu_args) as emu, tempfile.TemporaryDirectory(prefix="full-stack-") as tmp:
             host_err = Path(tmp) / "host.err"
             with host_err.open("w") as err:
                 host = subprocess.Popen(
-                    [sys.executable, "-m", "host", "run", "--port", str(emu.link), *host_args],
+                    [
+                        sys.executable,
+                        "-m",
+                        "host",
+                        "run",
+                        "--port",
+                        str(emu.link),
+                        *host_args,
+                        "--out",
+                        str(out),
+                    ],
                     cwd=REPO_ROOT,
                     stdout=subprocess.DEVNULL,
                     stderr=err,
@@ -42,9 +64,9 @@ def experiment_full_stack(
                     time.sleep(POLL_S)
                     on_time(_logged_time(out / "log.csv"))
             if host.returncode != 0:
-                raise FullStackError(f"experiment: the full-stack run failed: {_last_line(host_err)}")
+                raise FullStackError(f"{what}: the full-stack run failed: {_last_line(host_err)}")
     except EmulatorDidNotStart as exc:
-        raise FullStackError(f"experiment: {exc}") from None
+        raise FullStackError(f"{what}: {exc}") from None
     return json.loads((out / "summary.json").read_text())
 
 

@@ -1,0 +1,405 @@
+"""The robustness atlas (`make atlas`): where each controller breaks, axis by axis.
+
+Every point is the paper's circle (its disturbance, +1.5 kg at 60 s, 140 s, indices on the true
+pose) with one thing changed from the nominal robot. The batch engine (experiments.batch, the
+one implementation of every law) runs all points: each point is one robot of a fleet, so a whole
+axis runs in one pass, except for the sampling period, which sets the loop itself and so gets a
+pass of its own per value. The full stack (firmware in the emulator, the host over the pty,
+lockstep, pymunk plant) reruns a subset (experiments.atlas_full_stack).
+
+What an axis value means (ours where the issue leaves it open):
+- motor_model_error s: the controllers' KT and Kb are s times the true ones (the plant keeps
+  its own); motor_resistance_error s: their Ra is s times the true one.
+- gear_ratio N: plant and controllers both have gear N (the motor unchanged), which moves the
+  translational time constant m·Ra·r²/(2·N²·KT·Kb) across two decades.
+- payload s: the robot's body mass and inertia are s times the nominal 9 kg and 5 kg·m² (the
+  scenario's +1.5 kg at 60 s stays as it is); no controller is told, computed torque included.
+- coulomb_friction T: a Coulomb torque T (N·m) at each wheel, as the drive voltage it takes
+  away, signed by the wheel's speed at each plant substep (held when the wheel stands still);
+  dead_zone V: the driver gives 0 V below V and u − sign(u)·V above (as the pymunk plant does).
+- sampling_period T; command_delay: the delay in periods from a sample to its command taking
+  effect; sample_loss p: each SAMPLE lost with probability p (seeded), the host then sends no
+  command (the MCU holds the last one, its watchdog stops the motors after 6 silent periods)
+  and integrates the counts across the gap at the next sample it gets.
+- reference_speed s: the circle run at s times 0.05 m/s on the same radius (ωr scales too).
+- encoder_resolution c: c counts per motor revolution, reported to the host as INFO does.
+
+A run diverged when its position error went over 1 m, a value became NaN, or a wheel ran above
+its no-load speed for more than 1 s. The breaking point on each side of nominal is the first
+value, going outward, where either index exceeds twice its nominal value or the run diverged.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from experiments.batch import Conditions, Fleet, run_batch
+from host.control.gains import Settings, load_settings
+from host.control.registry import CONTROLLERS
+from model.robot import RobotParams, load_robot
+from model.scenario import Scenario, load_scenario
+
+SCENARIO = "circle"
+NOMINAL_PERIOD_S = 0.016
+
+
+@dataclass(frozen=True)
+class Axis:
+    values: tuple[float, ...]
+    nominal: float
+    unit: str
+    label: str
+
+
+AXES: dict[str, Axis] = {
+    "motor_model_error": Axis(
+        (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5), 1.0, "×", "controller's KT, Kb / true"
+    ),
+    "motor_resistance_error": Axis(
+        (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5), 1.0, "×", "controller's Ra / true"
+    ),
+    "gear_ratio": Axis((10.0, 20.0, 50.0, 100.0, 147.0, 200.0, 300.0), 147.0, "", "gear ratio N"),
+    "payload": Axis((0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0), 1.0, "×", "body mass and inertia / nominal"),
+    # stall: the 24 V supply gives 12.9 N·m at a standing wheel
+    "coulomb_friction": Axis(
+        (0.0, 0.2, 0.5, 1.0, 2.0, 4.0, 8.0, 10.0, 12.0, 13.0), 0.0, "N·m", "Coulomb torque per wheel"
+    ),
+    "dead_zone": Axis((0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 20.0, 24.0), 0.0, "V", "driver dead zone"),
+    "sampling_period": Axis((0.004, 0.008, 0.016, 0.024, 0.032, 0.048, 0.064), 0.016, "s", "sampling period"),
+    "command_delay": Axis((0.0, 0.25, 0.5, 1.0, 1.5, 2.0), 0.0, "periods", "command delay"),
+    "sample_loss": Axis((0.0, 0.05, 0.1, 0.2, 0.3), 0.0, "", "fraction of SAMPLEs lost"),
+    "reference_speed": Axis(
+        (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0, 8.0, 10.0), 1.0, "×", "reference speed / 0.05 m/s"
+    ),
+    "encoder_resolution": Axis(
+        (50.0, 100.0, 200.0, 300.0, 600.0, 1200.0, 2400.0),
+        600.0,
+        "counts/rev",
+        "encoder counts per motor revolution",
+    ),
+}
+
+# name: (x axis, x values, y axis, y values)
+MAPS: dict[str, tuple[str, tuple[float, ...], str, tuple[float, ...]]] = {
+    "motor_model_error_x_gear_ratio": (
+        "motor_model_error",
+        (0.5, 0.7, 1.0, 1.3, 1.5),
+        "gear_ratio",
+        (20.0, 50.0, 147.0, 300.0),
+    ),
+    "payload_x_sampling_period": (
+        "payload",
+        (0.5, 1.0, 2.0, 4.0),
+        "sampling_period",
+        (0.008, 0.016, 0.032, 0.064),
+    ),
+}
+
+ABLATIONS = ("proposed-no-gamma", "proposed-no-kv", "proposed-kinematic-only")
+ATLAS_CONTROLLERS = (*CONTROLLERS, *ABLATIONS)
+
+# "At its best": each controller tuned at each of these points over the same budget, a 3 × 3
+# grid of factors on the two gains of its dynamic level (the kinematic gains stay the paper's).
+BEST_POINTS = {
+    "motor_model_error=0.5": ("motor_model_error", 0.5),
+    "payload=4": ("payload", 4.0),
+    "gear_ratio=20": ("gear_ratio", 20.0),
+}
+TUNING_FACTORS = (1.0 / 3.0, 1.0, 3.0)
+TUNED_GAINS = {  # controller: (settings field, gain names)
+    "proposed": ("proposed", ("kv", "gamma")),
+    "proposed-ec": ("proposed", ("kv", "gamma")),
+    "mlp": ("mlp", ("f", "kd")),
+    "pi": ("pi", ("kp", "ki")),
+    "computed-torque": ("computed_torque", ("kd_v", "kd_w")),
+}
+
+QUICK_DURATION_S = 10.0
+METRICS = (
+    "I_x",
+    "I_y",
+    "max_error",
+    "effort",
+    "saturated",
+    "diverged",
+    "weights_norm",
+    "I_x_odometry",
+    "I_y_odometry",
+)
+
+Point = tuple[tuple[str, float], ...]  # the axis values that differ from nominal, sorted
+
+
+def point(**values: float) -> Point:
+    return tuple(sorted((k, float(v)) for k, v in values.items() if float(v) != AXES[k].nominal))
+
+
+def quick_values(axis: Axis) -> tuple[float, ...]:
+    """The two ends and the nominal value."""
+    return tuple(sorted({axis.values[0], axis.nominal, axis.values[-1]}))
+
+
+def base_controller(name: str, settings: Settings) -> tuple[str, Settings]:
+    """The registry's controller and the settings an atlas controller runs with."""
+    g = settings.proposed
+    if name == "proposed-no-gamma":
+        return "proposed", replace(settings, proposed=replace(g, gamma=(0.0, 0.0, 0.0)))
+    if name == "proposed-no-kv":
+        return "proposed", replace(settings, proposed=replace(g, kv=0.0))
+    if name == "proposed-kinematic-only":
+        return "proposed", replace(settings, proposed=replace(g, kv=0.0, gamma=(0.0, 0.0, 0.0)))
+    return name, settings
+
+
+# --- one batch pass: a list of points as the robots of one fleet ---------------------------------
+
+
+def _column(points: list[Point], axis: str) -> np.ndarray:
+    return np.array([dict(p).get(axis, AXES[axis].nominal) for p in points])
+
+
+def run_points(
+    controller: str,
+    points: list[Point],
+    *,
+    period_s: float = NOMINAL_PERIOD_S,
+    duration_s: float | None = None,
+    settings: Settings | None = None,
+    robot: RobotParams | None = None,
+    scenario: Scenario | None = None,
+) -> list[dict[str, float]]:
+    """The metrics of each point for one controller, all points in one batch pass at period_s
+    (a point's sampling_period, if any, must be period_s)."""
+    robot = robot or load_robot()
+    scenario = scenario or load_scenario(SCENARIO)
+    name, settings = base_controller(controller, settings or load_settings())
+    n = len(points)
+    model_error = _column(points, "motor_model_error")
+    gear = _column(points, "gear_ratio")
+    cpr = _column(points, "encoder_resolution").astype(np.int64)
+    payload = _column(points, "payload")
+    true = replace(robot, gear_ratio=gear, encoder_cpr=cpr)
+    believed = replace(
+        true,
+        kt_Nm_per_A=robot.kt_Nm_per_A * model_error,
+        kb_V_s_per_rad=robot.kb_V_s_per_rad * model_error,
+        ra_ohm=robot.ra_ohm * _column(points, "motor_resistance_error"),
+    )
+    nominal = Fleet.nominal(robot, scenario, n)
+    fleet = replace(nominal, mass_kg=robot.mass_kg * payload, inertia_kgm2=robot.inertia_kgm2 * payload)
+    conditions = Conditions(
+        controller_robot=believed,
+        coulomb_Nm=_column(points, "coulomb_friction"),
+        dead_zone_V=_column(points, "dead_zone"),
+        command_delay_s=_column(points, "command_delay") * period_s,
+        sample_loss=_column(points, "sample_loss"),
+        reference_speed_scale=_column(points, "reference_speed"),
+        computed_torque_knows_mass=False,
+    )
+    res = run_batch(
+        name,
+        true,
+        scenario,
+        fleet,
+        settings=settings,
+        duration_s=duration_s,
+        period_s=period_s,
+        conditions=conditions,
+    )
+    columns = (
+        res.index_x, res.index_y, res.max_error_m, res.effort_V, res.saturated, res.diverged, res.weights_norm,
+        res.odometry_index_x, res.odometry_index_y,
+    )  # fmt: skip
+    return [dict(zip(METRICS, (_number(c[i]) for c in columns), strict=True)) for i in range(n)]
+
+
+def _number(x: Any) -> float | bool | None:
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+# --- breaking points -------------------------------------------------------------------------------
+
+
+def breaking_points(
+    values: list[float],
+    nominal: float,
+    i_x: list,
+    i_y: list,
+    diverged: list[bool],
+    nominal_i: tuple[float, float],
+) -> dict[str, float | None]:
+    """On each side of nominal, the first value going outward where I_x or I_y is over twice
+    nominal_i, or the run diverged (an index of None counts as diverged); None where there is none."""
+
+    def broken(k: int) -> bool:
+        if diverged[k] or i_x[k] is None or i_y[k] is None:
+            return True
+        return i_x[k] > 2.0 * nominal_i[0] or i_y[k] > 2.0 * nominal_i[1]
+
+    centre = values.index(nominal)
+    low = next((values[k] for k in range(centre - 1, -1, -1) if broken(k)), None)
+    high = next((values[k] for k in range(centre + 1, len(values)) if broken(k)), None)
+    return {"low": low, "high": high}
+
+
+# --- the plan: which batch passes cover which points ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Pass:
+    controller: str
+    period_s: float
+    points: tuple[Point, ...]
+    settings_override: tuple[tuple[str, str, tuple[float, ...]], ...] = ()  # (field, gain, per-robot values)
+
+
+def plan(quick: bool) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
+    """The axis values, the maps and the batch passes of the atlas (without the tuning)."""
+    axes = {k: quick_values(a) if quick else a.values for k, a in AXES.items()}
+    maps = {}
+    for name, (xa, xv, ya, yv) in MAPS.items():
+        maps[name] = (xa, (xv[0], xv[-1]) if quick else xv, ya, (yv[0], yv[-1]) if quick else yv)
+    by_period: dict[float, set[Point]] = {}
+
+    def add(p: Point) -> None:
+        period = dict(p).get("sampling_period", NOMINAL_PERIOD_S)
+        by_period.setdefault(period, set()).add(tuple((k, v) for k, v in p if k != "sampling_period"))
+
+    add(point())
+    for axis, values in axes.items():
+        for v in values:
+            add(point(**{axis: v}))
+    for xa, xv, ya, yv in maps.values():
+        for x in xv:
+            for y in yv:
+                add(point(**{xa: x, ya: y}))
+    passes = []
+    for controller in ATLAS_CONTROLLERS:
+        for period, pts in sorted(by_period.items()):
+            slow = sorted(p for p in pts if "gear_ratio" in dict(p))  # small plant substeps: apart
+            rest = sorted(p for p in pts if "gear_ratio" not in dict(p))
+            passes += [Pass(controller, period, tuple(group)) for group in (rest, slow) if group]
+    return axes, maps, passes
+
+
+def tuning_passes(quick: bool, settings: Settings) -> list[tuple[str, str, Pass]]:
+    """(point name, controller, pass) for "at its best": each controller's 3 × 3 gain grid at each
+    tuning point, the nine candidates as nine robots of one pass."""
+    out = []
+    for label, (axis, value) in BEST_POINTS.items():
+        for controller, (field, gains) in TUNED_GAINS.items():
+            grid = [(a, b) for a in TUNING_FACTORS for b in TUNING_FACTORS]
+            override = tuple((field, gain, tuple(f[i] for f in grid)) for i, gain in enumerate(gains))
+            period = value if axis == "sampling_period" else NOMINAL_PERIOD_S
+            pts = tuple(point(**{axis: value}) for _ in grid)
+            out.append((label, controller, Pass(controller, period, pts, override)))
+    return out
+
+
+def tuned_settings(settings: Settings, override) -> Settings:
+    """settings with each (field, gain, factors) scaled per robot (arrays of factors)."""
+    for field, gain, factors in override:
+        f = np.asarray(factors)
+        section = getattr(settings, field)
+        if gain == "gamma":
+            section = replace(section, gamma=tuple(g * f for g in section.gamma))
+        elif gain in ("kd_v", "kd_w") or (gain == "kd" and field == "mlp"):
+            kd = list(section.kd)
+            for i in (0,) if gain == "kd_v" else (1,) if gain == "kd_w" else (0, 1):
+                kd[i] = kd[i] * f
+            section = replace(section, kd=tuple(kd))
+        else:
+            section = replace(section, **{gain: getattr(section, gain) * f})
+        settings = replace(settings, **{field: section})
+    return settings
+
+
+def _run_pass(job: tuple[Pass, float | None]) -> list[dict[str, float]]:
+    p, duration_s = job
+    settings = tuned_settings(load_settings(), p.settings_override)
+    return run_points(
+        p.controller, list(p.points), period_s=p.period_s, duration_s=duration_s, settings=settings
+    )
+
+
+def run_passes(passes: list[Pass], duration_s: float | None, workers: int | None = None, on_done=None):
+    """Every pass's metrics, in the order given; passes spread over a process per core."""
+    workers = workers or os.cpu_count() or 1
+    results: list[Any] = [None] * len(passes)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_run_pass, (p, duration_s)): i for i, p in enumerate(passes)}
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            if on_done is not None:
+                on_done(passes[futures[future]])
+    return results
+
+
+# --- assembling results.json -----------------------------------------------------------------------
+
+
+def assemble(axes, maps, passes: list[Pass], outcomes) -> dict:
+    """results.json's nominal, axes and maps from the passes' outcomes."""
+    table: dict[tuple[str, Point, float], dict] = {}
+    for p, metrics in zip(passes, outcomes, strict=True):
+        for pt, m in zip(p.points, metrics, strict=True):
+            table[(p.controller, pt, p.period_s)] = m
+
+    def at(controller: str, pt: Point) -> dict:
+        d = dict(pt)
+        period = d.pop("sampling_period", NOMINAL_PERIOD_S)
+        return table[(controller, tuple(sorted(d.items())), period)]
+
+    nominal = {c: {k: at(c, point())[k] for k in ("I_x", "I_y")} for c in ATLAS_CONTROLLERS}
+    result_axes: dict[str, Any] = {}
+    for axis, values in axes.items():
+        entry: dict[str, Any] = {"values": list(values), "nominal": AXES[axis].nominal}
+        for c in ATLAS_CONTROLLERS:
+            rows = [at(c, point(**{axis: v})) for v in values]
+            cols = {k: [r[k] for r in rows] for k in METRICS}
+            cols["breaking_point"] = breaking_points(
+                list(values), AXES[axis].nominal, cols["I_x"], cols["I_y"], cols["diverged"],
+                (nominal[c]["I_x"], nominal[c]["I_y"]),
+            )  # fmt: skip
+            entry[c] = cols
+        result_axes[axis] = entry
+    result_maps: dict[str, Any] = {}
+    for name, (xa, xv, ya, yv) in maps.items():
+        entry = {"x_axis": xa, "y_axis": ya, "x_values": list(xv), "y_values": list(yv)}
+        for c in ATLAS_CONTROLLERS:
+            grid = [[at(c, point(**{xa: x, ya: y})) for x in xv] for y in yv]
+            entry[c] = {k: [[cell[k] for cell in row] for row in grid] for k in ("I_x", "I_y", "diverged")}
+        result_maps[name] = entry
+    return {"nominal": nominal, "axes": result_axes, "maps": result_maps}
+
+
+def assemble_best(tuning: list[tuple[str, str, Pass]], outcomes) -> dict:
+    """For each tuning point and controller: the candidate with the smallest I_x + I_y, its
+    factors, and the paper's gains (the grid's centre, factors 1 and 1) at that point."""
+    best: dict[str, Any] = {}
+    for (label, controller, p), metrics in zip(tuning, outcomes, strict=True):
+        scores = [
+            math.inf if m["diverged"] or m["I_x"] is None or m["I_y"] is None else m["I_x"] + m["I_y"]
+            for m in metrics
+        ]
+        k = int(np.argmin(scores))
+        paper = metrics[len(metrics) // 2]
+        best.setdefault(label, {})[controller] = {
+            "factors": {gain: factors[k] for _, gain, factors in p.settings_override},
+            "I_x": metrics[k]["I_x"],
+            "I_y": metrics[k]["I_y"],
+            "diverged": metrics[k]["diverged"],
+            "paper_gains_I_x": paper["I_x"],
+            "paper_gains_I_y": paper["I_y"],
+            "candidates": len(metrics),
+        }
+    return best

@@ -1,0 +1,86 @@
+"""The atlas's full-stack subset: points of the motor-model, gear-ratio, payload and
+sampling-period axes rerun through the firmware in the emulator and the host over the pty.
+
+A point changes what it changes through the same files a user would edit: the host's robot file
+(what the controller believes), the emulator's robot file (the true robot) and the host's
+controller settings (the period). Both run in lockstep, so every run is exact and repeatable.
+Each point runs on the pymunk plant (the prototype's non-idealities) and on the analytic plant
+(the batch engine's model), so a difference from the batch splits into the engine's share and
+the plant's.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from pathlib import Path
+
+from experiments.full_stack import host_on_emulator
+from model.config_file import REPO_ROOT
+from model.robot import DEFAULT_ROBOT, load_robot
+
+CONTROLLER_TOML = REPO_ROOT / "config" / "controller.toml"
+
+# (axis, value): at least 12 points across the motor-model, drive-damping, mass and timing axes
+POINTS = (
+    ("motor_model_error", 0.5),
+    ("motor_model_error", 0.7),
+    ("motor_model_error", 1.3),
+    ("motor_model_error", 1.5),
+    ("gear_ratio", 50.0),
+    ("gear_ratio", 100.0),
+    ("gear_ratio", 200.0),
+    ("payload", 0.5),
+    ("payload", 2.0),
+    ("payload", 4.0),
+    ("sampling_period", 0.008),
+    ("sampling_period", 0.032),
+    ("sampling_period", 0.064),
+)
+QUICK_POINTS = (("motor_model_error", 0.5), ("sampling_period", 0.064))
+PLANTS = ("pymunk", "analytic")
+
+
+def with_values(text: str, values: dict[str, float | int]) -> str:
+    """A TOML file's text with `key = value` set for each key, each of which must appear once."""
+    for key, value in values.items():
+        pattern = re.compile(rf"^{re.escape(key)}\s*=\s*[^#\n]*?(\s*#.*)?$", re.MULTILINE)
+        text, count = pattern.subn(lambda m, k=key, v=value: f"{k} = {v!r}{m.group(1) or ''}", text)
+        if count != 1:
+            raise ValueError(f"key {key!r} appears {count} times, expected once")
+    return text
+
+
+def point_files(axis: str, value: float, folder: Path) -> tuple[Path, Path, Path]:
+    """(the emulator's robot file, the host's robot file, the host's settings) for a point."""
+    robot = load_robot()
+    text = DEFAULT_ROBOT.read_text()
+    true, believed, settings = {}, {}, {}
+    if axis == "motor_model_error":
+        believed = {"kt_Nm_per_A": robot.kt_Nm_per_A * value, "kb_V_s_per_rad": robot.kb_V_s_per_rad * value}
+    elif axis == "gear_ratio":
+        true = believed = {"gear_ratio": value}
+    elif axis == "payload":
+        true = {"mass_kg": robot.mass_kg * value, "inertia_kgm2": robot.inertia_kgm2 * value}
+    elif axis == "sampling_period":
+        settings = {"period_ms": round(value * 1000)}
+    else:
+        raise ValueError(f"the full stack does not run the {axis} axis")
+    paths = (folder / "true.toml", folder / "believed.toml", folder / "controller.toml")
+    paths[0].write_text(with_values(text, true))
+    paths[1].write_text(with_values(text, believed))
+    paths[2].write_text(with_values(CONTROLLER_TOML.read_text(), settings))
+    return paths
+
+
+def run_point(axis: str, value: float, plant: str, duration_s: float, controller: str = "proposed") -> dict:
+    """The host's tracking summary (its indices are on the odometry, all the host has) of one
+    point on the full stack."""
+    with tempfile.TemporaryDirectory(prefix="atlas-") as tmp:
+        folder = Path(tmp)
+        true, believed, settings = point_files(axis, value, folder)
+        emu = ["--clock", "lockstep", "--plant", plant, "--scenario", "circle", "--robot", str(true)]
+        host = ["--trajectory", "circle", "--scenario", "circle", "--controller", controller]
+        host += ["--duration", f"{duration_s:g}", "--robot", str(believed), "--config", str(settings)]
+        summary = host_on_emulator(folder / "out", emu, host, f"atlas {axis}={value:g} ({plant})")
+    return summary["tracking"]

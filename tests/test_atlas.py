@@ -1,0 +1,139 @@
+"""The robustness atlas (experiments/atlas*.py): its batch engine agrees with the scalar
+in-process simulation, its breaking points are found where they are, `--quick` writes every key
+of results.json, and two runs write the same results.json."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from experiments import atlas
+from experiments.atlas_full_stack import with_values
+from experiments.atlas_run import run_atlas
+from experiments.simulate import simulate
+from host.control.gains import load_settings
+from host.control.registry import make_controller
+from model.robot import load_robot
+from model.scenario import load_scenario
+from sim_mcu.plant_analytic import AnalyticPlant
+
+ROBOT = load_robot()
+CIRCLE = load_scenario("circle")
+
+
+def _scalar_run(axis: str, value: float, duration_s: float) -> tuple[float, float]:
+    """The same point with the scalar controller and plant of experiments.simulate."""
+    believed, true, period = ROBOT, ROBOT, atlas.NOMINAL_PERIOD_S
+    if axis == "motor_model_error":
+        believed = replace(
+            ROBOT, kt_Nm_per_A=ROBOT.kt_Nm_per_A * value, kb_V_s_per_rad=ROBOT.kb_V_s_per_rad * value
+        )
+    elif axis == "payload":
+        true = replace(ROBOT, mass_kg=ROBOT.mass_kg * value, inertia_kgm2=ROBOT.inertia_kgm2 * value)
+    elif axis == "gear_ratio":
+        believed = true = replace(ROBOT, gear_ratio=value)
+    elif axis == "encoder_resolution":
+        believed = true = replace(ROBOT, encoder_cpr=int(value))
+    elif axis == "sampling_period":
+        period = value
+    plant = AnalyticPlant.from_scenario(true, CIRCLE)
+    controller = make_controller("proposed", believed, load_settings())
+    sim = simulate(controller, believed, CIRCLE, plant=plant, duration_s=duration_s, period_s=period)
+    return sim.metrics.index_x, sim.metrics.index_y
+
+
+@pytest.mark.parametrize(
+    ("axis", "value"),
+    [
+        ("motor_model_error", 0.7),
+        ("payload", 2.0),
+        ("gear_ratio", 50.0),
+        ("encoder_resolution", 100.0),
+        ("sampling_period", 0.032),
+    ],
+)
+def test_atlas_engine_agrees_with_the_scalar_simulation_at_a_point(axis, value):
+    period = value if axis == "sampling_period" else atlas.NOMINAL_PERIOD_S
+    pt = atlas.point(**{axis: value})
+    pt = tuple((k, v) for k, v in pt if k != "sampling_period")
+    (got,) = atlas.run_points("proposed", [pt], period_s=period, duration_s=20.0)
+    want = _scalar_run(axis, value, 20.0)
+    assert (got["I_x"], got["I_y"]) == pytest.approx(want, rel=1e-9)
+    nominal = _scalar_run("motor_model_error", 1.0, 20.0)
+    assert (
+        abs(want[0] / nominal[0] - 1.0) > 1e-6 or abs(want[1] / nominal[1] - 1.0) > 1e-6
+    )  # the point differs
+
+
+def test_breaking_points_on_synthetic_curves():
+    values = [0.5, 0.7, 1.0, 1.3, 1.5]
+    flat = [1.0] * 5
+    no = [False] * 5
+    assert atlas.breaking_points(values, 1.0, flat, flat, no, (1.0, 1.0)) == {"low": None, "high": None}
+    # twice the nominal exactly is not over it; just over it breaks; the first going outward counts
+    rising = [3.0, 2.5, 1.0, 2.0, 2.0001]
+    assert atlas.breaking_points(values, 1.0, rising, flat, no, (1.0, 1.0)) == {"low": 0.7, "high": 1.5}
+    # either index breaks, and so does a divergence or a missing (NaN) index
+    assert atlas.breaking_points(values, 1.0, flat, [1, 1, 1, 2.1, 1], no, (1.0, 1.0))["high"] == 1.3
+    assert (
+        atlas.breaking_points(values, 1.0, flat, flat, [True, False, False, False, False], (1, 1))["low"]
+        == 0.5
+    )
+    assert atlas.breaking_points(values, 1.0, [1, None, 1, 1, 1], flat, no, (1.0, 1.0))["low"] == 0.7
+    # nominal at the end of the axis: nothing below it
+    assert atlas.breaking_points([0.0, 1.0, 2.0], 0.0, [1, 1, 5], [1, 1, 1], [False] * 3, (1, 1)) == {
+        "low": None,
+        "high": 2.0,
+    }
+
+
+def test_a_toml_value_is_set_once_and_a_missing_key_is_refused():
+    text = "a = 1 # one\nb = 2\n"
+    assert with_values(text, {"a": 3.5}) == "a = 3.5 # one\nb = 2\n"
+    with pytest.raises(ValueError, match="'c' appears 0 times"):
+        with_values(text, {"c": 1})
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("atlas")
+    return out, run_atlas(out, quick=True)
+
+
+def test_quick_atlas_writes_every_key_of_results_json(quick):
+    out, results = quick
+    written = json.loads((out / "results.json").read_text())
+    assert written == json.loads(json.dumps(results))
+    controllers = [*atlas.CONTROLLERS, *atlas.ABLATIONS]
+    assert set(written["nominal"]) == set(controllers)
+    assert set(written["axes"]) == set(atlas.AXES)
+    for axis, entry in written["axes"].items():
+        assert entry["values"] == list(atlas.quick_values(atlas.AXES[axis]))
+        for c in controllers:
+            for key in ("I_x", "I_y", "max_error", "effort", "saturated", "diverged"):
+                assert len(entry[c][key]) == len(entry["values"]), (axis, c, key)
+            assert set(entry[c]["breaking_point"]) == {"low", "high"}
+    for name, entry in written["maps"].items():
+        for c in controllers:
+            assert len(entry[c]["I_x"]) == len(entry["y_values"])
+            assert all(len(row) == len(entry["x_values"]) for row in entry[c]["I_x"] + entry[c]["I_y"]), name
+    assert len(written["full_stack"]) >= 2
+    for row in written["full_stack"]:
+        assert set(row) >= {"axis", "value", "controller", "I_x", "I_y", "batch_I_x", "batch_I_y"}
+        if row["plant"] == "analytic":  # the same model: the engines agree closely
+            assert row["I_x"] == pytest.approx(row["batch_I_x"], rel=0.02)
+    assert set(written["best"]) == set(atlas.BEST_POINTS)
+    for name in [*(f"axis_{a}" for a in atlas.AXES), *(f"map_{m}" for m in atlas.MAPS)]:
+        assert (out / f"{name}.png").stat().st_size > 1000
+    report = (out / "report.md").read_text()
+    for heading in ("What the adaptive level buys", "Breaking points", "At its best", "The full stack"):
+        assert heading in report
+
+
+def test_two_atlas_runs_write_the_same_results(tmp_path):
+    first = run_atlas(tmp_path / "a", quick=True, duration_s=2.0)
+    second = run_atlas(tmp_path / "b", quick=True, duration_s=2.0)
+    assert first == second
+    assert (tmp_path / "a" / "results.json").read_bytes() == (tmp_path / "b" / "results.json").read_bytes()
