@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from host.control.actuator import back_emf_torque, voltages_for
-from host.control.interface import Command, Measurement
+from host.control.interface import Command, GainsController, Measurement
 from host.control.kinematic import (
     PAPER_KINEMATIC,
     KinematicGains,
@@ -96,20 +96,13 @@ def computed_torque(robot: RobotParams, gains: ComputedTorqueGains, mass_kg, ine
 # --- the controllers -----------------------------------------------------------------------------
 
 
-class PIController:
+class PIController(GainsController):
     """Implements host.control.interface.Controller; uses the encoders only."""
 
     name = "pi"
     needs_velocity = False
     log_fields = ("xi_r", "xi_l", "err_r", "err_l", "int_r", "int_l")
-
-    def __init__(
-        self, robot: RobotParams, kinematic: KinematicGains = PAPER_KINEMATIC, gains: PiGains = PiGains()
-    ) -> None:
-        self.robot = robot
-        self.kinematic = kinematic
-        self.gains = gains
-        self.reset()
+    default_gains = PiGains
 
     def reset(self, robots: int | None = None) -> None:
         ops = self.ops = ops_for(robots)
@@ -132,28 +125,26 @@ class PIController:
         return Command(u[0], u[1], e, vc, dict(zip(self.log_fields, values, strict=True)))
 
 
-class ComputedTorqueController:
+class ComputedTorqueController(GainsController):
     """Implements host.control.interface.Controller; needs Measurement.velocity and knows the
     robot: robot's m and I, or per robot the arrays mass_kg and inertia_kgm2 when given."""
 
     name = "computed-torque"
     needs_velocity = True
     log_fields = ("ec1", "ec2")
+    default_gains = ComputedTorqueGains
 
     def __init__(
         self,
         robot: RobotParams,
         kinematic: KinematicGains = PAPER_KINEMATIC,
-        gains: ComputedTorqueGains = ComputedTorqueGains(),
+        gains: ComputedTorqueGains | None = None,
         mass_kg=None,
         inertia_kgm2=None,
     ) -> None:
-        self.robot = robot
-        self.kinematic = kinematic
-        self.gains = gains
         self.mass_kg = robot.mass_kg if mass_kg is None else mass_kg
         self.inertia_kgm2 = robot.inertia_kgm2 if inertia_kgm2 is None else inertia_kgm2
-        self.reset()
+        super().__init__(robot, kinematic, gains)
 
     def reset(self, robots: int | None = None) -> None:
         self.ops = ops_for(robots)

@@ -13,9 +13,11 @@ shape (N,) (the batch engine). The same code runs both ways: there is no second 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
+from host.control.kinematic import PAPER_KINEMATIC, KinematicGains
 from host.control.odometry import Pose
+from model.robot import RobotParams
 from model.trajectory import RefPoint
 
 
@@ -47,3 +49,19 @@ class Controller(Protocol):
     def reset(self, robots: int | None = None) -> None: ...
 
     def step(self, m: Measurement) -> Command: ...
+
+
+class GainsController:
+    """What the baselines share: built from the robot the controller believes, the kinematic
+    gains of (26) (the paper's by default) and the gains of its dynamic level (default_gains()
+    by default); reset for one robot on construction."""
+
+    default_gains: Any = None  # the gains dataclass of the subclass
+
+    def __init__(
+        self, robot: RobotParams, kinematic: KinematicGains = PAPER_KINEMATIC, gains: Any = None
+    ) -> None:
+        self.robot = robot
+        self.kinematic = kinematic
+        self.gains = self.default_gains() if gains is None else gains
+        self.reset()

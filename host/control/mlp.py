@@ -38,10 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.control.actuator import back_emf_torque, voltages_for
-from host.control.interface import Command, Measurement
+from host.control.interface import Command, GainsController, Measurement
 from host.control.kinematic import (
-    PAPER_KINEMATIC,
-    KinematicGains,
     kinematic_control,
     kinematic_rate,
     tracking_error,
@@ -125,20 +123,13 @@ def generalised_torque(robot: RobotParams, gains: MlpGains, f_hat: np.ndarray, v
     )
 
 
-class MLPController:
+class MLPController(GainsController):
     """Implements host.control.interface.Controller; needs Measurement.velocity."""
 
     name = "mlp"
     needs_velocity = True
     log_fields = ("W_norm", "V_norm", "f1", "f2", "ec1", "ec2")
-
-    def __init__(
-        self, robot: RobotParams, kinematic: KinematicGains = PAPER_KINEMATIC, gains: MlpGains = MlpGains()
-    ) -> None:
-        self.robot = robot
-        self.kinematic = kinematic
-        self.gains = gains
-        self.reset()
+    default_gains = MlpGains
 
     def reset(self, robots: int | None = None) -> None:
         self._scalar = robots is None
