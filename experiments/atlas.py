@@ -32,18 +32,18 @@ value, going outward, where either index exceeds twice its nominal value or the 
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from experiments.batch import Conditions, Fleet, run_batch
+from experiments.batch import SUBSTEP_S, Conditions, Fleet, run_batch
 from host.control.gains import Settings, load_settings
 from host.control.registry import CONTROLLERS
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario
+from sim_mcu.plant import substeps
+from sim_mcu.plant_analytic import SUBSTEP_PER_TIME_CONSTANT, time_constants_s
 
 SCENARIO = "circle"
 NOMINAL_PERIOD_S = 0.016
@@ -165,49 +165,57 @@ def _column(points: list[Point], axis: str) -> np.ndarray:
 
 
 def run_points(
-    controller: str,
+    controllers: str | list[str],
     points: list[Point],
     *,
     period_s: float = NOMINAL_PERIOD_S,
     duration_s: float | None = None,
-    settings: Settings | None = None,
+    settings: Settings | list[Settings] | None = None,
     robot: RobotParams | None = None,
     scenario: Scenario | None = None,
-) -> list[dict[str, float]]:
-    """The metrics of each point for one controller, all points in one batch pass at period_s
-    (a point's sampling_period, if any, must be period_s)."""
+) -> list[dict[str, float]] | dict[str, list[dict[str, float]]]:
+    """The metrics of each point: for one controller a list over the points, for several a dict
+    of such lists. Every controller runs every point, all in one batch pass at period_s (a
+    point's sampling_period, if any, must be period_s); settings, one or one per controller."""
+    one = isinstance(controllers, str)
+    names = [controllers] if one else list(controllers)
+    if not isinstance(settings, list):
+        settings = [settings or load_settings()] * len(names)
     robot = robot or load_robot()
     scenario = scenario or load_scenario(SCENARIO)
-    name, settings = base_controller(controller, settings or load_settings())
-    n = len(points)
-    model_error = _column(points, "motor_model_error")
-    gear = _column(points, "gear_ratio")
-    cpr = _column(points, "encoder_resolution").astype(np.int64)
-    payload = _column(points, "payload")
-    true = replace(robot, gear_ratio=gear, encoder_cpr=cpr)
+    runs = [base_controller(c, s) for c, s in zip(names, settings, strict=True)]
+    every = list(points) * len(names)  # controller blocks, each over all points
+    n = len(every)
+    model_error = _column(every, "motor_model_error")
+    payload = _column(every, "payload")
+    true = replace(
+        robot,
+        gear_ratio=_column(every, "gear_ratio"),
+        encoder_cpr=_column(every, "encoder_resolution").astype(np.int64),
+    )
     believed = replace(
         true,
         kt_Nm_per_A=robot.kt_Nm_per_A * model_error,
         kb_V_s_per_rad=robot.kb_V_s_per_rad * model_error,
-        ra_ohm=robot.ra_ohm * _column(points, "motor_resistance_error"),
+        ra_ohm=robot.ra_ohm * _column(every, "motor_resistance_error"),
     )
     nominal = Fleet.nominal(robot, scenario, n)
     fleet = replace(nominal, mass_kg=robot.mass_kg * payload, inertia_kgm2=robot.inertia_kgm2 * payload)
     conditions = Conditions(
         controller_robot=believed,
-        coulomb_Nm=_column(points, "coulomb_friction"),
-        dead_zone_V=_column(points, "dead_zone"),
-        command_delay_s=_column(points, "command_delay") * period_s,
-        sample_loss=_column(points, "sample_loss"),
-        reference_speed_scale=_column(points, "reference_speed"),
+        coulomb_Nm=_column(every, "coulomb_friction"),
+        dead_zone_V=_column(every, "dead_zone"),
+        command_delay_s=_column(every, "command_delay") * period_s,
+        sample_loss=_column(every, "sample_loss"),
+        reference_speed_scale=_column(every, "reference_speed"),
         computed_torque_knows_mass=False,
     )
     res = run_batch(
-        name,
+        [name for name, _ in runs],
         true,
         scenario,
         fleet,
-        settings=settings,
+        settings=[s for _, s in runs],
         duration_s=duration_s,
         period_s=period_s,
         conditions=conditions,
@@ -216,7 +224,22 @@ def run_points(
         res.index_x, res.index_y, res.max_error_m, res.effort_V, res.saturated, res.diverged, res.weights_norm,
         res.odometry_index_x, res.odometry_index_y,
     )  # fmt: skip
-    return [dict(zip(METRICS, (_number(c[i]) for c in columns), strict=True)) for i in range(n)]
+    rows = [dict(zip(METRICS, (_number(c[i]) for c in columns), strict=True)) for i in range(n)]
+    k = len(points)
+    per = {c: rows[b * k : (b + 1) * k] for b, c in enumerate(names)}
+    return per[names[0]] if one else per
+
+
+def plant_substeps(pt: Point, period_s: float, robot: RobotParams | None = None) -> int:
+    """How many plant substeps a point needs per period: the analytic plant's rule, min(1 ms,
+    0.36 τ) over its masses, so that each robot is integrated as the scalar plant would."""
+    robot = robot or load_robot()
+    d = dict(pt)
+    s = d.get("payload", 1.0)
+    r = replace(robot, gear_ratio=d.get("gear_ratio", robot.gear_ratio))
+    masses = [robot.mass_kg * s, robot.mass_kg * s + 1.5]
+    tau = min(min(time_constants_s(r, m, robot.inertia_kgm2 * s)) for m in masses)
+    return substeps(period_s, min(SUBSTEP_S, SUBSTEP_PER_TIME_CONSTANT * tau))
 
 
 def _number(x: Any) -> float | bool | None:
@@ -256,23 +279,29 @@ def breaking_points(
 
 @dataclass(frozen=True)
 class Pass:
-    controller: str
+    """One batch run: every controller at every point, at one sampling period."""
+
+    controllers: tuple[str, ...]
     period_s: float
     points: tuple[Point, ...]
-    settings_override: tuple[tuple[str, str, tuple[float, ...]], ...] = ()  # (field, gain, per-robot values)
+    # per controller: ((settings field, gain, per-robot factors), ...), for the tuning
+    overrides: tuple[tuple[tuple[str, str, tuple[float, ...]], ...], ...] = ()
 
 
 def plan(quick: bool) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
-    """The axis values, the maps and the batch passes of the atlas (without the tuning)."""
+    """The axis values, the maps and the batch passes of the atlas (without the tuning): one
+    pass per sampling period and plant substep count, so that a robot needing short plant
+    substeps (a high gear ratio, a light body) does not slow the others down."""
     axes = {k: quick_values(a) if quick else a.values for k, a in AXES.items()}
     maps = {}
     for name, (xa, xv, ya, yv) in MAPS.items():
         maps[name] = (xa, (xv[0], xv[-1]) if quick else xv, ya, (yv[0], yv[-1]) if quick else yv)
-    by_period: dict[float, set[Point]] = {}
+    groups: dict[tuple[float, int], set[Point]] = {}
 
     def add(p: Point) -> None:
         period = dict(p).get("sampling_period", NOMINAL_PERIOD_S)
-        by_period.setdefault(period, set()).add(tuple((k, v) for k, v in p if k != "sampling_period"))
+        rest = tuple((k, v) for k, v in p if k != "sampling_period")
+        groups.setdefault((period, plant_substeps(rest, period)), set()).add(rest)
 
     add(point())
     for axis, values in axes.items():
@@ -282,26 +311,25 @@ def plan(quick: bool) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], l
         for x in xv:
             for y in yv:
                 add(point(**{xa: x, ya: y}))
-    passes = []
-    for controller in ATLAS_CONTROLLERS:
-        for period, pts in sorted(by_period.items()):
-            slow = sorted(p for p in pts if "gear_ratio" in dict(p))  # small plant substeps: apart
-            rest = sorted(p for p in pts if "gear_ratio" not in dict(p))
-            passes += [Pass(controller, period, tuple(group)) for group in (rest, slow) if group]
+    passes = [
+        Pass(ATLAS_CONTROLLERS, period, tuple(sorted(pts))) for (period, _), pts in sorted(groups.items())
+    ]
     return axes, maps, passes
 
 
-def tuning_passes(quick: bool, settings: Settings) -> list[tuple[str, str, Pass]]:
-    """(point name, controller, pass) for "at its best": each controller's 3 × 3 gain grid at each
-    tuning point, the nine candidates as nine robots of one pass."""
+def tuning_passes(settings: Settings) -> list[tuple[str, Pass]]:
+    """(point name, pass) for "at its best": at each tuning point one pass in which each tuned
+    controller runs its 3 × 3 gain grid, the nine candidates as nine robots."""
+    grid = [(a, b) for a in TUNING_FACTORS for b in TUNING_FACTORS]
     out = []
     for label, (axis, value) in BEST_POINTS.items():
-        for controller, (field, gains) in TUNED_GAINS.items():
-            grid = [(a, b) for a in TUNING_FACTORS for b in TUNING_FACTORS]
-            override = tuple((field, gain, tuple(f[i] for f in grid)) for i, gain in enumerate(gains))
-            period = value if axis == "sampling_period" else NOMINAL_PERIOD_S
-            pts = tuple(point(**{axis: value}) for _ in grid)
-            out.append((label, controller, Pass(controller, period, pts, override)))
+        overrides = tuple(
+            tuple((field, gain, tuple(f[i] for f in grid)) for i, gain in enumerate(gains))
+            for field, gains in TUNED_GAINS.values()
+        )
+        period = value if axis == "sampling_period" else NOMINAL_PERIOD_S
+        pts = tuple(point(**{axis: value}) for _ in grid)
+        out.append((label, Pass(tuple(TUNED_GAINS), period, pts, overrides)))
     return out
 
 
@@ -323,25 +351,15 @@ def tuned_settings(settings: Settings, override) -> Settings:
     return settings
 
 
-def _run_pass(job: tuple[Pass, float | None]) -> list[dict[str, float]]:
-    p, duration_s = job
-    settings = tuned_settings(load_settings(), p.settings_override)
-    return run_points(
-        p.controller, list(p.points), period_s=p.period_s, duration_s=duration_s, settings=settings
+def run_pass(p: Pass, duration_s: float | None) -> dict[str, list[dict[str, float]]]:
+    """A pass's metrics: per controller, a list over the pass's points."""
+    settings = load_settings()
+    per = (
+        [tuned_settings(settings, o) for o in p.overrides] if p.overrides else [settings] * len(p.controllers)
     )
-
-
-def run_passes(passes: list[Pass], duration_s: float | None, workers: int | None = None, on_done=None):
-    """Every pass's metrics, in the order given; passes spread over a process per core."""
-    workers = workers or os.cpu_count() or 1
-    results: list[Any] = [None] * len(passes)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_run_pass, (p, duration_s)): i for i, p in enumerate(passes)}
-        for future in as_completed(futures):
-            results[futures[future]] = future.result()
-            if on_done is not None:
-                on_done(passes[futures[future]])
-    return results
+    return run_points(
+        list(p.controllers), list(p.points), period_s=p.period_s, duration_s=duration_s, settings=per
+    )
 
 
 # --- assembling results.json -----------------------------------------------------------------------
@@ -350,9 +368,10 @@ def run_passes(passes: list[Pass], duration_s: float | None, workers: int | None
 def assemble(axes, maps, passes: list[Pass], outcomes) -> dict:
     """results.json's nominal, axes and maps from the passes' outcomes."""
     table: dict[tuple[str, Point, float], dict] = {}
-    for p, metrics in zip(passes, outcomes, strict=True):
-        for pt, m in zip(p.points, metrics, strict=True):
-            table[(p.controller, pt, p.period_s)] = m
+    for p, per in zip(passes, outcomes, strict=True):
+        for controller, metrics in per.items():
+            for pt, m in zip(p.points, metrics, strict=True):
+                table[(controller, pt, p.period_s)] = m
 
     def at(controller: str, pt: Point) -> dict:
         d = dict(pt)
@@ -382,24 +401,26 @@ def assemble(axes, maps, passes: list[Pass], outcomes) -> dict:
     return {"nominal": nominal, "axes": result_axes, "maps": result_maps}
 
 
-def assemble_best(tuning: list[tuple[str, str, Pass]], outcomes) -> dict:
+def assemble_best(tuning: list[tuple[str, Pass]], outcomes) -> dict:
     """For each tuning point and controller: the candidate with the smallest I_x + I_y, its
     factors, and the paper's gains (the grid's centre, factors 1 and 1) at that point."""
     best: dict[str, Any] = {}
-    for (label, controller, p), metrics in zip(tuning, outcomes, strict=True):
-        scores = [
-            math.inf if m["diverged"] or m["I_x"] is None or m["I_y"] is None else m["I_x"] + m["I_y"]
-            for m in metrics
-        ]
-        k = int(np.argmin(scores))
-        paper = metrics[len(metrics) // 2]
-        best.setdefault(label, {})[controller] = {
-            "factors": {gain: factors[k] for _, gain, factors in p.settings_override},
-            "I_x": metrics[k]["I_x"],
-            "I_y": metrics[k]["I_y"],
-            "diverged": metrics[k]["diverged"],
-            "paper_gains_I_x": paper["I_x"],
-            "paper_gains_I_y": paper["I_y"],
-            "candidates": len(metrics),
-        }
+    for (label, p), per in zip(tuning, outcomes, strict=True):
+        for controller, override in zip(p.controllers, p.overrides, strict=True):
+            metrics = per[controller]
+            scores = [
+                math.inf if m["diverged"] or m["I_x"] is None or m["I_y"] is None else m["I_x"] + m["I_y"]
+                for m in metrics
+            ]
+            k = int(np.argmin(scores))
+            paper = metrics[len(metrics) // 2]
+            best.setdefault(label, {})[controller] = {
+                "factors": {gain: factors[k] for _, gain, factors in override},
+                "I_x": metrics[k]["I_x"],
+                "I_y": metrics[k]["I_y"],
+                "diverged": metrics[k]["diverged"],
+                "paper_gains_I_x": paper["I_x"],
+                "paper_gains_I_y": paper["I_y"],
+                "candidates": len(metrics),
+            }
     return best

@@ -32,10 +32,10 @@ def run_atlas(
     out.mkdir(parents=True, exist_ok=True)
     duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
     axes, maps, passes = atlas.plan(quick)
-    tuning = atlas.tuning_passes(quick, load_settings())
+    tuning = atlas.tuning_passes(load_settings())
     points = atlas_full_stack.QUICK_POINTS if quick else atlas_full_stack.POINTS
     stack_jobs = [(a, v, plant, duration or 140.0) for a, v in points for plant in atlas_full_stack.PLANTS]
-    every = [*passes, *(p for _, _, p in tuning)]
+    every = [*passes, *(p for _, p in tuning)]
     progress = Progress(len(every) + len(stack_jobs), "atlas")
     done = 0
     started = time.perf_counter()
@@ -43,7 +43,7 @@ def run_atlas(
     outcomes: list = [None] * len(every)
     stack: list = [None] * len(stack_jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(atlas._run_pass, (p, duration)): ("batch", i) for i, p in enumerate(every)}
+        futures = {pool.submit(atlas.run_pass, p, duration): ("batch", i) for i, p in enumerate(every)}
         futures |= {pool.submit(_full_stack_one, job): ("stack", i) for i, job in enumerate(stack_jobs)}
         for future in as_completed(futures):
             kind, i = futures[future]

@@ -23,7 +23,8 @@ Speed: a robot-step is one 1 ms RK4 substep of one robot (16 per control period)
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields, replace
 from functools import partial
 
 import numpy as np
@@ -137,6 +138,73 @@ def _hold(lost: np.ndarray, before, after):
     return after
 
 
+def _sliced(value, block: slice, n: int):
+    """One controller's share of a per-robot value: arrays of shape (N,) sliced, the rest as is."""
+    if isinstance(value, np.ndarray) and value.shape[:1] == (n,):
+        return value[block]
+    if isinstance(value, (tuple, list)):
+        items = [_sliced(v, block, n) for v in value]
+        return type(value)(*items) if hasattr(value, "_fields") else type(value)(items)  # a NamedTuple too
+    return value
+
+
+class _Team:
+    """Controllers, each stepping its own contiguous block of the fleet (one block: the whole)."""
+
+    def __init__(self, names, settings, believed: RobotParams, known, n: int) -> None:
+        if n % len(names):
+            raise ValueError(f"{n} robots do not split evenly among {len(names)} controllers")
+        size = n // len(names)
+        self.n = n
+        self.blocks = []
+        for i, (name, s) in enumerate(zip(names, settings, strict=True)):
+            block = slice(i * size, (i + 1) * size)
+            robot = replace(
+                believed, **{f.name: _sliced(getattr(believed, f.name), block, n) for f in fields(believed)}
+            )
+            mass, inertia = (_sliced(k, block, n) for k in known)
+            ctrl = make_controller(name, robot, s, true_mass_kg=mass, true_inertia_kgm2=inertia)
+            ctrl.reset(size)
+            self.blocks.append((name, ctrl, block))
+        self.last: list = [None] * len(self.blocks)
+
+    def step(self, m: Measurement, lost: np.ndarray | None):
+        """(u_r_V, u_l_V) of every robot; robots in lost keep their controller's state."""
+        if len(self.blocks) == 1:
+            return self._step_block(0, m, lost)
+        outs = []
+        for i, (_, _, block) in enumerate(self.blocks):
+            part = Measurement(*(_sliced(getattr(m, f.name), block, self.n) for f in fields(m)))
+            outs.append(self._step_block(i, part, None if lost is None else lost[block]))
+        return np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs])
+
+    def _step_block(self, i: int, m: Measurement, lost):
+        _, ctrl, _ = self.blocks[i]
+        before = dict(vars(ctrl)) if lost is not None else None
+        cmd = ctrl.step(m)
+        if lost is not None:
+            for key, value in before.items():
+                setattr(ctrl, key, _hold(lost, value, getattr(ctrl, key)))
+        self.last[i] = cmd
+        size = self.n // len(self.blocks)
+        return np.broadcast_to(cmd.u_r_V, (size,)), np.broadcast_to(cmd.u_l_V, (size,))
+
+    def final(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The controllers' state at the end (the keys all blocks have) and the weight norm."""
+        finals = [_final(name, ctrl, self.last[i]) for i, (name, ctrl, _) in enumerate(self.blocks)]
+        size = self.n // len(self.blocks)
+        norms = []
+        for f in finals:
+            if "U1" in f:
+                norms.append(np.sqrt(f["U1"] ** 2 + f["U2"] ** 2 + f["U3"] ** 2))
+            elif "W_norm" in f:
+                norms.append(np.asarray(f["W_norm"]))
+            else:
+                norms.append(np.full(size, np.nan))
+        common = set.intersection(*(set(f) for f in finals))
+        return {k: np.concatenate([f[k] for f in finals]) for k in sorted(common)}, np.concatenate(norms)
+
+
 def _references(reference, scales: np.ndarray):
     """reference_at(t) for each robot when the circle's speed is scaled per robot."""
     unique, index = np.unique(scales, return_inverse=True)
@@ -150,12 +218,12 @@ def _references(reference, scales: np.ndarray):
 
 
 def run_batch(
-    controller: str,
+    controller: str | Sequence[str],
     robot: RobotParams,
     scenario: Scenario,
     fleet: Fleet | None = None,
     *,
-    settings: Settings | None = None,
+    settings: Settings | Sequence[Settings] | None = None,
     duration_s: float | None = None,
     period_s: float = 0.016,
     pwm_max: int = 1023,
@@ -164,7 +232,9 @@ def run_batch(
     """Run the named controller (host.control.registry.CONTROLLERS) on every robot of the fleet
     (default: the nominal robot) over the scenario; the reference is the scenario's. robot is the
     true robot (its fields may be arrays of shape (N,): a gear ratio or an encoder per robot);
-    conditions says what else differs from the nominal run."""
+    conditions says what else differs from the nominal run. Several controllers (a sequence of
+    names, with a Settings each or one for all) split the fleet into equal contiguous blocks, the
+    first block the first controller's: one plant pass serves them all."""
     if scenario.pushes or scenario.obstacles:
         raise ValueError(
             f"scenario {scenario.name!r} has pushes or obstacles, which the batch does not model"
@@ -177,8 +247,9 @@ def run_batch(
     inertia = np.asarray(fleet.inertia_kgm2, float)
     believed = cond.controller_robot or robot
     known = (mass.copy(), inertia) if cond.computed_torque_knows_mass else (None, None)
-    ctrl = make_controller(controller, believed, settings, true_mass_kg=known[0], true_inertia_kgm2=known[1])
-    ctrl.reset(n)
+    names = [controller] if isinstance(controller, str) else list(controller)
+    all_settings = [settings] * len(names) if isinstance(settings, Settings) else list(settings)
+    team = _Team(names, all_settings, believed, known, n)
     duration_s = scenario.duration_s if duration_s is None else duration_s
     steps = round(duration_s / period_s)
     masses = [mass]
@@ -256,7 +327,6 @@ def run_batch(
     silent = np.zeros(n, dtype=np.int64)  # periods without a PWM, for the watchdog
     history = np.zeros((4, 2, n))  # the duty voltages sent at samples k, k−1, k−2, k−3
     t = 0.0  # summed period by period, as host.session and the plant do
-    cmd = None
     start = time.perf_counter()
     with np.errstate(all="ignore"):  # a diverging robot overflows; it is flagged, not raised
         for k in range(steps + 1):
@@ -281,15 +351,12 @@ def run_batch(
                     c_r, c_l = n_r, n_l
                     pose = advance(pose, ds, dth, ARRAY)
             ref = ref_at(t)
-            before = dict(vars(ctrl)) if lossy else None
-            cmd = ctrl.step(Measurement(t, dt, pose, ds, dth, ref, (v, w)))
-            duty_r = to_duty(cmd.u_r_V, supply, pwm_max, ARRAY)
-            duty_l = to_duty(cmd.u_l_V, supply, pwm_max, ARRAY)
+            u_r, u_l = team.step(Measurement(t, dt, pose, ds, dth, ref, (v, w)), lost if lossy else None)
+            duty_r = to_duty(u_r, supply, pwm_max, ARRAY)
+            duty_l = to_duty(u_l, supply, pwm_max, ARRAY)
             sent = np.stack([duty_voltage(duty_r, supply, pwm_max), duty_voltage(duty_l, supply, pwm_max)])
             saturated_now = (np.abs(duty_r) >= pwm_max) | (np.abs(duty_l) >= pwm_max)
             if lossy:
-                for key, value in before.items():
-                    setattr(ctrl, key, _hold(lost, value, getattr(ctrl, key)))
                 since = np.where(lost, since, 0.0)
                 silent = np.where(lost, silent + 1, 0)
                 sent = np.where(lost, history[0], sent)
@@ -331,13 +398,7 @@ def run_batch(
                 i = j
     elapsed = time.perf_counter() - start
     samples = steps + 1
-    final = _final(controller, ctrl, cmd)
-    if "U1" in final:
-        norm = np.sqrt(final["U1"] ** 2 + final["U2"] ** 2 + final["U3"] ** 2)
-    elif "W_norm" in final:
-        norm = np.asarray(final["W_norm"])
-    else:
-        norm = np.full(n, np.nan)
+    final, norm = team.final()
     return BatchResult(
         np.sqrt(sx / samples),
         np.sqrt(sy / samples),
