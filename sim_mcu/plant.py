@@ -61,7 +61,7 @@ def make_plant(kind: str, robot: RobotParams, scenario: Scenario, **options: obj
 
         return AnalyticPlant.from_scenario(robot, scenario, **options)  # type: ignore[arg-type]
     if kind == "pymunk":
-        from .plant_pymunk import PymunkPlant
+        from .pymunk_plant import PymunkPlant
 
         return PymunkPlant.from_scenario(robot, scenario, **options)  # type: ignore[arg-type]
     raise ValueError(f"unknown plant kind {kind!r}; known kinds: {', '.join(PLANT_KINDS)}")

@@ -1,4 +1,4 @@
-"""Behaviour of the rigid-body plant (sim_mcu/plant_pymunk.py) and of config/pymunk.toml."""
+"""Behaviour of the rigid-body plant (sim_mcu/pymunk_plant/) and of config/pymunk.toml."""
 
 from __future__ import annotations
 
@@ -9,19 +9,18 @@ from pathlib import Path
 
 import pytest
 
+from experiments.compare_plants import circle_voltages, compare_with_analytic
 from model.config_file import ConfigError
 from model.robot import load_robot
 from model.scenario import Box, Disturbance, FloorPatch, PayloadEvent, Push, load_scenario
 from sim_mcu.plant import Plant, make_plant
-from sim_mcu.plant_pymunk import (
+from sim_mcu.pymunk_plant import PymunkPlant
+from sim_mcu.pymunk_plant.config import (
     DEFAULT_CONFIG,
     NON_IDEALITIES,
     FloorSection,
     PymunkConfig,
-    PymunkPlant,
     WallsSection,
-    circle_voltages,
-    compare_with_analytic,
     load_pymunk_config,
 )
 
@@ -231,7 +230,7 @@ def test_wall_stops_the_robot_while_its_wheels_spin():
 
 
 def test_without_non_idealities_it_agrees_with_the_analytic_plant_on_the_paper_circle():
-    # the figure in the module docstring: `python -m sim_mcu.plant_pymunk`
+    # the figure in sim_mcu/README.md: `python -m experiments.compare_plants`
     scenario = load_scenario("circle")
     voltages = circle_voltages(ROBOT, 90.0, seed=scenario.seed)  # past the +1.5 kg at 60 s
     rms_position, rms_heading, _ = compare_with_analytic(ROBOT, scenario, voltages, config=CONFIG)
