@@ -27,7 +27,7 @@ FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
 IMAGE   := $(BUILD)/firmware.img
 SLOT    := $(BUILD)/flash/firmware.img
 
-.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas bench faults lint clean
+.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas sweep bench faults lint clean
 
 help:
 	@echo "make run                     run the main job"
@@ -37,6 +37,7 @@ help:
 	@echo "make conformance PORT=...    check a serial device against protocol v1"
 	@echo "make paper | bench | fuzz    paper figures | benchmarks | fuzzers (FUZZ_SECONDS=60 each)"
 	@echo "make atlas [QUICK=1]         where each controller breaks: runs/atlas/report.md"
+	@echo "make sweep SPEC=FILE         a sweep from a TOML spec (SCHEDULER=tcp://... for a cluster)"
 	@echo "make variants                broken firmware builds for the conformance tests"
 	@echo "make faults                  tracking under byte faults on the wire (0-5 %)"
 	@echo "make lint | clean           ruff, and the import-linter layers (pyproject.toml)"
@@ -180,7 +181,13 @@ faults: $(STAMP) $(SLOT)
 # The robustness atlas: every controller along each axis, two maps, the full-stack subset.
 ATLAS_OUT ?= runs/atlas
 atlas: $(STAMP) $(SLOT)
-	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick)
+	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume)
+
+# A sweep from a TOML spec (sweeps/example.toml), on a local Dask cluster or SCHEDULER=tcp://HOST:8786.
+SPEC ?= sweeps/example.toml
+SWEEP_OUT ?= runs/sweep
+sweep: $(STAMP) $(SLOT)
+	$(PY) -m experiments sweep --spec $(SPEC) --out $(SWEEP_OUT) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume)
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SLOT)

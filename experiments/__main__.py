@@ -2,6 +2,7 @@
 
 paper     the paper's results reproduced, with the baselines (see experiments/paper.py)
 atlas     where each controller breaks, axis by axis (see experiments/atlas.py)
+sweep     a sweep from a TOML spec on the sweep runner (see experiments/spec_sweep.py)
 figures   every figure of a finished `paper` folder redrawn from its files (experiments/figures.py)
 """
 
@@ -28,6 +29,19 @@ def _parser() -> argparse.ArgumentParser:
         "--out", type=Path, default=Path("runs/atlas"), help="output folder (default runs/atlas)"
     )
     atlas.add_argument("--quick", action="store_true", help="3 values per axis, 10 s runs: a smoke run")
+    sweep = sub.add_parser("sweep", help="a sweep described by a TOML spec (sweeps/example.toml)")
+    sweep.add_argument("--spec", type=Path, required=True, help="the sweep's TOML file")
+    sweep.add_argument(
+        "--out", type=Path, default=Path("runs/sweep"), help="output folder (default runs/sweep)"
+    )
+    for p in (atlas, sweep):  # both run on the sweep runner
+        p.add_argument(
+            "--scheduler", help="a running Dask scheduler, tcp://HOST:8786 (default: a local cluster)"
+        )
+        p.add_argument(
+            "--workers", type=int, help="worker processes of the local cluster (default: one per core)"
+        )
+        p.add_argument("--resume", action="store_true", help="keep the tasks already done in --out")
     figures = sub.add_parser("figures", help="redraw the figures of a paper folder, running nothing")
     figures.add_argument(
         "--from",
@@ -42,6 +56,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = _parser().parse_args(argv)
+        if getattr(args, "workers", None) is not None and args.workers < 1:
+            raise UsageError(f"--workers must be at least 1, got {args.workers}")
         if args.command == "paper" and args.sweep_runs < 1:
             raise UsageError(f"--sweep-runs must be at least 1, got {args.sweep_runs}")
     except UsageError as exc:
@@ -51,7 +67,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "atlas":
             from .atlas_run import main as atlas_main
 
-            return atlas_main(args.out, args.quick)
+            return atlas_main(args.out, args.quick, args.scheduler, args.workers, args.resume)
+        if args.command == "sweep":
+            from .spec_sweep import main as sweep_main
+
+            return sweep_main(args.spec, args.out, args.scheduler, args.workers, args.resume)
         if args.command == "figures":
             from .figures import main as figures_main
 

@@ -173,6 +173,7 @@ def run_points(
     settings: Settings | list[Settings] | None = None,
     robot: RobotParams | None = None,
     scenario: Scenario | None = None,
+    seed: int = 0,
 ) -> list[dict[str, float]] | dict[str, list[dict[str, float]]]:
     """The metrics of each point: for one controller a list over the points, for several a dict
     of such lists. Every controller runs every point, all in one batch pass at period_s (a
@@ -209,6 +210,7 @@ def run_points(
         sample_loss=_column(every, "sample_loss"),
         reference_speed_scale=_column(every, "reference_speed"),
         computed_torque_knows_mass=False,
+        seed=seed,
     )
     res = run_batch(
         [name for name, _ in runs],
@@ -289,32 +291,27 @@ class Pass:
 
 
 def plan(quick: bool) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
-    """The axis values, the maps and the batch passes of the atlas (without the tuning): one
-    pass per sampling period and plant substep count, so that a robot needing short plant
-    substeps (a high gear ratio, a light body) does not slow the others down."""
+    """The axis values, the maps and the batch passes of the atlas (without the tuning)."""
     axes = {k: quick_values(a) if quick else a.values for k, a in AXES.items()}
     maps = {}
     for name, (xa, xv, ya, yv) in MAPS.items():
         maps[name] = (xa, (xv[0], xv[-1]) if quick else xv, ya, (yv[0], yv[-1]) if quick else yv)
-    groups: dict[tuple[float, int], set[Point]] = {}
+    pts = [point()]
+    pts += [point(**{axis: v}) for axis, values in axes.items() for v in values]
+    pts += [point(**{xa: x, ya: y}) for xa, xv, ya, yv in maps.values() for x in xv for y in yv]
+    return axes, maps, passes_for(pts, ATLAS_CONTROLLERS)
 
-    def add(p: Point) -> None:
+
+def passes_for(points: list[Point], controllers: tuple[str, ...]) -> list[Pass]:
+    """The batch passes that run every controller at every point: one per sampling period and
+    plant substep count, so that a robot needing short plant substeps (a high gear ratio, a light
+    body) does not slow the others down."""
+    groups: dict[tuple[float, int], set[Point]] = {}
+    for p in points:
         period = dict(p).get("sampling_period", NOMINAL_PERIOD_S)
         rest = tuple((k, v) for k, v in p if k != "sampling_period")
         groups.setdefault((period, plant_substeps(rest, period)), set()).add(rest)
-
-    add(point())
-    for axis, values in axes.items():
-        for v in values:
-            add(point(**{axis: v}))
-    for xa, xv, ya, yv in maps.values():
-        for x in xv:
-            for y in yv:
-                add(point(**{xa: x, ya: y}))
-    passes = [
-        Pass(ATLAS_CONTROLLERS, period, tuple(sorted(pts))) for (period, _), pts in sorted(groups.items())
-    ]
-    return axes, maps, passes
+    return [Pass(controllers, period, tuple(sorted(pts))) for (period, _), pts in sorted(groups.items())]
 
 
 def tuning_passes(settings: Settings) -> list[tuple[str, Pass]]:
@@ -351,15 +348,50 @@ def tuned_settings(settings: Settings, override) -> Settings:
     return settings
 
 
-def run_pass(p: Pass, duration_s: float | None) -> dict[str, list[dict[str, float]]]:
+def run_pass(p: Pass, duration_s: float | None, seed: int = 0) -> dict[str, list[dict[str, float]]]:
     """A pass's metrics: per controller, a list over the pass's points."""
     settings = load_settings()
     per = (
         [tuned_settings(settings, o) for o in p.overrides] if p.overrides else [settings] * len(p.controllers)
     )
     return run_points(
-        list(p.controllers), list(p.points), period_s=p.period_s, duration_s=duration_s, settings=per
+        list(p.controllers),
+        list(p.points),
+        period_s=p.period_s,
+        duration_s=duration_s,
+        settings=per,
+        seed=seed,
     )
+
+
+def pass_params(p: Pass, duration_s: float | None, seed: int) -> dict[str, Any]:
+    """A pass as the JSON-able parameters of pass_task, for the sweep runner."""
+    return {
+        "controllers": list(p.controllers),
+        "period_s": p.period_s,
+        "points": [[list(kv) for kv in pt] for pt in p.points],
+        "overrides": [[[f, g, list(fs)] for f, g, fs in o] for o in p.overrides],
+        "duration_s": duration_s,
+        "seed": seed,
+    }
+
+
+def pass_task(
+    controllers, period_s, points, overrides, duration_s, seed
+) -> dict[str, list[dict[str, float]]]:
+    """run_pass from pass_params' parameters: the atlas's task for the sweep runner."""
+    p = Pass(
+        tuple(controllers),
+        float(period_s),
+        tuple(tuple((a, float(v)) for a, v in pt) for pt in points),
+        tuple(tuple((f, g, tuple(fs)) for f, g, fs in o) for o in overrides),
+    )
+    return run_pass(p, duration_s, seed)
+
+
+def empty_metrics() -> dict[str, None]:
+    """A point whose task failed: every metric missing."""
+    return dict.fromkeys(METRICS)
 
 
 # --- assembling results.json -----------------------------------------------------------------------

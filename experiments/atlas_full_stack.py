@@ -84,3 +84,9 @@ def run_point(axis: str, value: float, plant: str, duration_s: float, controller
         host += ["--duration", f"{duration_s:g}", "--robot", str(believed), "--config", str(settings)]
         summary = host_on_emulator(folder / "out", emu, host, f"atlas {axis}={value:g} ({plant})")
     return summary["tracking"]
+
+
+def stack_task(axis: str, value: float, plant: str, duration_s: float, controller: str = "proposed") -> dict:
+    """run_point's indices: the full-stack task of the sweep runner."""
+    tracking = run_point(axis, value, plant, duration_s, controller)
+    return {"I_x": tracking["I_x"], "I_y": tracking["I_y"]}

@@ -4,31 +4,38 @@ passes, its tuning and its full-stack subset, and writes results.json, the figur
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+
+import numpy as np
 
 from experiments import atlas, atlas_full_stack
 from experiments.atlas_report import draw_figures, write_report
 from experiments.full_stack import FullStackError
+from experiments.runner import SweepError, Task, run_sweep
 from host.control.gains import load_settings
-from host.progress import Progress
 from model.config_file import display_path
 
+ATLAS_SEED = 13  # each task's seed is drawn from this and the task's index
 
-def _full_stack_one(job: tuple[str, float, str, float]) -> dict:
-    axis, value, plant, duration_s = job
-    tracking = atlas_full_stack.run_point(axis, value, plant, duration_s)
-    return {"I_x": tracking["I_x"], "I_y": tracking["I_y"]}
+
+def task_seed(sweep_seed: int, index: int) -> int:
+    return int(np.random.SeedSequence([sweep_seed, index]).generate_state(1)[0])
 
 
 def run_atlas(
-    out: Path, *, quick: bool = False, workers: int | None = None, duration_s: float | None = None
+    out: Path,
+    *,
+    quick: bool = False,
+    workers: int | None = None,
+    duration_s: float | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
 ) -> dict:
     """Everything the atlas measures, into out; returns results.json's content. duration_s
-    overrides the runs' length (default 140 s, 10 s with quick)."""
+    overrides the runs' length (default 140 s, 10 s with quick); the tasks run on the sweep
+    runner (experiments.runner): a local cluster of `workers`, or the one at `scheduler`."""
     out.mkdir(parents=True, exist_ok=True)
     duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
     axes, maps, passes = atlas.plan(quick)
@@ -36,24 +43,28 @@ def run_atlas(
     points = atlas_full_stack.QUICK_POINTS if quick else atlas_full_stack.POINTS
     stack_jobs = [(a, v, plant, duration or 140.0) for a, v in points for plant in atlas_full_stack.PLANTS]
     every = [*passes, *(p for _, p in tuning)]
-    progress = Progress(len(every) + len(stack_jobs), "atlas")
-    done = 0
+    tasks = [
+        Task(atlas.pass_task, atlas.pass_params(p, duration, task_seed(ATLAS_SEED, i)))
+        for i, p in enumerate(every)
+    ]
+    tasks += [
+        Task(atlas_full_stack.stack_task, {"axis": a, "value": v, "plant": plant, "duration_s": d})
+        for a, v, plant, d in stack_jobs
+    ]
     started = time.perf_counter()
-    workers = workers or os.cpu_count() or 1
-    outcomes: list = [None] * len(every)
-    stack: list = [None] * len(stack_jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(atlas.run_pass, p, duration): ("batch", i) for i, p in enumerate(every)}
-        futures |= {pool.submit(_full_stack_one, job): ("stack", i) for i, job in enumerate(stack_jobs)}
-        for future in as_completed(futures):
-            kind, i = futures[future]
-            (outcomes if kind == "batch" else stack)[i] = future.result()
-            done += 1
-            progress.update(done, f"{kind} {done}/{len(futures)}")
-    progress.close()
+    outcome = run_sweep(tasks, out, label="atlas", scheduler=scheduler, workers=workers, resume=resume)
+    print(
+        f"atlas: {outcome.ran} of {len(tasks)} tasks run, {len(tasks) - outcome.ran - len(outcome.failed)} taken from {display_path(out)}/tasks"
+    )
+    outcomes = [
+        r if r is not None else {c: [atlas.empty_metrics() for _ in p.points] for c in p.controllers}
+        for r, p in zip(outcome.results[: len(every)], every, strict=True)
+    ]
+    stack = [r or {"I_x": None, "I_y": None} for r in outcome.results[len(every) :]]
     results = atlas.assemble(axes, maps, passes, outcomes[: len(passes)])
     results["best"] = atlas.assemble_best(tuning, outcomes[len(passes) :])
     results["full_stack"] = _full_stack_rows(results, stack_jobs, stack)
+    results["failed_tasks"] = outcome.failed
     results["setup"] = {
         "scenario": atlas.SCENARIO,
         "duration_s": duration or 140.0,
@@ -98,10 +109,12 @@ def _full_stack_rows(results: dict, jobs: list, outcomes: list) -> list[dict]:
     return rows
 
 
-def main(out: Path, quick: bool) -> int:
+def main(
+    out: Path, quick: bool, scheduler: str | None = None, workers: int | None = None, resume: bool = False
+) -> int:
     try:
-        results = run_atlas(out, quick=quick)
-    except FullStackError as exc:
+        results = run_atlas(out, quick=quick, scheduler=scheduler, workers=workers, resume=resume)
+    except (FullStackError, SweepError) as exc:
         print(f"\natlas: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from model.config_file import REPO_ROOT
-from sim_mcu.with_host import EmulatorDidNotStart, emulator
+from sim_mcu.with_host import EmulatorDidNotStart, die_with_parent, emulator
 
 POLL_S = 0.5  # how often the host's log is looked at for progress
 
@@ -59,6 +59,7 @@ def host_on_emulator(
                     cwd=REPO_ROOT,
                     stdout=subprocess.DEVNULL,
                     stderr=err,
+                    preexec_fn=die_with_parent,
                 )
                 while host.poll() is None:
                     time.sleep(POLL_S)

@@ -39,8 +39,9 @@ from experiments.analysis import (
 from experiments.figures import RESULTS, draw_figures, log_path
 from experiments.full_stack import FullStackError, experiment_full_stack
 from experiments.report import report
+from experiments.runner import SweepError
 from experiments.simulate import simulate
-from experiments.sweep import SWEEP_RANGES, run_sweep
+from experiments.sweep import SWEEP_RANGES, sweep_robots
 from host.control.gains import Settings, load_settings
 from host.control.registry import CONTROLLERS, make_controller
 from host.outputs import RunLog, read_log, write_json
@@ -100,16 +101,11 @@ def _experiment(out: Path, experiment: Scenario, progress: Progress) -> dict:
     return experiment_errors(summary, read_log(log_path(out, "experiment")))
 
 
-def _sweep(n: int, circle: Scenario, progress: Progress) -> dict:
+def _sweep(n: int, circle: Scenario, progress: Progress, out: Path) -> dict:
     """Every controller on the same n robots over the circle: statistics and per-robot indices."""
-    finished: list[str] = []
-
-    def on_done(name: str) -> None:
-        finished.append(name)
-        progress.update(55.0 + 43.0 * len(finished) / len(CONTROLLERS), f"sweep: {name} done")
-
     progress.update(55.0, f"sweep: {n} robots × {len(CONTROLLERS)} controllers, vectorised")
-    robots = run_sweep(CONTROLLERS, n, circle, on_done)
+    robots = sweep_robots(CONTROLLERS, n, circle, out / "sweep")
+    progress.update(98.0, "sweep done")
     return {
         "runs_per_controller": n,
         "ranges": SWEEP_RANGES,
@@ -143,7 +139,7 @@ def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict
     results |= _circle(out, robot, settings, circle, progress)
     results["square"] = _square(out, robot, settings, square, progress)
     results["experiment"] = _experiment(out, experiment, progress)
-    results["sweep"] = _sweep(QUICK_SWEEP_RUNS if quick else sweep_runs, circle, progress)
+    results["sweep"] = _sweep(QUICK_SWEEP_RUNS if quick else sweep_runs, circle, progress, out)
 
     progress.update(98.0, "figures and report")
     results["elapsed_s"] = time.monotonic() - started
@@ -158,7 +154,7 @@ def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict
 def main(out: Path, sweep_runs: int, quick: bool) -> int:
     try:
         results = run_paper(out, sweep_runs=sweep_runs, quick=quick)
-    except FullStackError as exc:
+    except (FullStackError, SweepError) as exc:
         print(f"\npaper: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from experiments.batch import Fleet, run_batch
+from experiments.runner import SweepError, Task, run_sweep
 from model.robot import load_robot
-from model.scenario import Scenario
+from model.scenario import Scenario, load_scenario
 
 # What the robots are drawn from, uniformly (the initial offset uniformly over the disc).
 SWEEP_RANGES = {
@@ -45,21 +45,24 @@ def sweep_fleet(scenario: Scenario, n: int, seed: int) -> Fleet:
     return Fleet(mass, inertia, amplitude, pose, payload)
 
 
-def _sweep_one(job: tuple[str, int, int, Scenario]) -> dict[str, list[float]]:
-    name, n, seed, scenario = job
-    res = run_batch(name, load_robot(), scenario, sweep_fleet(scenario, n, seed))
+def sweep_task(controller: str, n: int, seed: int, scenario: str, duration_s: float, payload: bool) -> dict:
+    """One controller on the n robots of sweep_fleet over the named scenario (its duration and,
+    with payload, its payload events): each robot's I_x, I_y and max_error_m. A sweep task."""
+    sc = load_scenario(scenario)
+    sc = replace(sc, duration_s=duration_s, payload=sc.payload if payload else ())
+    res = run_batch(controller, load_robot(), sc, sweep_fleet(sc, n, seed))
     return {"I_x": res.index_x.tolist(), "I_y": res.index_y.tolist(), "max_error_m": res.max_error_m.tolist()}
 
 
-def run_sweep(
-    names: tuple[str, ...], n: int, scenario: Scenario, on_done: Callable[[str], None] = lambda _: None
+def sweep_robots(
+    names: tuple[str, ...], n: int, scenario: Scenario, out: Path, scheduler: str | None = None
 ) -> dict[str, dict[str, list[float]]]:
-    """Every controller on the same n robots over the scenario, one process per core; per
-    controller, each robot's I_x, I_y and max_error_m."""
-    with ProcessPoolExecutor(max_workers=min(len(names), os.cpu_count() or 1)) as pool:
-        futures = {pool.submit(_sweep_one, (name, n, scenario.seed, scenario)): name for name in names}
-        results = {}
-        for future in as_completed(futures):
-            results[futures[future]] = future.result()
-            on_done(futures[future])
-    return {name: results[name] for name in names}
+    """Every controller on the same n robots over the scenario, a task per controller on the
+    sweep runner (its files in out/); per controller, each robot's I_x, I_y and max_error_m."""
+    params = {"n": n, "seed": scenario.seed, "scenario": scenario.name, "duration_s": scenario.duration_s}
+    params["payload"] = bool(scenario.payload)
+    tasks = [Task(sweep_task, {"controller": name, **params}) for name in names]
+    outcome = run_sweep(tasks, out, label="sweep", scheduler=scheduler)
+    if outcome.failed:
+        raise SweepError(f"sweep: {len(outcome.failed)} task(s) failed: {outcome.failed[0]['error']}")
+    return dict(zip(names, outcome.results, strict=True))

@@ -12,12 +12,13 @@ after it, whatever happened.
 
 from __future__ import annotations
 
+import ctypes
 import signal
 import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,17 @@ class EmulatorDidNotStart(Exception):
         self.returncode = returncode
 
 
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent() -> None:
+    """For Popen's preexec_fn: the child gets SIGTERM when the thread that started it ends,
+    however that happens (a Dask worker told to close, a SIGKILL), so it cannot outlive it.
+    Linux only; elsewhere nothing happens."""
+    with suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
 @contextmanager
 def emulator(emu_args: Sequence[str]) -> Iterator[Emulator]:
     """A fresh `python -m sim_mcu` with emu_args on a link in a temporary folder, in its own
@@ -50,6 +62,7 @@ def emulator(emu_args: Sequence[str]) -> Iterator[Emulator]:
             stdout=subprocess.PIPE,
             text=True,
             start_new_session=True,
+            preexec_fn=die_with_parent,
         )
         ready = proc.stdout.readline().strip()
         if not ready.startswith("READY"):

@@ -1,0 +1,161 @@
+"""The one sweep runner: a sweep is a list of tasks, mapped over a Dask cluster with Client.map
+and gathered with as_completed, each result written to disk the moment it arrives.
+
+By default the cluster is an embedded LocalCluster on 127.0.0.1, one single-threaded worker
+process per core; `scheduler="tcp://HOST:8786"` uses a running cluster instead. What travels is
+a task's parameters out and its result back (small JSON-able values), never logs or files.
+
+A task is a top-level function and its parameters. Results go to OUT/tasks/NNNNN.json (written
+to a temporary name, then renamed, so a killed sweep leaves only whole files). With resume, a
+task whose file is there and was made from the same parameters is not run again. A task that
+raises is retried once (on another worker if there is one); if it fails again the sweep goes
+on, and the failure, with the task's parameters, is in the returned list and in OUT/failed.json.
+Every task is a pure function of its parameters, which carry their own seeds, so the results
+are the same on 1 worker, 2 workers or any cluster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from host.progress import Progress
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of a sweep: function(**params); params must be JSON-able."""
+
+    function: Callable[..., Any]
+    params: dict[str, Any]
+
+    def describe(self) -> str:
+        return ", ".join(f"{k}={v!r}" for k, v in self.params.items())
+
+
+@dataclass
+class SweepOutcome:
+    results: list[Any]  # per task, in order; None for a task that failed
+    failed: list[dict[str, Any]] = field(default_factory=list)  # {"index", "params", "error"}
+    ran: int = 0  # tasks computed in this call (not taken from disk)
+
+
+class SweepError(Exception):
+    """The cluster could not be reached or started; the message says which."""
+
+
+def _call(task: Task) -> Any:
+    return task.function(**task.params)
+
+
+def _task_file(folder: Path, index: int) -> Path:
+    return folder / f"{index:05d}.json"
+
+
+def _stored(path: Path, task: Task) -> tuple[bool, Any]:
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False, None
+    if record.get("params") != json.loads(json.dumps(task.params)):
+        return False, None
+    return True, record["result"]
+
+
+def _store(path: Path, task: Task, result: Any) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"params": task.params, "result": result}, allow_nan=False))
+    os.replace(tmp, path)
+
+
+def _client(scheduler: str | None, workers: int | None):
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout=10), None
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    cluster = LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+    )
+    return Client(cluster), cluster
+
+
+def run_sweep(
+    tasks: Sequence[Task],
+    out: Path,
+    *,
+    label: str = "sweep",
+    scheduler: str | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+) -> SweepOutcome:
+    """Run every task (those already on disk too, unless resume), each result stored in
+    out/tasks/ as it finishes; returns the results in task order."""
+    from dask.distributed import as_completed
+
+    folder = out / "tasks"
+    folder.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        for old in folder.glob("*.json"):
+            old.unlink()
+    results: list[Any] = [None] * len(tasks)
+    pending = []
+    for i, task in enumerate(tasks):
+        ok, value = _stored(_task_file(folder, i), task) if resume else (False, None)
+        if ok:
+            results[i] = value
+        else:
+            pending.append(i)
+    outcome = SweepOutcome(results)
+    progress = Progress(len(tasks), label)
+    done = len(tasks) - len(pending)
+    started = time.monotonic()
+    if pending:
+        client, cluster = _client(scheduler, workers)
+        try:
+            keys = [f"{label}-{i:05d}-{os.getpid()}-{time.time_ns()}" for i in pending]
+            futures = client.map(_call, [tasks[i] for i in pending], key=keys, pure=False, retries=1)
+            index = {f.key: i for f, i in zip(futures, pending, strict=True)}
+            for future in as_completed(futures):
+                i = index[future.key]
+                if future.status == "error":
+                    error = repr(future.exception())
+                    outcome.failed.append({"index": i, "params": tasks[i].params, "error": error})
+                    print(f"\n{label}: task {i} failed twice ({tasks[i].describe()}): {error}", flush=True)
+                else:
+                    results[i] = future.result()
+                    _store(_task_file(folder, i), tasks[i], results[i])
+                    outcome.ran += 1
+                future.release()
+                done += 1
+                progress.update(done, _eta(started, done - (len(tasks) - len(pending)), len(pending)))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    progress.update(done, f"{done}/{len(tasks)} tasks")
+    progress.close()
+    failed_file = out / "failed.json"
+    if outcome.failed:
+        failed_file.write_text(json.dumps(outcome.failed, indent=1) + "\n")
+    elif failed_file.exists():
+        failed_file.unlink()
+    return outcome
+
+
+def _eta(started: float, finished: int, total: int) -> str:
+    if finished <= 0:
+        return f"0/{total} tasks"
+    left = (time.monotonic() - started) / finished * (total - finished)
+    return f"{finished}/{total} tasks, ETA {left:.0f} s"

@@ -1,0 +1,175 @@
+"""`python -m experiments sweep --spec FILE --out DIR` (`make sweep SPEC=FILE`): a sweep described
+by a TOML file (sweeps/example.toml shows every key), on the sweep runner.
+
+The spec lists the atlas axes to sweep (each one at a time through the nominal point, as in the
+atlas), the controllers, how many seeds, the sweep's seed and the engine:
+- "batch": the batch engine; a task is one batch pass (every controller at every point of one
+  sampling period) for one seed, the seed drawing the lost SAMPLEs;
+- "full_stack": the firmware in the emulator and the host over the pty (lockstep); a task is one
+  run, for the axes that a file can change (experiments.atlas_full_stack).
+Each task's seed comes from the sweep's seed and the task's index. results.json has one row per
+(axis, value, controller, seed).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from experiments import atlas, atlas_full_stack
+from experiments.atlas_run import task_seed
+from experiments.full_stack import FullStackError
+from experiments.runner import SweepError, Task, run_sweep
+from host.control.registry import CONTROLLERS
+from model.config_file import ConfigError, TomlTable, display_path, read_toml
+
+ENGINES = ("batch", "full_stack")
+FULL_STACK_AXES = ("motor_model_error", "gear_ratio", "payload", "sampling_period")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    engine: str
+    controllers: tuple[str, ...]
+    axes: dict[str, tuple[float, ...]]
+    seeds: int
+    seed: int
+    duration_s: float
+    plant: str
+
+
+def load_spec(path: Path) -> SweepSpec:
+    """Read and check a sweep spec; a ConfigError names the file and the field."""
+    top = TomlTable(display_path(path), read_toml(path))
+    engine = top.string("engine", choices=ENGINES)
+    controllers = tuple(top.data.get("controllers", ()))
+    top.used.add("controllers")
+    known = (*CONTROLLERS, *atlas.ABLATIONS)
+    if not controllers or any(c not in known for c in controllers):
+        raise top.error("controllers", f"must be a non-empty list of {', '.join(known)}; got {controllers!r}")
+    if engine == "full_stack" and any(
+        c in atlas.ABLATIONS or c in ("mlp", "computed-torque") for c in controllers
+    ):
+        raise top.error(
+            "controllers", "on the full stack: proposed, proposed-ec or pi (the others need a velocity)"
+        )
+    table = top.table("axes")
+    axes = {}
+    for name in list(table.data):
+        if name not in atlas.AXES:
+            raise table.error(name, f"is not an axis; axes: {', '.join(atlas.AXES)}")
+        if engine == "full_stack" and name not in FULL_STACK_AXES:
+            raise table.error(name, f"cannot run on the full stack; there: {', '.join(FULL_STACK_AXES)}")
+        axes[name] = table.numbers(name, len(table.data[name]) if isinstance(table.data[name], list) else 1)
+    if not axes:
+        raise top.error("axes", "must list at least one axis")
+    plant = top.string("plant", choices=("pymunk", "analytic")) if "plant" in top.data else "pymunk"
+    spec = SweepSpec(
+        engine=engine,
+        controllers=controllers,
+        axes=axes,
+        seeds=top.integer("seeds", minimum=1, default=1),
+        seed=top.integer("seed", minimum=0, default=0),
+        duration_s=top.number("duration_s", positive=True, default=140.0),
+        plant=plant,
+    )
+    table.finish()
+    top.finish()
+    return spec
+
+
+def _points(spec: SweepSpec) -> list[tuple[str, float]]:
+    return [(axis, v) for axis, values in spec.axes.items() for v in values]
+
+
+def tasks_for(spec: SweepSpec) -> tuple[list[Task], list[Any]]:
+    """The sweep's tasks and, per task, what it covers (a pass and a seed index, or a run)."""
+    tasks, covers = [], []
+    if spec.engine == "batch":
+        points = sorted({atlas.point(**{a: v}) for a, v in _points(spec)} | {atlas.point()})
+        for s in range(spec.seeds):
+            for p in atlas.passes_for(points, spec.controllers):
+                seed = task_seed(spec.seed, len(tasks))
+                tasks.append(Task(atlas.pass_task, atlas.pass_params(p, spec.duration_s, seed)))
+                covers.append((p, s))
+    else:
+        for s in range(spec.seeds):
+            for axis, value in _points(spec):
+                for c in spec.controllers:
+                    params = {
+                        "axis": axis,
+                        "value": value,
+                        "plant": spec.plant,
+                        "duration_s": spec.duration_s,
+                    }
+                    tasks.append(Task(atlas_full_stack.stack_task, {**params, "controller": c}))
+                    covers.append((axis, value, c, s))
+    return tasks, covers
+
+
+def run_spec_sweep(
+    spec_path: Path,
+    out: Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+) -> dict:
+    spec = load_spec(spec_path)
+    out.mkdir(parents=True, exist_ok=True)
+    tasks, covers = tasks_for(spec)
+    outcome = run_sweep(tasks, out, label="sweep", scheduler=scheduler, workers=workers, resume=resume)
+    rows = []
+    for result, cover in zip(outcome.results, covers, strict=True):
+        if spec.engine == "batch":
+            p, s = cover
+            for c in p.controllers:
+                for pt, m in zip(
+                    p.points, (result or {}).get(c, [atlas.empty_metrics()] * len(p.points)), strict=True
+                ):
+                    d = dict(pt)
+                    if p.period_s != atlas.NOMINAL_PERIOD_S:
+                        d["sampling_period"] = p.period_s
+                    for axis, value in d.items() or [("nominal", 0.0)]:
+                        rows.append({"axis": axis, "value": value, "controller": c, "seed": s, **m})
+        else:
+            axis, value, c, s = cover
+            rows.append(
+                {
+                    "axis": axis,
+                    "value": value,
+                    "controller": c,
+                    "seed": s,
+                    **(result or {"I_x": None, "I_y": None}),
+                }
+            )
+    rows.sort(key=lambda r: (r["axis"], r["value"], r["controller"], r["seed"]))
+    results = {
+        "setup": {
+            **spec.__dict__,
+            "axes": {k: list(v) for k, v in spec.axes.items()},
+            "controllers": list(spec.controllers),
+        },
+        "rows": rows,
+        "failed_tasks": outcome.failed,
+    }
+    (out / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False) + "\n")
+    print(
+        f"sweep: {outcome.ran} of {len(tasks)} tasks run; {len(rows)} rows in {display_path(out)}/results.json"
+    )
+    return results
+
+
+def main(spec: Path, out: Path, scheduler: str | None, workers: int | None, resume: bool) -> int:
+    try:
+        run_spec_sweep(spec, out, scheduler=scheduler, workers=workers, resume=resume)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (SweepError, FullStackError) as exc:
+        print(f"\nsweep: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
