@@ -176,8 +176,14 @@ def test_each_controller_stepping_n_robots_gives_each_the_commands_of_its_own_sc
     for k in range(40):
         rows = []
         for _ in range(3):
-            pose = (1.0 + rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), math.pi / 2 + rng.uniform(-0.3, 0.3))
-            rows.append((*pose, rng.uniform(0.0, 0.002), rng.uniform(-0.002, 0.002), 0.05, rng.uniform(-0.1, 0.1)))
+            pose = (
+                1.0 + rng.uniform(-0.1, 0.1),
+                rng.uniform(-0.1, 0.1),
+                math.pi / 2 + rng.uniform(-0.3, 0.3),
+            )
+            rows.append(
+                (*pose, rng.uniform(0.0, 0.002), rng.uniform(-0.002, 0.002), 0.05, rng.uniform(-0.1, 0.1))
+            )
         ref = RefPoint(1.0, 0.05 * k, math.pi / 2, 0.05, 0.05, 0.001, -0.002)
         dt = 0.016 if k else 0.0
         want = [
@@ -189,7 +195,9 @@ def test_each_controller_stepping_n_robots_gives_each_the_commands_of_its_own_sc
         for i, cmd in enumerate(want):
             assert (got.u_r_V[i], got.u_l_V[i]) == pytest.approx((cmd.u_r_V, cmd.u_l_V), rel=1e-9, abs=1e-9)
             for key, value in cmd.extras.items():
-                assert np.broadcast_to(got.extras[key], (3,))[i] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+                assert np.broadcast_to(got.extras[key], (3,))[i] == pytest.approx(
+                    value, rel=1e-9, abs=1e-12
+                ), key
 
 
 def test_batch_with_one_nominal_robot_reproduces_simulate_on_the_whole_circle():

@@ -28,7 +28,11 @@ def test_lockstep_circle_log_is_byte_identical_to_the_pinned_run(plant, tmp_path
     host += ["--scenario", "circle", "--controller", "proposed", "--duration", "140", "--out", str(out)]
     emulator = [sys.executable, "-m", "sim_mcu.with_host", "--clock", "lockstep", "--plant", plant]
     res = subprocess.run(
-        [*emulator, "--scenario", "circle", "--", *host], cwd=REPO, capture_output=True, text=True, timeout=600
+        [*emulator, "--scenario", "circle", "--", *host],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert res.returncode == 0, res.stderr[-2000:]
     assert hashlib.sha256((out / "log.csv").read_bytes()).hexdigest() == LOG_SHA256[plant]
