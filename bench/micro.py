@@ -117,3 +117,33 @@ def batch_steps_per_s(n: int, seconds: float, controller: str = "proposed") -> d
         "robot_steps": res.robot_steps,
         "elapsed_s": res.elapsed_s,
     }
+
+
+def sweep_tasks_per_s(kind: str, workers: int, tasks: int, seconds: float) -> dict[str, float]:
+    """Tasks per wall second through the sweep runner on a local Dask cluster of `workers`:
+    kind "batch" (atlas batch passes of the quick plan, `seconds` simulated each) or
+    "full_stack" (lockstep full-stack runs, analytic plant). The cluster's start-up is counted."""
+    import tempfile
+
+    from experiments import atlas, atlas_full_stack
+    from experiments.runner import Task, run_sweep
+
+    if kind == "batch":
+        passes = atlas.plan(quick=True)[2]
+        work = [
+            Task(atlas.pass_task, atlas.pass_params(passes[i % len(passes)], seconds, i))
+            for i in range(tasks)
+        ]
+    else:
+        point = {"axis": "motor_model_error", "plant": "analytic", "duration_s": seconds}
+        work = [Task(atlas_full_stack.stack_task, {**point, "value": 0.8 + 0.1 * i}) for i in range(tasks)]
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
+        start = time.perf_counter()
+        outcome = run_sweep(work, Path(tmp), label=f"bench {kind} x{workers}", workers=workers)
+        elapsed = time.perf_counter() - start
+    return {
+        "tasks_per_s": tasks / elapsed,
+        "elapsed_s": elapsed,
+        "tasks": tasks,
+        "failed": len(outcome.failed),
+    }

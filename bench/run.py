@@ -13,10 +13,12 @@ timed just before and just after that figure's section, so that it holds on a no
   5. real time over the pty at 115200 baud: SAMPLE inter-arrival, response latency, late
      commands; the shortest period whose runs have no late command, beside the wire-time limit
   6. vectorised batch simulation (experiments.batch): robot-steps per second for N = 1, 100, 10,000
+  7. the sweep runner on a local Dask cluster (experiments.runner): tasks per second with 1 and
+     2 workers, for batch passes and for full-stack runs, and the speed-up
 
 Writes bench/results.json (see RESULT KEYS in the table's footer). BENCH_QUICK=1 runs every
 section with short durations (about a minute in all). Options: --only SECTION,... (controller,
-codec, inprocess, lockstep, realtime, batch), --out FILE, --codec-bench PROGRAM, --profile DIR
+codec, inprocess, lockstep, realtime, batch, sweep), --out FILE, --codec-bench PROGRAM, --profile DIR
 (cProfile stats of both processes of the lockstep runs).
 """
 
@@ -38,7 +40,7 @@ import micro  # noqa: E402
 import reference  # noqa: E402
 import stack  # noqa: E402
 
-SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch")
+SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch", "sweep")
 PERIODS_MS = [16, 8, 6, 5, 4, 3]
 BATCH_N = (1, 100, 10_000)
 
@@ -47,9 +49,11 @@ def durations(quick: bool) -> dict[str, float]:
     """Simulated seconds (or wall seconds for the codec) of each measurement."""
     if quick:
         return {"capture": 3, "codec": 0.3, "inprocess": 20, "inprocess_pymunk": 5, "lockstep": 20,
-                "realtime": 10, "period": 3, "batch_small": 2, "batch_large": 0.3}  # fmt: skip
+                "realtime": 10, "period": 3, "batch_small": 2, "batch_large": 0.3, "sweep_batch": 2,
+                "sweep_stack": 5}  # fmt: skip
     return {"capture": 10, "codec": 1.0, "inprocess": None, "inprocess_pymunk": 20, "lockstep": None,
-            "realtime": None, "period": 10, "batch_small": 10, "batch_large": 2}  # fmt: skip
+            "realtime": None, "period": 10, "batch_small": 10, "batch_large": 2, "sweep_batch": 10,
+            "sweep_stack": 20}  # fmt: skip
 
 
 class Bench:
@@ -212,6 +216,22 @@ class Bench:
         self.results["batch_robot_steps_per_s"] = out
         self.results["batch_detail"] = detail
 
+    def sweep(self) -> None:
+        out: dict[str, dict] = {}
+        for kind, seconds, tasks in (
+            ("batch", self.d["sweep_batch"], 8),
+            ("full_stack", self.d["sweep_stack"], 4),
+        ):
+            runs = {w: micro.sweep_tasks_per_s(kind, w, tasks, seconds) for w in (1, 2)}
+            speedup = runs[2]["tasks_per_s"] / runs[1]["tasks_per_s"]
+            out[kind] = {"tasks_per_s_1": runs[1]["tasks_per_s"], "tasks_per_s_2": runs[2]["tasks_per_s"]}
+            out[kind] |= {"speedup_2_over_1": speedup, "simulated_s": seconds, "tasks": tasks}
+            print(
+                f"    {kind:10s} {tasks} tasks of {seconds:g} s: {runs[1]['tasks_per_s']:.2f} tasks/s on 1 worker, "
+                f"{runs[2]['tasks_per_s']:.2f} on 2 ({speedup:.2f}x)"
+            )
+        self.results["sweep"] = out
+
 
 # --- the table -------------------------------------------------------------------------------
 
@@ -280,6 +300,16 @@ ROWS = [
         "<= 4",
     ),
     ("realtime.wire_limit_ms", "  wire limit: one SAMPLE + one PWM (ms)", "{:.2f}", None, ""),
+    ("sweep.batch.tasks_per_s_1", "sweep runner, batch passes, 1 worker (tasks/s)", "{:.2f}", None, ""),
+    ("sweep.batch.speedup_2_over_1", "  2 workers / 1", "{:.2f}x", None, ""),
+    (
+        "sweep.full_stack.tasks_per_s_1",
+        "sweep runner, full-stack runs, 1 worker (tasks/s)",
+        "{:.2f}",
+        None,
+        "",
+    ),
+    ("sweep.full_stack.speedup_2_over_1", "  2 workers / 1", "{:.2f}x", None, ""),
     ("batch_robot_steps_per_s.1", "batch, N = 1 (robot-steps/s)", "{:,.0f}", None, ""),
     ("batch_robot_steps_per_s.100", "batch, N = 100 (robot-steps/s)", "{:,.0f}", None, ""),
     (

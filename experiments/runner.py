@@ -87,6 +87,8 @@ def _client(scheduler: str | None, workers: int | None):
         processes=True,
         host="127.0.0.1",
         dashboard_address=None,
+        # the scheduler's HTTP endpoints on a free loopback port, not 8787 (another sweep's)
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
     )
     return Client(cluster), cluster
 

@@ -51,3 +51,8 @@ def test_table_marks_missed_targets_and_lists_them(tmp_path):
     assert results["targets"]["realtime.late_commands"]["met"] is True
     assert results["targets"]["lockstep_rtf.analytic"]["met"] is None
     assert "NO" in text and run.lookup(results, "realtime.late_commands") == 0
+
+
+def test_sweep_runner_rate_is_measured_on_a_real_local_cluster():
+    got = micro.sweep_tasks_per_s("batch", 1, 2, 0.5)
+    assert got["tasks"] == 2 and got["failed"] == 0 and got["tasks_per_s"] > 0
