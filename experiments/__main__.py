@@ -42,6 +42,9 @@ def _parser() -> argparse.ArgumentParser:
             "--workers", type=int, help="worker processes of the local cluster (default: one per core)"
         )
         p.add_argument("--resume", action="store_true", help="keep the tasks already done in --out")
+        p.add_argument(
+            "--keep-logs", type=Path, help="bring each full-stack run's log.csv back into this folder"
+        )
     figures = sub.add_parser("figures", help="redraw the figures of a paper folder, running nothing")
     figures.add_argument(
         "--from",
@@ -67,11 +70,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "atlas":
             from .atlas_run import main as atlas_main
 
-            return atlas_main(args.out, args.quick, args.scheduler, args.workers, args.resume)
+            return atlas_main(args.out, args.quick, args.scheduler, args.workers, args.resume, args.keep_logs)
         if args.command == "sweep":
             from .spec_sweep import main as sweep_main
 
-            return sweep_main(args.spec, args.out, args.scheduler, args.workers, args.resume)
+            return sweep_main(args.spec, args.out, args.scheduler, args.workers, args.resume, args.keep_logs)
         if args.command == "figures":
             from .figures import main as figures_main
 

@@ -73,9 +73,11 @@ def point_files(axis: str, value: float, folder: Path) -> tuple[Path, Path, Path
     return paths
 
 
-def run_point(axis: str, value: float, plant: str, duration_s: float, controller: str = "proposed") -> dict:
+def run_point(
+    axis: str, value: float, plant: str, duration_s: float, controller: str = "proposed"
+) -> tuple[dict, dict[str, str]]:
     """The host's tracking summary (its indices are on the odometry, all the host has) of one
-    point on the full stack."""
+    point on the full stack, and the run's outputs (log.csv, summary.json) as text."""
     with tempfile.TemporaryDirectory(prefix="atlas-") as tmp:
         folder = Path(tmp)
         true, believed, settings = point_files(axis, value, folder)
@@ -83,10 +85,20 @@ def run_point(axis: str, value: float, plant: str, duration_s: float, controller
         host = ["--trajectory", "circle", "--scenario", "circle", "--controller", controller]
         host += ["--duration", f"{duration_s:g}", "--robot", str(believed), "--config", str(settings)]
         summary = host_on_emulator(folder / "out", emu, host, f"atlas {axis}={value:g} ({plant})")
-    return summary["tracking"]
+        files = {name: (folder / "out" / name).read_text() for name in ("log.csv", "summary.json")}
+    return summary["tracking"], files
 
 
-def stack_task(axis: str, value: float, plant: str, duration_s: float, controller: str = "proposed") -> dict:
-    """run_point's indices: the full-stack task of the sweep runner."""
-    tracking = run_point(axis, value, plant, duration_s, controller)
-    return {"I_x": tracking["I_x"], "I_y": tracking["I_y"]}
+def stack_task(
+    axis: str,
+    value: float,
+    plant: str,
+    duration_s: float,
+    controller: str = "proposed",
+    keep_logs: bool = False,
+) -> dict:
+    """run_point's indices: the full-stack task of the sweep runner. With keep_logs the run's
+    outputs travel back too, under "files" (the runner writes them out and keeps them apart)."""
+    tracking, files = run_point(axis, value, plant, duration_s, controller)
+    result = {"I_x": tracking["I_x"], "I_y": tracking["I_y"]}
+    return result | {"files": files} if keep_logs else result

@@ -32,6 +32,7 @@ def run_atlas(
     duration_s: float | None = None,
     scheduler: str | None = None,
     resume: bool = False,
+    keep_logs: Path | None = None,
 ) -> dict:
     """Everything the atlas measures, into out; returns results.json's content. duration_s
     overrides the runs' length (default 140 s, 10 s with quick); the tasks run on the sweep
@@ -48,11 +49,17 @@ def run_atlas(
         for i, p in enumerate(every)
     ]
     tasks += [
-        Task(atlas_full_stack.stack_task, {"axis": a, "value": v, "plant": plant, "duration_s": d})
+        Task(
+            atlas_full_stack.stack_task,
+            {"axis": a, "value": v, "plant": plant, "duration_s": d}
+            | ({"keep_logs": True} if keep_logs else {}),
+        )
         for a, v, plant, d in stack_jobs
     ]
     started = time.perf_counter()
-    outcome = run_sweep(tasks, out, label="atlas", scheduler=scheduler, workers=workers, resume=resume)
+    outcome = run_sweep(
+        tasks, out, label="atlas", scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs
+    )
     print(
         f"atlas: {outcome.ran} of {len(tasks)} tasks run, {len(tasks) - outcome.ran - len(outcome.failed)} taken from {display_path(out)}/tasks"
     )
@@ -110,10 +117,17 @@ def _full_stack_rows(results: dict, jobs: list, outcomes: list) -> list[dict]:
 
 
 def main(
-    out: Path, quick: bool, scheduler: str | None = None, workers: int | None = None, resume: bool = False
+    out: Path,
+    quick: bool,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+    keep_logs: Path | None = None,
 ) -> int:
     try:
-        results = run_atlas(out, quick=quick, scheduler=scheduler, workers=workers, resume=resume)
+        results = run_atlas(
+            out, quick=quick, scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs
+        )
     except (FullStackError, SweepError) as exc:
         print(f"\natlas: error: {exc}", file=sys.stderr)
         return 1

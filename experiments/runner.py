@@ -11,7 +11,9 @@ task whose file is there and was made from the same parameters is not run again.
 raises is retried once (on another worker if there is one); if it fails again the sweep goes
 on, and the failure, with the task's parameters, is in the returned list and in OUT/failed.json.
 Every task is a pure function of its parameters, which carry their own seeds, so the results
-are the same on 1 worker, 2 workers or any cluster.
+are the same on 1 worker, 2 workers or any cluster. A result that is a dict may carry files
+under "files" ({name: text}, e.g. a full-stack run's log, asked for with keep_logs): the runner
+writes them to keep_logs/NNNNN/ and keeps them out of the stored result.
 """
 
 from __future__ import annotations
@@ -101,6 +103,7 @@ def run_sweep(
     scheduler: str | None = None,
     workers: int | None = None,
     resume: bool = False,
+    keep_logs: Path | None = None,
 ) -> SweepOutcome:
     """Run every task (those already on disk too, unless resume), each result stored in
     out/tasks/ as it finishes; returns the results in task order."""
@@ -136,7 +139,7 @@ def run_sweep(
                     outcome.failed.append({"index": i, "params": tasks[i].params, "error": error})
                     print(f"\n{label}: task {i} failed twice ({tasks[i].describe()}): {error}", flush=True)
                 else:
-                    results[i] = future.result()
+                    results[i] = _keep_files(future.result(), keep_logs, i)
                     _store(_task_file(folder, i), tasks[i], results[i])
                     outcome.ran += 1
                 future.release()
@@ -154,6 +157,20 @@ def run_sweep(
     elif failed_file.exists():
         failed_file.unlink()
     return outcome
+
+
+def _keep_files(result: Any, keep_logs: Path | None, index: int) -> Any:
+    """The result without its "files", which go to keep_logs/NNNNN/ when given."""
+    if not (isinstance(result, dict) and "files" in result):
+        return result
+    result = dict(result)
+    files = result.pop("files")
+    if keep_logs is not None:
+        folder = keep_logs / f"{index:05d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, text in files.items():
+            (folder / name).write_text(text)
+    return result
 
 
 def _eta(started: float, finished: int, total: int) -> str:

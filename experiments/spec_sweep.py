@@ -85,7 +85,7 @@ def _points(spec: SweepSpec) -> list[tuple[str, float]]:
     return [(axis, v) for axis, values in spec.axes.items() for v in values]
 
 
-def tasks_for(spec: SweepSpec) -> tuple[list[Task], list[Any]]:
+def tasks_for(spec: SweepSpec, keep_logs: bool = False) -> tuple[list[Task], list[Any]]:
     """The sweep's tasks and, per task, what it covers (a pass and a seed index, or a run)."""
     tasks, covers = [], []
     if spec.engine == "batch":
@@ -105,7 +105,8 @@ def tasks_for(spec: SweepSpec) -> tuple[list[Task], list[Any]]:
                         "plant": spec.plant,
                         "duration_s": spec.duration_s,
                     }
-                    tasks.append(Task(atlas_full_stack.stack_task, {**params, "controller": c}))
+                    extra = {"keep_logs": True} if keep_logs else {}
+                    tasks.append(Task(atlas_full_stack.stack_task, {**params, "controller": c, **extra}))
                     covers.append((axis, value, c, s))
     return tasks, covers
 
@@ -117,11 +118,14 @@ def run_spec_sweep(
     scheduler: str | None = None,
     workers: int | None = None,
     resume: bool = False,
+    keep_logs: Path | None = None,
 ) -> dict:
     spec = load_spec(spec_path)
     out.mkdir(parents=True, exist_ok=True)
-    tasks, covers = tasks_for(spec)
-    outcome = run_sweep(tasks, out, label="sweep", scheduler=scheduler, workers=workers, resume=resume)
+    tasks, covers = tasks_for(spec, keep_logs is not None)
+    outcome = run_sweep(
+        tasks, out, label="sweep", scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs
+    )
     rows = []
     for result, cover in zip(outcome.results, covers, strict=True):
         if spec.engine == "batch":
@@ -163,9 +167,11 @@ def run_spec_sweep(
     return results
 
 
-def main(spec: Path, out: Path, scheduler: str | None, workers: int | None, resume: bool) -> int:
+def main(
+    spec: Path, out: Path, scheduler: str | None, workers: int | None, resume: bool, keep_logs: Path | None
+) -> int:
     try:
-        run_spec_sweep(spec, out, scheduler=scheduler, workers=workers, resume=resume)
+        run_spec_sweep(spec, out, scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

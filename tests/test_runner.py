@@ -91,12 +91,17 @@ def cluster():
 
 
 def test_an_external_cluster_gives_the_local_results(cluster, tmp_path):
-    remote = run_atlas(tmp_path / "remote", quick=True, duration_s=2.0, scheduler=cluster.address)
+    logs = tmp_path / "logs"
+    remote = run_atlas(
+        tmp_path / "remote", quick=True, duration_s=2.0, scheduler=cluster.address, keep_logs=logs
+    )
     local = run_atlas(tmp_path / "local", quick=True, duration_s=2.0, workers=2)
     assert remote == local
     assert (tmp_path / "remote/results.json").read_bytes() == (tmp_path / "local/results.json").read_bytes()
     assert len(remote["full_stack"]) == 4 and all(r["I_x"] is not None for r in remote["full_stack"])
     assert remote["failed_tasks"] == []
+    kept = sorted(logs.glob("*/log.csv"))  # asked for: the full-stack logs came back, one per run
+    assert len(kept) == 4 and all(f.read_text().startswith("tick,") for f in kept)
 
 
 def _pass_tasks(duration_s: float) -> list[Task]:
