@@ -191,7 +191,7 @@ sweep: $(STAMP) $(SLOT)
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SLOT)
-	$(PY) -m experiments paper --out $(PAPER_OUT)
+	$(PY) -m experiments paper --out $(PAPER_OUT) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 
 clean:
 	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

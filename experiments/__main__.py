@@ -24,6 +24,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     paper.add_argument("--sweep-runs", type=int, default=1000, help="robots per controller in the sweep")
     paper.add_argument("--quick", action="store_true", help="a short smoke run, not the paper's set-up")
+    paper.add_argument("--scheduler", help="run the sweep on the Dask scheduler at tcp://HOST:8786")
     atlas = sub.add_parser("atlas", help="where each controller breaks: the robustness atlas")
     atlas.add_argument(
         "--out", type=Path, default=Path("runs/atlas"), help="output folder (default runs/atlas)"
@@ -81,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             return figures_main(args.folder)
         from .paper import main as paper_main
 
-        return paper_main(args.out, args.sweep_runs, args.quick)
+        return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

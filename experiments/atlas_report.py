@@ -288,6 +288,17 @@ def _explain(row: dict) -> str:
     )
 
 
+def _section_failed(results: dict) -> list[str]:
+    failed = results.get("failed_tasks", [])
+    if not failed:
+        return ["## Failed tasks", "", "None: every task ran.", ""]
+    lines = ["## Failed tasks", "", "Each failed twice (retried once); its points are n/a above.", ""]
+    for f in failed:
+        params = ", ".join(f"{k}={v}" for k, v in f["params"].items() if k != "points")
+        lines.append(f"- task {f['index']} ({params}): {f['error']}")
+    return [*lines, ""]
+
+
 def write_report(results: dict, elapsed_s: float) -> str:
     setup = results["setup"]
     head = [
@@ -301,5 +312,12 @@ def write_report(results: dict, elapsed_s: float) -> str:
         "Table 1 point as a red star) and `map_<name>.png`.",
         "",
     ]
-    sections = (_section_nominal, _section_adaptive, _section_breaking, _section_best, _section_full_stack)
+    sections = (
+        _section_nominal,
+        _section_adaptive,
+        _section_breaking,
+        _section_best,
+        _section_full_stack,
+        _section_failed,
+    )
     return "\n".join(head + [line for s in sections for line in s(results)])

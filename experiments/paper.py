@@ -101,10 +101,10 @@ def _experiment(out: Path, experiment: Scenario, progress: Progress) -> dict:
     return experiment_errors(summary, read_log(log_path(out, "experiment")))
 
 
-def _sweep(n: int, circle: Scenario, progress: Progress, out: Path) -> dict:
+def _sweep(n: int, circle: Scenario, progress: Progress, out: Path, scheduler: str | None) -> dict:
     """Every controller on the same n robots over the circle: statistics and per-robot indices."""
     progress.update(55.0, f"sweep: {n} robots × {len(CONTROLLERS)} controllers, vectorised")
-    robots = sweep_robots(CONTROLLERS, n, circle, out / "sweep")
+    robots = sweep_robots(CONTROLLERS, n, circle, out / "sweep", scheduler)
     progress.update(98.0, "sweep done")
     return {
         "runs_per_controller": n,
@@ -116,7 +116,9 @@ def _sweep(n: int, circle: Scenario, progress: Progress, out: Path) -> dict:
     }
 
 
-def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict:
+def run_paper(
+    out: Path, *, sweep_runs: int = 1000, quick: bool = False, scheduler: str | None = None
+) -> dict:
     """Everything, into out; returns results.json's content."""
     out.mkdir(parents=True, exist_ok=True)
     robot, settings = load_robot(), load_settings()
@@ -139,7 +141,7 @@ def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict
     results |= _circle(out, robot, settings, circle, progress)
     results["square"] = _square(out, robot, settings, square, progress)
     results["experiment"] = _experiment(out, experiment, progress)
-    results["sweep"] = _sweep(QUICK_SWEEP_RUNS if quick else sweep_runs, circle, progress, out)
+    results["sweep"] = _sweep(QUICK_SWEEP_RUNS if quick else sweep_runs, circle, progress, out, scheduler)
 
     progress.update(98.0, "figures and report")
     results["elapsed_s"] = time.monotonic() - started
@@ -151,9 +153,9 @@ def run_paper(out: Path, *, sweep_runs: int = 1000, quick: bool = False) -> dict
     return results
 
 
-def main(out: Path, sweep_runs: int, quick: bool) -> int:
+def main(out: Path, sweep_runs: int, quick: bool, scheduler: str | None = None) -> int:
     try:
-        results = run_paper(out, sweep_runs=sweep_runs, quick=quick)
+        results = run_paper(out, sweep_runs=sweep_runs, quick=quick, scheduler=scheduler)
     except (FullStackError, SweepError) as exc:
         print(f"\npaper: error: {exc}", file=sys.stderr)
         return 1

@@ -5,6 +5,7 @@ process a test starts is stopped by its PID (its process group)."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -212,3 +213,25 @@ def test_a_killed_full_stack_sweep_leaves_no_process_behind(tmp_path):
     while _stack_processes() - before and time.monotonic() < end:
         time.sleep(0.1)
     assert _stack_processes() - before == set()
+
+
+def flaky(n: int, attempts_dir: str) -> int:
+    """A task that fails every time for n == 2, and records each attempt."""
+    marker = Path(attempts_dir) / f"{n}-{time.monotonic_ns()}"
+    marker.write_text("")
+    if n == 2:
+        raise RuntimeError("task 2 always fails")
+    return n * n
+
+
+def test_a_failing_task_is_retried_once_reported_with_its_parameters_and_the_sweep_goes_on(tmp_path):
+    attempts = tmp_path / "attempts"
+    attempts.mkdir()
+    tasks = [Task(flaky, {"n": n, "attempts_dir": str(attempts)}) for n in range(4)]
+    outcome = run_sweep(tasks, tmp_path / "out", workers=1)
+    assert outcome.results == [0, 1, None, 9] and outcome.ran == 3
+    assert [f["index"] for f in outcome.failed] == [2] and outcome.failed[0]["params"]["n"] == 2
+    assert "task 2 always fails" in outcome.failed[0]["error"]
+    assert len(list(attempts.glob("2-*"))) == 2  # tried, then retried once
+    assert all(len(list(attempts.glob(f"{n}-*"))) == 1 for n in (0, 1, 3))
+    assert json.loads((tmp_path / "out" / "failed.json").read_text())[0]["index"] == 2
