@@ -15,7 +15,9 @@ What an axis value means (ours where the issue leaves it open):
 - payload s: the robot's body mass and inertia are s times the nominal 9 kg and 5 kg·m² (the
   scenario's +1.5 kg at 60 s stays as it is); no controller is told, computed torque included.
 - coulomb_friction T: a Coulomb torque T (N·m) at each wheel, as the drive voltage it takes
-  away, signed by the wheel's speed at each plant substep (held when the wheel stands still);
+  away, signed by the wheel's speed at each plant substep; a wheel slower than what friction
+  takes off in one substep (Karnopp's band) stands, and friction cancels its drive up to T (not
+  the disturbance τ̄d, which still acts on a standing robot);
   dead_zone V: the driver gives 0 V below V and u − sign(u)·V above (as the pymunk plant does).
 - sampling_period T; command_delay: the delay in periods from a sample to its command taking
   effect; sample_loss p: each SAMPLE lost with probability p (seeded), the host then sends no
@@ -264,6 +266,9 @@ def breaking_points(
 ) -> dict[str, float | None]:
     """On each side of nominal, the first value going outward where I_x or I_y is over twice
     nominal_i, or the run diverged (an index of None counts as diverged); None where there is none."""
+
+    if None in nominal_i:  # the nominal run failed: nothing to compare with
+        return {"low": None, "high": None}
 
     def broken(k: int) -> bool:
         if diverged[k] or i_x[k] is None or i_y[k] is None:

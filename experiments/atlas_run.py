@@ -109,11 +109,16 @@ def _full_stack_rows(results: dict, jobs: list, outcomes: list) -> list[dict]:
                 "I_y": got["I_y"],
                 "batch_I_x": bx,
                 "batch_I_y": by,
-                "difference_x": None if bx is None else got["I_x"] / bx - 1.0,
-                "difference_y": None if by is None else got["I_y"] / by - 1.0,
+                "difference_x": _relative(got["I_x"], bx),
+                "difference_y": _relative(got["I_y"], by),
             }
         )
     return rows
+
+
+def _relative(a: float | None, b: float | None) -> float | None:
+    """a / b − 1, None when either is missing (a failed task) or b is 0."""
+    return None if a is None or not b else a / b - 1.0
 
 
 def main(

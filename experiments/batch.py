@@ -105,6 +105,7 @@ class BatchResult:
     weights_norm: np.ndarray | None = None  # ‖Û‖ (proposed), ‖W‖ (MLP) at the end; NaN for others
     odometry_index_x: np.ndarray | None = None  # I(xr − x) on the odometry pose, as the host sees it
     odometry_index_y: np.ndarray | None = None
+    velocity_end: np.ndarray | None = None  # (v_m_s, ω_rad_s) of each robot at the end, shape (2, N)
 
     @property
     def robot_steps_per_s(self) -> float:
@@ -117,12 +118,12 @@ OVERSPEED_LIMIT_S = 1.0
 # --- the loop ------------------------------------------------------------------------------------
 
 
-def _final(name: str, ctrl, last) -> dict[str, np.ndarray]:
-    """The controller's state at the end, per robot."""
+def _final(name: str, ctrl) -> dict[str, np.ndarray]:
+    """The controller's state at the end, per robot (as kept: a lost last SAMPLE changed nothing)."""
     if name in ("proposed", "proposed-ec"):
-        return {k: last.extras[k] for k in ("U1", "U2", "U3")}
+        return dict(zip(("U1", "U2", "U3"), ctrl.weights, strict=True))
     if name == "mlp":
-        return {k: last.extras[k] for k in ("W_norm", "V_norm")}
+        return {"W_norm": np.linalg.norm(ctrl.W, axis=(1, 2)), "V_norm": np.linalg.norm(ctrl.V, axis=(1, 2))}
     if name == "pi":
         return {"int_r": ctrl.integral[0], "int_l": ctrl.integral[1]}
     return {}
@@ -154,7 +155,7 @@ class _Team:
     def __init__(self, names, settings, believed: RobotParams, known, n: int) -> None:
         if n % len(names):
             raise ValueError(f"{n} robots do not split evenly among {len(names)} controllers")
-        size = n // len(names)
+        size = self.block = n // len(names)  # robots per controller
         self.n = n
         self.blocks = []
         for i, (name, s) in enumerate(zip(names, settings, strict=True)):
@@ -166,7 +167,6 @@ class _Team:
             ctrl = make_controller(name, robot, s, true_mass_kg=mass, true_inertia_kgm2=inertia)
             ctrl.reset(size)
             self.blocks.append((name, ctrl, block))
-        self.last: list = [None] * len(self.blocks)
 
     def step(self, m: Measurement, lost: np.ndarray | None):
         """(u_r_V, u_l_V) of every robot; robots in lost keep their controller's state."""
@@ -185,14 +185,11 @@ class _Team:
         if lost is not None:
             for key, value in before.items():
                 setattr(ctrl, key, _hold(lost, value, getattr(ctrl, key)))
-        self.last[i] = cmd
-        size = self.n // len(self.blocks)
-        return np.broadcast_to(cmd.u_r_V, (size,)), np.broadcast_to(cmd.u_l_V, (size,))
+        return np.broadcast_to(cmd.u_r_V, (self.block,)), np.broadcast_to(cmd.u_l_V, (self.block,))
 
     def final(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """The controllers' state at the end (the keys all blocks have) and the weight norm."""
-        finals = [_final(name, ctrl, self.last[i]) for i, (name, ctrl, _) in enumerate(self.blocks)]
-        size = self.n // len(self.blocks)
+        finals = [_final(name, ctrl) for name, ctrl, _ in self.blocks]
         norms = []
         for f in finals:
             if "U1" in f:
@@ -200,7 +197,7 @@ class _Team:
             elif "W_norm" in f:
                 norms.append(np.asarray(f["W_norm"]))
             else:
-                norms.append(np.full(size, np.nan))
+                norms.append(np.full(self.block, np.nan))
         common = set.intersection(*(set(f) for f in finals))
         return {k: np.concatenate([f[k] for f in finals]) for k in sorted(common)}, np.concatenate(norms)
 
@@ -311,12 +308,18 @@ def run_batch(
             amp / jr,
         )
 
+    # Karnopp's band: a wheel slower than the speed friction alone takes off it in one substep
+    # (its voltage over the wheel's N·Kb, at the rate 1/τv) counts as standing, so friction holds
+    # it instead of flipping its direction from substep to substep.
+    tau_v = time_constants_s(robot, mass, inertia)[0]
+    band = friction_V / (robot.gear_ratio * robot.kb_V_s_per_rad) * np.minimum(1.0, h / tau_v)
+
     def at_motor(u, xi):
-        """The driver's dead zone, then the Coulomb friction as the voltage it takes away."""
+        """The driver's dead zone, then the Coulomb friction as the voltage it takes away: against
+        the motion of a turning wheel, against the drive (up to all of it) of a standing one."""
         u = np.where(np.abs(u) <= dead_zone, 0.0, u - np.sign(u) * dead_zone)
-        moving = np.abs(xi) > 1e-6
-        stuck = np.sign(u) * np.maximum(np.abs(u) - friction_V, 0.0)
-        return np.where(moving, u - np.sign(xi) * friction_V, stuck)
+        standing = np.sign(u) * np.maximum(np.abs(u) - friction_V, 0.0)
+        return np.where(np.abs(xi) > band, u - np.sign(xi) * friction_V, standing)
 
     c_r, c_l = counts()
     sx, sy, su, emax = zero.copy(), zero.copy(), zero.copy(), zero.copy()
@@ -337,7 +340,9 @@ def run_batch(
                 t += period_s
                 since = since + period_s
                 if lossy:
-                    lost = rng.random(n) < loss
+                    lost = (
+                        np.tile(rng.random(team.block), len(team.blocks)) < loss
+                    )  # each block the same draws
                 n_r, n_l = counts()
                 dphi_r = wheel_increment_rad(count_delta(c_r, n_r), cpr, believed.gear_ratio)
                 dphi_l = wheel_increment_rad(count_delta(c_l, n_l), cpr, believed.gear_ratio)
@@ -355,14 +360,16 @@ def run_batch(
             duty_r = to_duty(u_r, supply, pwm_max, ARRAY)
             duty_l = to_duty(u_l, supply, pwm_max, ARRAY)
             sent = np.stack([duty_voltage(duty_r, supply, pwm_max), duty_voltage(duty_l, supply, pwm_max)])
-            saturated_now = (np.abs(duty_r) >= pwm_max) | (np.abs(duty_l) >= pwm_max)
+
             if lossy:
                 since = np.where(lost, since, 0.0)
                 silent = np.where(lost, silent + 1, 0)
                 sent = np.where(lost, history[0], sent)
                 sent = np.where(silent >= cond.watchdog_periods, 0.0, sent)
-                saturated_now = saturated_now & ~lost
             history = np.concatenate([sent[None], history[:-1]])
+            saturated_now = np.any(
+                np.abs(sent) >= supply * (1.0 - 1e-12), axis=0
+            )  # the duty in force: ±pwm_max
             ex, ey = ref.x_m - x, ref.y_m - y
             err = np.hypot(ex, ey)
             sx += ex * ex
@@ -413,6 +420,7 @@ def run_batch(
         norm,
         np.sqrt(ox / samples),
         np.sqrt(oy / samples),
+        np.stack([v, w]),
     )
 
 

@@ -81,17 +81,20 @@ def _client(scheduler: str | None, workers: int | None):
     if scheduler:
         try:
             return Client(scheduler, timeout=10), None
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-    cluster = LocalCluster(
-        n_workers=workers or os.cpu_count() or 1,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        # the scheduler's HTTP endpoints on a free loopback port, not 8787 (another sweep's)
-        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-    )
+    try:
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            # the scheduler's HTTP endpoints on a free loopback port, not 8787 (another sweep's)
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        )
+    except (OSError, TimeoutError) as exc:
+        raise SweepError(f"cannot start a local Dask cluster: {exc}") from None
     return Client(cluster), cluster
 
 
@@ -111,9 +114,9 @@ def run_sweep(
 
     folder = out / "tasks"
     folder.mkdir(parents=True, exist_ok=True)
-    if not resume:
-        for old in folder.glob("*.json"):
-            old.unlink()
+    client, cluster = _client(scheduler, workers)  # before anything on disk is touched
+    for old in [*folder.glob("*.tmp"), *([] if resume else folder.glob("*.json"))]:
+        old.unlink()
     results: list[Any] = [None] * len(tasks)
     pending = []
     for i, task in enumerate(tasks):
@@ -126,16 +129,15 @@ def run_sweep(
     progress = Progress(len(tasks), label)
     done = len(tasks) - len(pending)
     started = time.monotonic()
-    if pending:
-        client, cluster = _client(scheduler, workers)
-        try:
+    try:
+        if pending:
             keys = [f"{label}-{i:05d}-{os.getpid()}-{time.time_ns()}" for i in pending]
             futures = client.map(_call, [tasks[i] for i in pending], key=keys, pure=False, retries=1)
             index = {f.key: i for f, i in zip(futures, pending, strict=True)}
             for future in as_completed(futures):
                 i = index[future.key]
-                if future.status == "error":
-                    error = repr(future.exception())
+                if future.status != "finished":  # raised twice, or cancelled (the scheduler gone)
+                    error = _error_text(future)
                     outcome.failed.append({"index": i, "params": tasks[i].params, "error": error})
                     print(f"\n{label}: task {i} failed twice ({tasks[i].describe()}): {error}", flush=True)
                 else:
@@ -145,10 +147,10 @@ def run_sweep(
                 future.release()
                 done += 1
                 progress.update(done, _eta(started, done - (len(tasks) - len(pending)), len(pending)))
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
     progress.update(done, f"{done}/{len(tasks)} tasks")
     progress.close()
     failed_file = out / "failed.json"
@@ -157,6 +159,13 @@ def run_sweep(
     elif failed_file.exists():
         failed_file.unlink()
     return outcome
+
+
+def _error_text(future) -> str:
+    if future.status == "cancelled":
+        return "cancelled"
+    exc = future.exception()
+    return f"{type(exc).__name__}: {exc}"
 
 
 def _keep_files(result: Any, keep_logs: Path | None, index: int) -> Any:

@@ -120,7 +120,9 @@ def test_a_lost_worker_loses_and_duplicates_nothing(cluster, tmp_path):
     end = time.monotonic() + 120
     while not list((tmp_path / "tasks").glob("*.json")) and time.monotonic() < end:
         time.sleep(0.05)
-    _stop(cluster.workers[0], signal.SIGKILL)  # mid-sweep: one task done, others running
+    finished_at_kill = len(list((tmp_path / "tasks").glob("*.json")))
+    _stop(cluster.workers[0], signal.SIGKILL)  # mid-sweep: a task done, both workers busy
+    assert 1 <= finished_at_kill < len(tasks) - 2
     sweep.join(timeout=300)
     result = outcome["r"]
     assert result.failed == [] and result.ran == len(tasks)
