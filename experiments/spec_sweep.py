@@ -8,7 +8,8 @@ atlas), the controllers, how many seeds, the sweep's seed and the engine:
 - "full_stack": the firmware in the emulator and the host over the pty (lockstep); a task is one
   run, for the axes that a file can change (experiments.atlas_full_stack).
 Each task's seed comes from the sweep's seed and the task's index. results.json has one row per
-(axis, value, controller, seed).
+(axis, value, controller, seed); a listed value equal to the axis's nominal one is the nominal
+point, which the batch engine runs once and reports as axis "nominal".
 """
 
 from __future__ import annotations
