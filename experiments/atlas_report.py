@@ -142,8 +142,8 @@ def _section_adaptive(results: dict) -> list[str]:
         "index difference along each axis, (ablation / proposed − 1), over I_x and I_y (positive:",
         "the ablation is worse, the adaptive level helps).",
         "",
-        "| axis | Γ = 0 | kv = 0 | both (kinematic + back-EMF only) |",
-        "|---|---|---|---|",
+        "| axis | Γ = 0 | kv = 0 | both (kinematic + back-EMF only) | largest ‖Û‖ at the end (proposed) |",
+        "|---|---|---|---|---|",
     ]
     anywhere = False
     for axis in results["axes"]:
@@ -155,6 +155,14 @@ def _section_adaptive(results: dict) -> list[str]:
                 anywhere |= abs(rel) >= BUYS_THRESHOLD
             else:
                 cells.append("n/a")
+        entry = results["axes"][axis]
+        norms = [
+            (u, v)
+            for u, v in zip(entry["proposed"]["weights_norm"], entry["values"], strict=True)
+            if u is not None
+        ]
+        top = max(norms, default=None)
+        cells.append("n/a" if top is None else f"{top[0]:.3g} (at {top[1]:g})")
         lines.append(f"| {axis} | " + " | ".join(cells) + " |")
     robot = load_robot()
     damping_v = 2.0 * robot.damping / robot.wheel_radius_m**2  # N per m/s, (23)
@@ -182,7 +190,8 @@ def _why(robot, damping_v: float) -> list[str]:
         "- The approximation network is Y(vc', vc) Û = [vc' Û1, ωc' (Û2 − Û3)] (15): it can represent",
         "  only forces proportional to the commanded acceleration, m·vc' and (I − m d²)·ωc'. On the",
         "  circle vc' and ωc' are zero once the initial offset is worked off, so Y is zero and (41)",
-        "  has nothing to learn from: Û stays near 0 and contributes nothing. It cannot represent a",
+        "  has nothing to learn from: Û stays near 0 (see ‖Û‖ at nominal) unless the error stays large",
+        "  (a wrong motor model, saturation), and then it learns what it can. It cannot represent a",
         "  force proportional to velocity (a wrong back-EMF model: ΔKT·Kb gives",
         f"  (N²/Ra r²)·Δ(KT Kb)·2·v, up to {0.5 * damping_v * v:.0f} N at s = 0.5 and 0.05 m/s), Coulomb",
         "  friction or a dead zone (functions of sign(v) and of u), a delay, or the sinusoidal τ̄d.",
