@@ -3,7 +3,7 @@
 paper     the paper's results reproduced, with the baselines (see experiments/paper.py)
 atlas     where each controller breaks, axis by axis (see experiments/atlas.py)
 sweep     a sweep from a TOML spec on the sweep runner (see experiments/spec_sweep.py)
-figures   every figure of a finished `paper` folder redrawn from its files (experiments/figures.py)
+figures   every figure of a finished `paper` or `atlas` folder redrawn from its files
 """
 
 from __future__ import annotations
@@ -46,13 +46,13 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--keep-logs", type=Path, help="bring each full-stack run's log.csv back into this folder"
         )
-    figures = sub.add_parser("figures", help="redraw the figures of a paper folder, running nothing")
+    figures = sub.add_parser("figures", help="redraw the figures of a paper or atlas folder, running nothing")
     figures.add_argument(
         "--from",
         dest="folder",
         type=Path,
         default=Path("runs/paper"),
-        help="the output folder of `paper` (default runs/paper)",
+        help="an output folder of `paper` or `atlas` (default runs/paper)",
     )
     return top
 

@@ -66,7 +66,7 @@ def _inputs(out: Path) -> dict[str, dict[str, list[float]]]:
     """Checks that every input is there before any figure is drawn (a failure leaves the old
     figures in place); returns the sweep's per-robot indices from results.json."""
     if not out.is_dir():
-        raise FiguresError(f"{display_path(out)}: no such folder; `make paper` writes it")
+        raise FiguresError(f"{display_path(out)}: no such folder; `make paper` or `make atlas` writes it")
     needed = [RESULTS, *(log_path(Path(), f.run).as_posix() for f in RUN_FIGURES)]
     missing = [name for name in needed if not (out / name).is_file()]
     if missing:
@@ -91,9 +91,25 @@ def draw_figures(out: Path) -> list[Path]:
     return [*(out / fig.png for fig in RUN_FIGURES), out / SWEEP_PNG]
 
 
-def main(out: Path) -> int:
+def _atlas_results(out: Path) -> dict | None:
+    """results.json of an atlas folder (it has axes and maps), else None."""
     try:
-        drawn = draw_figures(out)
+        data = json.loads((out / RESULTS).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and {"axes", "maps", "setup"} <= set(data) else None
+
+
+def main(out: Path) -> int:
+    """Redraw the figures of a `paper` or an `atlas` output folder."""
+    try:
+        atlas = _atlas_results(out)
+        if atlas is not None:
+            from experiments.atlas_report import draw_figures as draw_atlas
+
+            drawn = draw_atlas(atlas, out)
+        else:
+            drawn = draw_figures(out)
     except FiguresError as exc:
         print(f"figures: error: {exc}", file=sys.stderr)
         return 2

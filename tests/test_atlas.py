@@ -5,6 +5,8 @@ of results.json, and two runs write the same results.json."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from dataclasses import replace
 
 import pytest
@@ -127,6 +129,12 @@ def test_quick_atlas_writes_every_key_of_results_json(quick):
     assert set(written["best"]) == set(atlas.BEST_POINTS)
     for name in [*(f"axis_{a}" for a in atlas.AXES), *(f"map_{m}" for m in atlas.MAPS)]:
         assert (out / f"{name}.png").stat().st_size > 1000
+    (out / "axis_payload.png").unlink()  # redrawn from results.json alone
+    redraw = subprocess.run(
+        [sys.executable, "-m", "experiments", "figures", "--from", str(out)], capture_output=True, text=True
+    )
+    assert redraw.returncode == 0, redraw.stderr
+    assert (out / "axis_payload.png").stat().st_size > 1000
     report = (out / "report.md").read_text()
     for heading in ("What the adaptive level buys", "Breaking points", "At its best", "The full stack"):
         assert heading in report
