@@ -3,7 +3,8 @@ analytic plant (23), each run on numpy arrays of shape (N,) over N robots.
 
 Nothing here restates a law. Per robot it does what experiments.simulate.simulate() does with
 the analytic plant, with the very same functions, stepped on arrays: the plant's RK4
-(sim_mcu.plant_analytic.rk4, 1 ms substeps) with the scenario's disturbance and payload events,
+(sim_mcu.plant_analytic.rk4, its substep rule: min(1 ms, 0.36 τ)) with the scenario's
+disturbance and payload events,
 the encoder counts (sim_mcu.plant.encoder_counts, 16-bit wrapped, count_delta across the wrap),
 odometry (host.control.odometry), the controller every period (the registry's controller, reset
 for N robots), and its demand saturated and quantized to a duty (host.control.actuator), held for
@@ -12,11 +13,16 @@ the controllers are given the nominal RobotParams (except computed torque, which
 robot's own m and I, as it is the ideal reference). The indices are the paper's, on the true pose
 at each sample.
 
+Beyond the nominal robot, Conditions gives each robot what the controllers believe (a wrong
+motor model), Coulomb friction, a driver dead zone, a command delay, lost SAMPLEs (with the
+firmware's watchdog), and a scaled reference speed; RobotParams fields may be arrays (a gear or an
+encoder per robot). Several controllers can share one pass, each on its block of the fleet.
+
 Differences from simulate(), all below the measured 1 % on the indices: a payload event is applied
-at the first 1 ms substep boundary at or after its time (exact for the scenarios' whole-ms
+at the first plant substep boundary at or after its time (exact for the scenarios' whole-ms
 times); pushes, floor patches and obstacles are not modelled (refused).
 
-Speed: a robot-step is one 1 ms RK4 substep of one robot (16 per control period); measured by
+Speed: a robot-step is one RK4 substep of one robot (16 per 16 ms period); measured by
 `python -m experiments.batch`.
 """
 
