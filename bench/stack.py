@@ -5,7 +5,6 @@ latency, late commands, the shortest period without a late command), and the wir
 from __future__ import annotations
 
 import json
-import re
 import signal
 import subprocess
 import sys
@@ -16,6 +15,7 @@ from pathlib import Path
 from hostwrap import peak_rss_kb
 
 import protocol as p
+from experiments.atlas_full_stack import with_values
 
 REPO = Path(__file__).resolve().parent.parent
 HOSTWRAP = Path(__file__).resolve().parent / "hostwrap.py"
@@ -49,11 +49,10 @@ def wire_limit_ms(baud: float) -> dict[str, float]:
 
 def settings_with_period(folder: Path, period_ms: int) -> Path:
     """A copy of config/controller.toml with [loop] period_ms changed."""
-    text, count = re.subn(
-        r"(?m)^period_ms\s*=\s*\d+", f"period_ms = {period_ms}", SETTINGS.read_text("utf-8")
-    )
-    if count != 1:
-        raise StackError(f"{SETTINGS}: no single 'period_ms = N' line to change")
+    try:
+        text = with_values(SETTINGS.read_text("utf-8"), {"period_ms": period_ms})
+    except ValueError as exc:
+        raise StackError(f"{SETTINGS}: {exc}") from None
     path = folder / f"controller-{period_ms}ms.toml"
     path.write_text(text, encoding="utf-8")
     return path

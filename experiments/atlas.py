@@ -39,13 +39,13 @@ from typing import Any
 
 import numpy as np
 
-from experiments.batch import SUBSTEP_S, Conditions, Fleet, run_batch
+from experiments.batch import Conditions, Fleet, run_batch
 from host.control.gains import Settings, load_settings
 from host.control.registry import CONTROLLERS
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario
 from sim_mcu.plant import substeps
-from sim_mcu.plant_analytic import SUBSTEP_PER_TIME_CONSTANT, time_constants_s
+from sim_mcu.plant_analytic import default_max_substep_s, shortest_time_constant_s
 
 SCENARIO = "circle"
 NOMINAL_PERIOD_S = 0.016
@@ -234,16 +234,18 @@ def run_points(
     return per[names[0]] if one else per
 
 
-def plant_substeps(pt: Point, period_s: float, robot: RobotParams | None = None) -> int:
-    """How many plant substeps a point needs per period: the analytic plant's rule, min(1 ms,
-    0.36 τ) over its masses, so that each robot is integrated as the scalar plant would."""
-    robot = robot or load_robot()
+def plant_substeps(pt: Point, period_s: float, robot: RobotParams, scenario: Scenario) -> int:
+    """How many plant substeps a point needs per period, by the analytic plant's rule over the
+    masses its body takes in the scenario, so that each robot is integrated as the scalar plant
+    would."""
     d = dict(pt)
     s = d.get("payload", 1.0)
-    r = replace(robot, gear_ratio=d.get("gear_ratio", robot.gear_ratio))
-    masses = [robot.mass_kg * s, robot.mass_kg * s + 1.5]
-    tau = min(min(time_constants_s(r, m, robot.inertia_kgm2 * s)) for m in masses)
-    return substeps(period_s, min(SUBSTEP_S, SUBSTEP_PER_TIME_CONSTANT * tau))
+    masses = [robot.mass_kg * s]
+    for event in scenario.payload:
+        masses.append(masses[-1] + event.added_mass_kg)
+    geared = replace(robot, gear_ratio=d.get("gear_ratio", robot.gear_ratio))
+    tau = shortest_time_constant_s(geared, masses, robot.inertia_kgm2 * s)
+    return substeps(period_s, default_max_substep_s(tau))
 
 
 def _number(x: Any) -> float | bool | None:
@@ -312,10 +314,11 @@ def passes_for(points: list[Point], controllers: tuple[str, ...]) -> list[Pass]:
     plant substep count, so that a robot needing short plant substeps (a high gear ratio, a light
     body) does not slow the others down."""
     groups: dict[tuple[float, int], set[Point]] = {}
+    robot, scenario = load_robot(), load_scenario(SCENARIO)
     for p in points:
         period = dict(p).get("sampling_period", NOMINAL_PERIOD_S)
         rest = tuple((k, v) for k, v in p if k != "sampling_period")
-        groups.setdefault((period, plant_substeps(rest, period)), set()).add(rest)
+        groups.setdefault((period, plant_substeps(rest, period, robot, scenario)), set()).add(rest)
     return [Pass(controllers, period, tuple(sorted(pts))) for (period, _), pts in sorted(groups.items())]
 
 

@@ -46,9 +46,13 @@ from model.scenario import Scenario
 from model.trajectory import RefPoint, reference_at
 from protocol.link import count_delta
 from sim_mcu.plant import encoder_counts, substeps
-from sim_mcu.plant_analytic import SUBSTEP_PER_TIME_CONSTANT, motor_angles_rad, rk4, time_constants_s
-
-SUBSTEP_S = 1e-3
+from sim_mcu.plant_analytic import (
+    default_max_substep_s,
+    motor_angles_rad,
+    rk4,
+    shortest_time_constant_s,
+    time_constants_s,
+)
 
 
 @dataclass(frozen=True)
@@ -258,8 +262,7 @@ def run_batch(
     masses = [mass]
     for _, added in fleet.payload:
         masses.append(masses[-1] + added)
-    tau_min = min(float(np.min(time_constants_s(robot, m, inertia))) for m in masses)
-    nsub = substeps(period_s, min(SUBSTEP_S, SUBSTEP_PER_TIME_CONSTANT * tau_min))
+    nsub = substeps(period_s, default_max_substep_s(shortest_time_constant_s(robot, masses, inertia)))
     h = period_s / nsub
 
     r, big_r, d = robot.wheel_radius_m, robot.half_axle_m, robot.com_offset_m

@@ -88,9 +88,9 @@ class AnalyticPlant:
             raise ValueError(f"payload events make the mass {min(masses)!r} kg; it must stay positive")
         if robot.inertia_kgm2 - max(masses) * robot.com_offset_m**2 <= 0.0:
             raise ValueError("payload events make I − m·d² non-positive")
-        tau_min = min(min(time_constants_s(robot, m, robot.inertia_kgm2)) for m in masses)
+        tau_min = shortest_time_constant_s(robot, masses, robot.inertia_kgm2)
         if max_substep_s is None:
-            max_substep_s = min(DEFAULT_MAX_SUBSTEP_S, SUBSTEP_PER_TIME_CONSTANT * tau_min)
+            max_substep_s = default_max_substep_s(tau_min)
         if not (math.isfinite(max_substep_s) and max_substep_s > 0.0):
             raise ValueError(f"max_substep_s must be a positive number, got {max_substep_s!r}")
         if max_substep_s > _MAX_STABLE_RATIO * tau_min:
@@ -199,6 +199,18 @@ def time_constants_s(robot: RobotParams, mass_kg, inertia_kgm2):
     tau_v = mass_kg * robot.wheel_radius_m**2 / (2.0 * robot.damping)
     tau_w = (inertia_kgm2 - mass_kg * robot.com_offset_m**2) / mass_kg * tau_v / robot.half_axle_m**2
     return tau_v, tau_w
+
+
+def shortest_time_constant_s(robot: RobotParams, masses_kg, inertia_kgm2) -> float:
+    """The shortest of τv and τω over every mass the robot takes (each mass a float, or an array
+    with the robot's fields, for N robots)."""
+    taus = (tau for m in masses_kg for tau in time_constants_s(robot, m, inertia_kgm2))
+    return min(min(tau) if hasattr(tau, "__iter__") else tau for tau in taus)
+
+
+def default_max_substep_s(tau_min_s: float) -> float:
+    """The plant's substep rule: 1 ms, or SUBSTEP_PER_TIME_CONSTANT of the shortest time constant."""
+    return min(DEFAULT_MAX_SUBSTEP_S, SUBSTEP_PER_TIME_CONSTANT * tau_min_s)
 
 
 def motor_angles_rad(robot: RobotParams, s_m, theta_rad, theta0_rad):
