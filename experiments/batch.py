@@ -348,22 +348,18 @@ def run_batch(
             if k > 0:
                 t += period_s
                 since = since + period_s
-                if lossy:
-                    lost = (
-                        np.tile(rng.random(team.block), len(team.blocks)) < loss
-                    )  # each block the same draws
+                if lossy:  # every controller block gets the same draws
+                    lost = np.tile(rng.random(team.block), len(team.blocks)) < loss
                 n_r, n_l = counts()
                 dphi_r = wheel_increment_rad(count_delta(c_r, n_r), cpr, believed.gear_ratio)
                 dphi_l = wheel_increment_rad(count_delta(c_l, n_l), cpr, believed.gear_ratio)
                 ds, dth = displacement(dphi_r, dphi_l, believed.wheel_radius_m, believed.half_axle_m)
                 dt = since.copy() if lossy else period_s
-                if lossy:
+                if lossy:  # a lost SAMPLE moves nothing: its counts go into the next one's difference
                     ds, dth = np.where(lost, 0.0, ds), np.where(lost, 0.0, dth)
-                    c_r, c_l = np.where(lost, c_r, n_r), np.where(lost, c_l, n_l)
-                    pose = _hold(lost, pose, advance(pose, ds, dth, ARRAY))
-                else:
-                    c_r, c_l = n_r, n_l
-                    pose = advance(pose, ds, dth, ARRAY)
+                    n_r, n_l = np.where(lost, c_r, n_r), np.where(lost, c_l, n_l)
+                c_r, c_l = n_r, n_l
+                pose = advance(pose, ds, dth, ARRAY)
             ref = ref_at(t)
             u_r, u_l = team.step(Measurement(t, dt, pose, ds, dth, ref, (v, w)), lost if lossy else None)
             duty_r = to_duty(u_r, supply, pwm_max, ARRAY)
@@ -376,9 +372,8 @@ def run_batch(
                 sent = np.where(lost, history[0], sent)
                 sent = np.where(silent >= cond.watchdog_periods, 0.0, sent)
             history = np.concatenate([sent[None], history[:-1]])
-            saturated_now = np.any(
-                np.abs(sent) >= supply * (1.0 - 1e-12), axis=0
-            )  # the duty in force: ±pwm_max
+            # saturated: the duty in force is ±pwm_max on either wheel
+            saturated_now = np.any(np.abs(sent) >= supply * (1.0 - 1e-12), axis=0)
             ex, ey = ref.x_m - x, ref.y_m - y
             err = np.hypot(ex, ey)
             sx += ex * ex
