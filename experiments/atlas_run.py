@@ -8,20 +8,14 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from experiments import atlas, atlas_full_stack
 from experiments.atlas_report import draw_figures, write_report
 from experiments.full_stack import FullStackError
-from experiments.runner import SweepError, Task, run_sweep
+from experiments.runner import SweepError, Task, run_sweep, task_seed
 from host.control.gains import load_settings
 from model.config_file import display_path
 
 ATLAS_SEED = 13  # each task's seed is drawn from this and the task's index
-
-
-def task_seed(sweep_seed: int, index: int) -> int:
-    return int(np.random.SeedSequence([sweep_seed, index]).generate_state(1)[0])
 
 
 def run_atlas(

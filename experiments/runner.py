@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from host.progress import Progress
 
 
@@ -49,6 +51,11 @@ class SweepOutcome:
 
 class SweepError(Exception):
     """The cluster could not be reached or started; the message says which."""
+
+
+def task_seed(sweep_seed: int, index: int) -> int:
+    """The seed of a sweep's task number index: drawn from both, so tasks never share a stream."""
+    return int(np.random.SeedSequence([sweep_seed, index]).generate_state(1)[0])
 
 
 def _call(task: Task) -> Any:

@@ -21,9 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from experiments import atlas, atlas_full_stack
-from experiments.atlas_run import task_seed
 from experiments.full_stack import FullStackError
-from experiments.runner import SweepError, Task, run_sweep
+from experiments.runner import SweepError, Task, run_sweep, task_seed
 from host.control.registry import CONTROLLERS
 from model.config_file import ConfigError, TomlTable, display_path, read_toml
 
