@@ -32,12 +32,10 @@ static struct {
     uint8_t period_ms;
     uint8_t watchdog_periods;
     uint8_t flags;
-    uint8_t ms_in_period;
     uint16_t tick;
-    uint16_t watchdog_ms_left;   /* 0: disarmed */
-    uint16_t count_r;
-    uint16_t count_l;
-    uint16_t sample_tick;        /* the pending SAMPLE, latched at its tick */
+    uint16_t watchdog_ticks;     /* watchdog_periods * period_ms in HAL ticks */
+    uint16_t watchdog_left;      /* HAL ticks to a trip; 0: disarmed */
+    uint16_t sample_tick;        /* the pending SAMPLE, its counts latched at its instant */
     uint16_t sample_r;
     uint16_t sample_l;
     bool sample_pending;
@@ -55,10 +53,9 @@ static struct {
     uint16_t late_commands;
 } fw;
 
-static bool streaming(void)
-{
-    return (fw.flags & PROTO_FLAG_STREAM) != 0u;
-}
+/* Helpers the deepest paths use are macros: see the stack budget in README.md. */
+#define STREAMING() ((fw.flags & PROTO_FLAG_STREAM) != 0u)
+#define WATCHDOG_TICKS(periods, period_ms) ((uint16_t)((uint16_t)(periods) * (period_ms) * HAL_TICKS_PER_MS))
 
 static void motors_off(void)
 {
@@ -175,14 +172,14 @@ static void on_pwm(const uint8_t *body)
     fw.status &= (uint8_t)~(PROTO_STATUS_WATCHDOG | PROTO_STATUS_CLAMPED | PROTO_STATUS_LATE);
     duty_r = clamp_duty(proto_get_i16(&body[1]));
     duty_l = clamp_duty(proto_get_i16(&body[3]));
-    if (streaming() && (!fw.sample_sent || sample_seq != fw.last_sample_seq)) {
+    if (STREAMING() && (!fw.sample_sent || sample_seq != fw.last_sample_seq)) {
         fw.status |= PROTO_STATUS_LATE;
         fw.late_commands++;
     }
     fw.applied_seq = sample_seq;
     hal_pwm_set(HAL_MOTOR_RIGHT, duty_r);
     hal_pwm_set(HAL_MOTOR_LEFT, duty_l);
-    fw.watchdog_ms_left = (uint16_t)((uint16_t)fw.watchdog_periods * fw.period_ms);
+    fw.watchdog_left = fw.watchdog_ticks;
 }
 
 static void on_config(const uint8_t *body)
@@ -195,15 +192,15 @@ static void on_config(const uint8_t *body)
         nack(PROTO_CONFIG, PROTO_NACK_BAD_VALUE);
         return;
     }
-    if (!streaming() && (flags & PROTO_FLAG_STREAM)) {
+    if (!STREAMING() && (flags & PROTO_FLAG_STREAM)) {
         fw.sample_sent = false;
     }
     fw.period_ms = period;
     fw.watchdog_periods = periods;
     fw.flags = flags;
+    fw.watchdog_ticks = WATCHDOG_TICKS(periods, period);
     /* The sample clock restarts on receipt: its first period is a whole period_ms. */
-    hal_clock_restart();
-    fw.ms_in_period = 0;
+    hal_sample_clock_start(period);
     fw.sample_pending = false;
     fw.pending |= PEND_INFO;
 }
@@ -224,7 +221,7 @@ static void on_frame(void)
         break;
     case PROTO_STOP:
         motors_off();
-        fw.watchdog_ms_left = 0;
+        fw.watchdog_left = 0;
         break;
     case PROTO_GET_STATS:
         fw.pending |= PEND_STATS;
@@ -265,40 +262,28 @@ static void receive(void)
     }
 }
 
-static void on_ms(void)
-{
-    if (fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {
-        motors_off();
-        fw.status |= PROTO_STATUS_WATCHDOG;
-        fw.watchdog_trips++;
-    }
-    if (++fw.ms_in_period >= fw.period_ms) {
-        fw.ms_in_period = 0;
-        if (streaming()) {
-            /* An unsent SAMPLE is replaced by the newer one (only when period_ms = 1,
-             * where a SAMPLE's 1.23 ms wire time does not fit). */
-            fw.sample_tick = fw.tick++;
-            fw.sample_r = fw.count_r;
-            fw.sample_l = fw.count_l;
-            fw.sample_pending = true;
-        }
-    }
-}
-
+/* The HAL's interrupt latched the counts at each sample instant; only the newest counts. */
 static void advance_clock(void)
 {
-    uint8_t ms = hal_take_ms();
-    int16_t d_right;
-    int16_t d_left;
+    uint8_t ticks = hal_take_ticks();
+    uint8_t samples = hal_take_samples(&fw.sample_r, &fw.sample_l);
 
-    if (ms == 0u) {
-        return;
+    if (fw.watchdog_left != 0u && ticks != 0u) {
+        if (fw.watchdog_left > ticks) {
+            fw.watchdog_left = (uint16_t)(fw.watchdog_left - ticks);
+        } else {
+            fw.watchdog_left = 0;
+            motors_off();
+            fw.status |= PROTO_STATUS_WATCHDOG;
+            fw.watchdog_trips++;
+        }
     }
-    hal_encoders_read(&d_right, &d_left);
-    fw.count_r = (uint16_t)(fw.count_r + (uint16_t)d_right);
-    fw.count_l = (uint16_t)(fw.count_l + (uint16_t)d_left);
-    while (ms-- != 0u) {
-        on_ms();
+    if (samples != 0u && STREAMING()) {
+        /* An unsent SAMPLE is replaced by the newer one (only when period_ms = 1, where a
+         * SAMPLE's 1.23 ms wire time does not fit); tick still counts every instant. */
+        fw.tick = (uint16_t)(fw.tick + samples);
+        fw.sample_tick = (uint16_t)(fw.tick - 1u);
+        fw.sample_pending = true;
     }
 }
 
@@ -306,7 +291,7 @@ void fw_init(void)
 {
     uint16_t boots;
 
-    hal_init();
+    hal_init(PROTO_PERIOD_MS_DEFAULT);
     proto_decoder_init(&rx, PROTO_RX_MCU);
     tx.len = 0;
     tx.pos = 0;
@@ -314,11 +299,11 @@ void fw_init(void)
     fw.period_ms = PROTO_PERIOD_MS_DEFAULT;
     fw.watchdog_periods = PROTO_WATCHDOG_PERIODS_DEFAULT;
     fw.flags = 0;
-    fw.ms_in_period = 0;
     fw.tick = 0;
-    fw.watchdog_ms_left = 0;
-    fw.count_r = 0;
-    fw.count_l = 0;
+    fw.watchdog_ticks = WATCHDOG_TICKS(PROTO_WATCHDOG_PERIODS_DEFAULT, PROTO_PERIOD_MS_DEFAULT);
+    fw.watchdog_left = 0;
+    fw.sample_r = 0;
+    fw.sample_l = 0;
     fw.sample_pending = false;
     fw.sample_sent = false;
     fw.last_was_sample = false;
@@ -341,10 +326,6 @@ void fw_poll(void)
 {
     receive();
     advance_clock();
+    hal_pwm_service();
     transmit();
-}
-
-void fw_isr(void)
-{
-    hal_isr();
 }

@@ -1,39 +1,48 @@
-/* Board HAL: the firmware's only door to the PIC16F877's peripherals (see README.md for
- * the pin map). Everything above it is plain C that never names a register. */
+/* Board HAL: the firmware's only door to the peripherals (see README.md for the pin map).
+ * Everything above it is plain C that never names a register. hal.c implements it for the
+ * PIC16F877 (and the emulator, through the register bus); mcs51/hal.c for an 8051 under
+ * ucsim. */
 #ifndef HAL_H
 #define HAL_H
 
 #include <stdbool.h>
 #include <stdint.h>
 
-#define HAL_PWM_MAX 1023       /* 10-bit duty: PR2 = 255, Timer2 prescale 1 */
+#define HAL_PWM_MAX 1000       /* duty of 100 %: 4 (PR2 + 1) with PR2 = 249, 20.0 kHz PWM */
 #define HAL_ENCODER_CPR 600u   /* A-channel rising edges per motor revolution */
+#define HAL_TICKS_PER_MS 2u    /* the time base interrupts every 500 us */
 #define HAL_MOTOR_RIGHT 0u     /* CCP1 */
 #define HAL_MOTOR_LEFT 1u      /* CCP2 */
 
-/* Configure every peripheral used, then enable interrupts. */
-void hal_init(void);
-/* The interrupt vector's body: USART receive and the Timer2 time base. */
+/* Configure every peripheral used, start the sample clock at period_ms, enable interrupts. */
+void hal_init(uint8_t period_ms);
+/* The PIC16F877's interrupt vector (hal.c; flat: it calls nothing). The emulator's core
+ * calls it for each interrupt; the mcs51 HAL has vectors of its own instead. */
 void hal_isr(void);
 
-/* Milliseconds elapsed since the previous call (from the Timer2 interrupt). */
-uint8_t hal_take_ms(void);
-/* Restart the millisecond time base now (Timer2 and its accumulator): the next ms
- * ends exactly 1 ms from this call. The current PWM period is cut short once. */
-void hal_clock_restart(void);
+/* Time-base ticks (1 / HAL_TICKS_PER_MS ms each) since the previous call. */
+uint8_t hal_take_ticks(void);
+/* Restart the time base and the sample clock now: the next sample instant is exactly
+ * period_ms from this call, and one follows every period_ms. */
+void hal_sample_clock_start(uint8_t period_ms);
+/* Sample instants since the previous call (0: none). At each one the interrupt latches
+ * both running encoder counts; *count_r and *count_l get those of the newest, and are left
+ * as they are when there is none. */
+uint8_t hal_take_samples(uint16_t *count_r, uint16_t *count_l);
 
-/* USART: received bytes come from the ISR's ring buffer. */
+/* USART: received bytes come from the interrupt's ring buffer. */
 bool hal_uart_get(uint8_t *byte);
 bool hal_uart_tx_ready(void);
 void hal_uart_tx(uint8_t byte);
-/* Bytes lost since the previous call (hardware OERR or a full ring buffer). */
+/* Bytes lost since the previous call (hardware overrun or a full ring buffer). */
 uint8_t hal_uart_take_overruns(void);
 
-/* Set one motor's duty, −HAL_PWM_MAX..+HAL_PWM_MAX (the caller clamps); positive = forward. */
+/* Set one motor's duty, −HAL_PWM_MAX..+HAL_PWM_MAX (the caller clamps); positive = forward.
+ * A reversal of a driven motor first sets the duty to 0; hal_pwm_service() applies the new
+ * direction and duty once that zero has run at least one whole PWM period. */
 void hal_pwm_set(uint8_t motor, int16_t duty);
-
-/* Signed encoder pulses of each motor since the previous call, forward positive. */
-void hal_encoders_read(int16_t *d_right, int16_t *d_left);
+/* Called on every super-loop pass: completes a waiting reversal when it is due. */
+void hal_pwm_service(void);
 
 uint8_t hal_eeprom_read(uint8_t addr);
 void hal_eeprom_write(uint8_t addr, uint8_t value);

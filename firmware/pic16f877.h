@@ -12,6 +12,12 @@
 #include <xc.h>
 #define SFR_RD(r) (r)
 #define SFR_WR(r, v) ((r) = (uint8_t)(v))
+/* Single bits through the bitfield structs: one BSF, BCF, BTFSC or BTFSS each. di() and
+ * ei() are XC8's own. */
+#define SFR_SET(r, b) (r##bits.b = 1)
+#define SFR_CLR(r, b) (r##bits.b = 0)
+#define SFR_TEST(r, b) (r##bits.b != 0u)
+#define HAL_INTERRUPT __interrupt()
 #else
 /* Emulation target: every access goes through the emulator's register bus, so the
  * peripheral models see reads and writes with their side effects (RCREG pops the FIFO,
@@ -20,6 +26,13 @@ uint8_t emu_sfr_read(uint16_t addr);
 void emu_sfr_write(uint16_t addr, uint8_t value);
 #define SFR_RD(r) emu_sfr_read(SFR_ADDR_##r)
 #define SFR_WR(r, v) emu_sfr_write(SFR_ADDR_##r, (uint8_t)(v))
+/* A bit operation is a read-modify-write on the bus, as BSF/BCF are on the chip. */
+#define SFR_SET(r, b) SFR_WR(r, SFR_RD(r) | SFR_BIT(r, b))
+#define SFR_CLR(r, b) SFR_WR(r, SFR_RD(r) & (uint8_t)~SFR_BIT(r, b))
+#define SFR_TEST(r, b) ((SFR_RD(r) & SFR_BIT(r, b)) != 0u)
+#define di() SFR_CLR(INTCON, GIE)
+#define ei() SFR_SET(INTCON, GIE)
+#define HAL_INTERRUPT
 
 /* Bank 0 */
 #define SFR_ADDR_TMR0 0x001u

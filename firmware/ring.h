@@ -1,4 +1,4 @@
-/* Single-producer single-consumer byte ring: the USART ISR puts, the super-loop gets. */
+/* Single-producer single-consumer byte ring: the USART interrupt puts, the super-loop gets. */
 #ifndef RING_H
 #define RING_H
 
@@ -6,6 +6,7 @@
 #include <stdint.h>
 
 #define RING_SIZE 32u /* power of two; 32 bytes = 2.8 ms of line time at 113,636 baud */
+#define RING_MASK ((uint8_t)(RING_SIZE - 1u))
 
 typedef struct {
     uint8_t buf[RING_SIZE];
@@ -13,11 +14,19 @@ typedef struct {
     volatile uint8_t tail; /* written only by the consumer */
 } ring_t;
 
+/* The producer's side is macros, so that the interrupt calls nothing (the PIC16's return
+ * stack has 8 levels). Free-running 8-bit indices: no slot is wasted. */
+#define RING_COUNT(r) ((uint8_t)((r)->head - (r)->tail))
+#define RING_FULL(r) (RING_COUNT(r) >= RING_SIZE)
+/* Only when !RING_FULL(r). */
+#define RING_PUT(r, byte)                                                                          \
+    do {                                                                                           \
+        (r)->buf[(r)->head & RING_MASK] = (byte);                                                  \
+        (r)->head = (uint8_t)((r)->head + 1u);                                                     \
+    } while (0)
+
 void ring_init(ring_t *r);
-/* Returns false (and drops the byte) when the ring is full. */
-bool ring_put(ring_t *r, uint8_t byte);
 /* Returns false when the ring is empty. */
 bool ring_get(ring_t *r, uint8_t *byte);
-uint8_t ring_count(const ring_t *r);
 
 #endif

@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 # Restated from csrc/emu_api.h; an image of another ABI version is refused (flash.py).
-ABI_VERSION = 1
+ABI_VERSION = 2
 TCY_HZ = 5_000_000  # 20 MHz crystal / 4
 EEPROM_SIZE = 256
 EV_TX_BYTE = 0x01
@@ -27,6 +27,7 @@ class _Counters(ctypes.Structure):
         ("baud_garbled", ctypes.c_uint32),
         ("isr_calls", ctypes.c_uint32),
         ("poll_calls", ctypes.c_uint32),
+        ("isr_cycles", ctypes.c_uint64),
     ]
 
 
@@ -37,7 +38,6 @@ _SIGNATURES = {
     "emu_cycles": ([], ctypes.c_uint64),
     "emu_run": ([ctypes.c_uint32], ctypes.c_uint32),
     "emu_take_events": ([], ctypes.c_uint32),
-    "emu_set_costs": ([ctypes.c_uint32, ctypes.c_uint32], None),
     "emu_host_send": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
     "emu_host_recv": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
     "emu_wire_pending": ([], ctypes.c_uint32),
@@ -93,10 +93,6 @@ class Mcu:
 
     def take_events(self) -> int:
         return self._lib.emu_take_events()
-
-    def set_costs(self, poll_cycles: int, isr_cycles: int) -> None:
-        """Cycles charged per super-loop pass and per interrupt (a slower firmware)."""
-        self._lib.emu_set_costs(poll_cycles, isr_cycles)
 
     def host_send(self, data: bytes) -> int:
         """Queue bytes on the wire towards the MCU; returns how many fitted."""

@@ -13,6 +13,7 @@
 #include <time.h>
 
 #include "emu_api.h"
+#include "hal.h"
 #include "proto.h"
 #include "ring.h"
 
@@ -54,8 +55,9 @@ static void check_failed(const char *file, int line, const char *expr, const cha
 /* The host side of the link, in virtual time.                                               */
 
 #define TCY_PER_MS 5000.0            /* instruction cycles (200 ns) per millisecond */
-#define PWM_PERIOD_TCY 256u          /* (PR2 + 1) * prescale 1 = 51.2 us */
-#define PASS_TCY (50u + 30u)         /* one super-loop pass and one interrupt, default costs */
+#define PWM_PERIOD_TCY 250u          /* (PR2 + 1) * prescale 1 = 50 us */
+#define TICK_TCY 2500u               /* the HAL's time base: 500 us */
+#define PWM_MAX ((double)HAL_PWM_MAX)
 #define MCU_BYTE_MS (10.0 / 113636.0 * 1000.0)
 #define SAMPLE_WIRE_MS (14.0 * MCU_BYTE_MS)
 #define LOG_CAP 4096u
@@ -374,6 +376,20 @@ static uint64_t cycles_until_voltage(uint32_t motor, double target, uint64_t max
     return emu_cycles() - start;
 }
 
+static emu_costs_t default_costs; /* the emulator's cost model, read before the first test */
+
+/* Cycles from a frame's arrival in the USART until the super-loop has acted on it, at most:
+ * the interrupt that takes the delimiter, the pass in progress (which may start sending a
+ * frame) and the pass that decodes the delimiter and acts. */
+static uint64_t handling_tcy(void)
+{
+    const emu_costs_t *c = &default_costs;
+    uint64_t isr = c->isr_entry + c->isr_tick + c->isr_rx_byte;
+    uint64_t pass = c->pass + 40u * c->sfr_access + c->tx_frame + c->tx_byte;
+
+    return 2u * (isr + pass) + c->rx_byte + c->rx_frame;
+}
+
 static void host_reset(void)
 {
     proto_decoder_init(&host_rx, PROTO_RX_HOST);
@@ -386,7 +402,17 @@ static void host_reset(void)
 }
 
 /* ---------------------------------------------------------------------------------------- */
-/* Ring buffer (firmware/ring.c), directly.                                                  */
+/* Ring buffer (firmware/ring.[ch]), directly.                                               */
+
+/* The producer's side as the interrupt uses it. */
+static bool ring_put(ring_t *r, uint8_t byte)
+{
+    if (RING_FULL(r)) {
+        return false;
+    }
+    RING_PUT(r, byte);
+    return true;
+}
 
 static void test_ring_indices_wrap_after_many_puts_and_gets(void)
 {
@@ -404,7 +430,7 @@ static void test_ring_indices_wrap_after_many_puts_and_gets(void)
         for (k = 0; k < burst; k++) {
             REQUIRE(ring_put(&r, (uint8_t)(i * 7u + k)), "put %u of round %u refused", k, i);
         }
-        CHECK(ring_count(&r) == burst, "count %u after %u puts (round %u)", ring_count(&r), burst, i);
+        CHECK(RING_COUNT(&r) == burst, "count %u after %u puts (round %u)", RING_COUNT(&r), burst, i);
         for (k = 0; k < burst; k++) {
             REQUIRE(ring_get(&r, &byte), "get %u of round %u failed", k, i);
             CHECK(byte == (uint8_t)(i * 7u + k), "round %u: got %u, want %u", i, byte, (uint8_t)(i * 7u + k));
@@ -415,7 +441,7 @@ static void test_ring_indices_wrap_after_many_puts_and_gets(void)
         last_head = r.head;
     }
     CHECK(wraps >= 10u, "the head index wrapped only %u times", wraps);
-    CHECK(ring_count(&r) == 0u, "count %u at the end", ring_count(&r));
+    CHECK(RING_COUNT(&r) == 0u, "count %u at the end", RING_COUNT(&r));
 
     /* Full across the wrap: indices 240..255, 0..15. */
     ring_init(&r);
@@ -425,7 +451,7 @@ static void test_ring_indices_wrap_after_many_puts_and_gets(void)
     for (i = 0; i < RING_SIZE; i++) {
         CHECK(ring_put(&r, (uint8_t)(100u + i)), "put %u across the wrap refused", i);
     }
-    CHECK(ring_count(&r) == RING_SIZE, "count %u across the wrap", ring_count(&r));
+    CHECK(RING_COUNT(&r) == RING_SIZE, "count %u across the wrap", RING_COUNT(&r));
     for (i = 0; i < RING_SIZE; i++) {
         CHECK(ring_get(&r, &byte) && byte == (uint8_t)(100u + i), "get %u across the wrap: %u", i, byte);
     }
@@ -444,7 +470,7 @@ static void test_ring_full_refuses_33rd_byte_and_keeps_first_32(void)
     }
     CHECK(!ring_put(&r, 0xEE), "the 33rd byte was accepted");
     CHECK(!ring_put(&r, 0xEF), "the 34th byte was accepted");
-    CHECK(ring_count(&r) == 32u, "count %u when full", ring_count(&r));
+    CHECK(RING_COUNT(&r) == 32u, "count %u when full", RING_COUNT(&r));
     for (i = 0; i < 32u; i++) {
         CHECK(ring_get(&r, &byte) && byte == (uint8_t)(i + 1u), "byte %u is %u", i, byte);
     }
@@ -463,7 +489,7 @@ static void test_ring_get_on_empty_fails(void)
     CHECK(byte == 0x5A, "a failed get wrote %u", byte);
     CHECK(ring_put(&r, 7) && ring_get(&r, &byte) && byte == 7, "one byte through");
     CHECK(!ring_get(&r, &byte), "get on a drained ring succeeded");
-    CHECK(ring_count(&r) == 0u, "count %u", ring_count(&r));
+    CHECK(RING_COUNT(&r) == 0u, "count %u", RING_COUNT(&r));
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -495,7 +521,7 @@ static void test_hello_answers_info_with_every_field(void)
     CHECK(info.period_ms == 16u, "period_ms %u", info.period_ms);
     CHECK(info.watchdog_periods == 6u, "watchdog_periods %u", info.watchdog_periods);
     CHECK(info.flags == 0u, "flags %u", info.flags);
-    CHECK(info.pwm_max == 1023u, "pwm_max %u", info.pwm_max);
+    CHECK(info.pwm_max == 1000u, "pwm_max %u", info.pwm_max);
     CHECK(info.encoder_cpr == 600u, "encoder_cpr %u", info.encoder_cpr);
     emu_eeprom_save(ee);
     stored = (uint16_t)(ee[0] | (ee[1] << 8));
@@ -725,40 +751,41 @@ static void test_seq_increments_per_frame_of_any_type(void)
 static void test_pwm_sign_and_magnitude_set_motor_voltage(void)
 {
     run_ms(1);
-    send_pwm(0, 512, -1023);
+    send_pwm(0, 500, -HAL_PWM_MAX);
     run_ms(2);
-    CHECK(near(volts(0), 512.0 / 1023.0 * 24.0, 0.05) && near(volts(0), 12.0, 0.05), "right at %.4f V, want +12.0",
+    CHECK(near(volts(0), 500.0 / PWM_MAX * 24.0, 0.05) && near(volts(0), 12.0, 0.05), "right at %.4f V, want +12.0",
           volts(0));
     CHECK(near(volts(1), -24.0, 0.05), "left at %.4f V, want -24.0", volts(1));
 
-    send_pwm(0, -256, 1023);
-    run_ms(2);
-    CHECK(near(volts(0), -256.0 / 1023.0 * 24.0, 0.05), "right at %.4f V, want -6.0", volts(0));
+    send_pwm(0, -250, HAL_PWM_MAX);
+    run_ms(3); /* a reversal: the zero holds two ticks */
+    CHECK(near(volts(0), -250.0 / PWM_MAX * 24.0, 0.05), "right at %.4f V, want -6.0", volts(0));
     CHECK(near(volts(1), 24.0, 0.05), "left at %.4f V, want +24.0", volts(1));
 
     send_pwm(0, 0, 1);
     run_ms(2);
     CHECK(volts(0) == 0.0, "right at %.4f V, want 0", volts(0));
-    CHECK(near(volts(1), 24.0 / 1023.0, 0.001), "left at %.4f V, want +0.0235", volts(1));
+    CHECK(near(volts(1), 24.0 / PWM_MAX, 0.001), "left at %.4f V, want +0.024", volts(1));
 }
 
-static void test_pwm_reversal_takes_effect_within_three_pwm_periods_and_a_poll(void)
+static void test_pwm_reversal_takes_effect_within_two_ticks_and_a_pwm_period(void)
 {
-    /* Each trial reverses the motors: the duty goes to 0 for one whole period (the second
-     * Timer2 interrupt applies the new direction), then latches at the next period. */
-    const uint64_t bound = 3u * PWM_PERIOD_TCY + 2u * PASS_TCY;
+    /* Each trial reverses the motors: the duty goes to 0 for at least one whole tick (the
+     * super-loop applies the new direction from the second tick on), then latches at the
+     * next PWM period. */
+    const uint64_t bound = 2u * TICK_TCY + PWM_PERIOD_TCY + handling_tcy();
     unsigned trial;
 
     for (trial = 0; trial < 20u; trial++) {
         int16_t duty = (int16_t)(trial % 2u ? -100 - 40 * (int)trial : 100 + 40 * (int)trial);
-        double want = duty / 1023.0 * 24.0;
+        double want = duty / PWM_MAX * 24.0;
         uint64_t took;
 
         run_cycles(1000u + 37u * trial); /* a different phase of the PWM period each time */
         send_pwm(0, duty, duty);
         (void)wait_delivered();
         CHECK(!near(volts(0), want, 0.05), "trial %u: the new duty applied before its frame arrived", trial);
-        took = cycles_until_voltage(0, want, 4000);
+        took = cycles_until_voltage(0, want, 2u * bound);
         CHECK(took <= bound, "trial %u: duty %d took %llu cycles (%.1f us) after receipt, bound %llu", trial, duty,
               (unsigned long long)took, (double)took * 0.2, (unsigned long long)bound);
         CHECK(near(volts(1), want, 0.05), "trial %u: left at %.3f V with right", trial, volts(1));
@@ -775,8 +802,8 @@ static void test_pwm_clamped_sets_status_bit1_until_in_range_pwm(void)
     REQUIRE(ok, "no SAMPLE");
     send_pwm(s.seq, 2000, -2000);
     run_ms(2);
-    CHECK(near(volts(0), 24.0, 0.05), "right at %.3f V for duty 2000 (clamped to 1023)", volts(0));
-    CHECK(near(volts(1), -24.0, 0.05), "left at %.3f V for duty -2000 (clamped to -1023)", volts(1));
+    CHECK(near(volts(0), 24.0, 0.05), "right at %.3f V for duty 2000 (clamped to 1000)", volts(0));
+    CHECK(near(volts(1), -24.0, 0.05), "left at %.3f V for duty -2000 (clamped to -1000)", volts(1));
     s = next_sample(&ok);
     REQUIRE(ok, "no SAMPLE");
     CHECK(s.status & PROTO_STATUS_CLAMPED, "status 0x%02X after a clamped PWM", s.status);
@@ -784,7 +811,7 @@ static void test_pwm_clamped_sets_status_bit1_until_in_range_pwm(void)
     s = next_sample(&ok); /* bit1 stays until the next PWM */
     CHECK(ok && (s.status & PROTO_STATUS_CLAMPED), "status 0x%02X two SAMPLEs after a clamped PWM", s.status);
 
-    send_pwm(s.seq, 1023, -1023); /* the limits themselves need no clamping */
+    send_pwm(s.seq, HAL_PWM_MAX, -HAL_PWM_MAX); /* the limits themselves need no clamping */
     run_ms(2);
     s = next_sample(&ok);
     REQUIRE(ok, "no SAMPLE");
@@ -808,7 +835,7 @@ static void test_late_pwm_is_applied_counted_and_flagged(void)
     REQUIRE(ok, "no SAMPLE");
     send_pwm((uint8_t)(s.seq - 1u), 400, 400); /* answers an older SAMPLE */
     run_ms(2);
-    CHECK(near(volts(0), 400.0 / 1023.0 * 24.0, 0.05), "a late PWM was not applied: %.3f V", volts(0));
+    CHECK(near(volts(0), 400.0 / PWM_MAX * 24.0, 0.05), "a late PWM was not applied: %.3f V", volts(0));
     s = next_sample(&ok);
     REQUIRE(ok, "no SAMPLE");
     CHECK(s.status & PROTO_STATUS_LATE, "status 0x%02X after a late PWM", s.status);
@@ -1126,7 +1153,7 @@ static void test_watchdog_sets_status_bit0_and_next_pwm_clears_it(void)
     CHECK(s.status & PROTO_STATUS_WATCHDOG, "bit0 cleared without a PWM: 0x%02X", s.status);
     send_pwm(s.seq, -700, 700);
     run_ms(2); /* 0.95 ms on the wire, then a reversal of the right motor */
-    CHECK(near(volts(0), -700.0 / 1023.0 * 24.0, 0.05), "the PWM after a trip drives %.3f V", volts(0));
+    CHECK(near(volts(0), -700.0 / PWM_MAX * 24.0, 0.05), "the PWM after a trip drives %.3f V", volts(0));
     s = next_sample(&ok);
     REQUIRE(ok, "no SAMPLE");
     CHECK(!(s.status & PROTO_STATUS_WATCHDOG), "status 0x%02X after the next PWM", s.status);
@@ -1162,18 +1189,18 @@ static void test_stop_disarms_watchdog(void)
 
 static void test_pwm_same_direction_takes_effect_within_one_pwm_period_and_a_poll(void)
 {
-    const uint64_t bound = PWM_PERIOD_TCY + 2u * PASS_TCY; /* receipt lands mid-pass, then a poll */
+    const uint64_t bound = PWM_PERIOD_TCY + handling_tcy();
     unsigned trial;
 
     for (trial = 0; trial < 20u; trial++) {
         int16_t duty = (int16_t)(100 + 40 * (int)trial);
-        double want = duty / 1023.0 * 24.0;
+        double want = duty / PWM_MAX * 24.0;
         uint64_t took;
 
         run_cycles(1000u + 37u * trial);
         send_pwm(0, duty, duty);
         (void)wait_delivered();
-        took = cycles_until_voltage(0, want, 4000);
+        took = cycles_until_voltage(0, want, 2u * bound);
         CHECK(took <= bound, "trial %u: duty %d took %llu cycles after receipt, bound %llu", trial, duty,
               (unsigned long long)took, (unsigned long long)bound);
     }
@@ -1187,12 +1214,12 @@ static void test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty(voi
     for (trial = 0; trial < 12u; trial++) {
         uint64_t start;
         run_cycles(500u + 41u * trial); /* a different phase of the PWM period each time */
-        send_pwm(0, -1023, 1023);
+        send_pwm(0, -HAL_PWM_MAX, HAL_PWM_MAX);
         run_ms(3);
         send_pwm(0, 10, -10);
         (void)wait_delivered();
         start = emu_cycles();
-        while (emu_cycles() - start < 4u * PWM_PERIOD_TCY) {
+        while (emu_cycles() - start < 2u * TICK_TCY + 2u * PWM_PERIOD_TCY + handling_tcy()) {
             if (volts(0) > worst) {
                 worst = volts(0);
             }
@@ -1201,9 +1228,9 @@ static void test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty(voi
             }
             step();
         }
-        CHECK(near(volts(0), 10.0 / 1023.0 * 24.0, 0.01), "trial %u: right ends at %.3f V", trial, volts(0));
+        CHECK(near(volts(0), 10.0 / PWM_MAX * 24.0, 0.01), "trial %u: right ends at %.3f V", trial, volts(0));
     }
-    CHECK(worst <= 10.0 / 1023.0 * 24.0 + 1e-9, "a reversal from full duty drove %.3f V the new way", worst);
+    CHECK(worst <= 10.0 / PWM_MAX * 24.0 + 1e-9, "a reversal from full duty drove %.3f V the new way", worst);
 }
 
 static void test_answers_are_not_starved_by_samples_at_period_1ms(void)
@@ -1221,12 +1248,12 @@ static void test_answers_are_not_starved_by_samples_at_period_1ms(void)
 
 static void test_stop_zeroes_both_voltages_at_once(void)
 {
-    static const int16_t duties[][2] = {{800, 800}, {-800, 800}, {800, -800}, {-1023, -1023}};
+    static const int16_t duties[][2] = {{800, 800}, {-800, 800}, {800, -800}, {-HAL_PWM_MAX, -HAL_PWM_MAX}};
     size_t k;
 
     for (k = 0; k < sizeof duties / sizeof duties[0]; k++) {
-        double vr = duties[k][0] / 1023.0 * 24.0;
-        double vl = duties[k][1] / 1023.0 * 24.0;
+        double vr = duties[k][0] / PWM_MAX * 24.0;
+        double vl = duties[k][1] / PWM_MAX * 24.0;
         uint64_t t_rx;
         bool both_zero = false;
 
@@ -1238,7 +1265,7 @@ static void test_stop_zeroes_both_voltages_at_once(void)
         run_cycles(97u * (k + 1u)); /* another phase of the PWM period */
         send_frame(PROTO_STOP, NULL, 0);
         t_rx = wait_delivered();
-        while (emu_cycles() - t_rx <= PWM_PERIOD_TCY + 2u * PASS_TCY) {
+        while (emu_cycles() - t_rx <= PWM_PERIOD_TCY + handling_tcy()) {
             double r = volts(0);
             double l = volts(1);
             CHECK((r == 0.0) == (l == 0.0), "case %u: one motor stopped before the other (%.2f / %.2f V)", (unsigned)k,
@@ -1421,24 +1448,53 @@ static void send_hello_burst(void)
     }
 }
 
-static void test_slow_super_loop_overruns_uart_fifo(void)
+/* An overloaded CPU shows on the wire. An interrupt that takes longer than two byte times
+ * (2 x 440 cycles) lets the 2-byte FIFO overflow: the emulator sees OERR, STATS counts it. */
+static void test_slow_interrupt_overruns_uart_fifo(void)
 {
     stats_t st;
     emu_counters_t c;
+    emu_costs_t slow = default_costs;
     static const uint8_t flush[] = {0x00};
 
-    emu_set_costs(3000, 30); /* 0.6 ms a pass: ~7 bytes arrive between two interrupts */
+    slow.isr_entry = 1200;
+    emu_set_costs(&slow);
     run_ms(1);
     send_hello_burst();
     run_ms(30);
     emu_get_counters(&c);
-    emu_set_costs(50, 30);
+    emu_set_costs(&default_costs);
     CHECK(c.oerr_events > 0u, "the emulator saw no OERR");
     send_bytes(flush, 1);
     forget_frames();
     REQUIRE(ask_stats(&st), "no STATS");
-    CHECK(st.overruns > 0u, "overruns %u with a 0.6 ms super-loop", st.overruns);
+    CHECK(st.overruns > 0u, "overruns %u with a 240 us interrupt", st.overruns);
     CHECK(st.rx_frames < 4u, "rx_frames %u: all three HELLOs survived the overrun", st.rx_frames);
+}
+
+/* A super-loop pass of 8 ms: the interrupt keeps up with the line, but a 36-byte burst
+ * overflows the 32-byte ring before the pass ends. */
+static void test_slow_super_loop_overflows_the_ring(void)
+{
+    stats_t st;
+    emu_counters_t c;
+    emu_costs_t slow = default_costs;
+    static const uint8_t flush[] = {0x00};
+
+    slow.pass = 40000;
+    emu_set_costs(&slow);
+    run_ms(1);
+    send_hello_burst();
+    send_hello_burst();
+    run_ms(60);
+    emu_get_counters(&c);
+    emu_set_costs(&default_costs);
+    CHECK(c.oerr_events == 0u, "the emulator saw %u OERR", (unsigned)c.oerr_events);
+    send_bytes(flush, 1);
+    forget_frames();
+    REQUIRE(ask_stats(&st), "no STATS");
+    CHECK(st.overruns > 0u, "overruns %u with an 8 ms super-loop", st.overruns);
+    CHECK(st.rx_frames < 7u, "rx_frames %u: all six HELLOs survived the full ring", st.rx_frames);
 }
 
 static void test_default_super_loop_keeps_up_with_a_burst(void)
@@ -1511,7 +1567,7 @@ static const test_t tests[] = {
     TEST(test_config_stream_off_stops_samples),
     TEST(test_seq_increments_per_frame_of_any_type),
     TEST(test_pwm_sign_and_magnitude_set_motor_voltage),
-    TEST(test_pwm_reversal_takes_effect_within_three_pwm_periods_and_a_poll),
+    TEST(test_pwm_reversal_takes_effect_within_two_ticks_and_a_pwm_period),
     TEST(test_pwm_same_direction_takes_effect_within_one_pwm_period_and_a_poll),
     TEST(test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty),
     TEST(test_answers_are_not_starved_by_samples_at_period_1ms),
@@ -1535,7 +1591,8 @@ static const test_t tests[] = {
     TEST(test_bad_crc_and_framing_errors_get_no_answer),
     TEST(test_empty_frames_are_not_errors),
     TEST(test_receive_error_sets_status_bit3_for_one_sample),
-    TEST(test_slow_super_loop_overruns_uart_fifo),
+    TEST(test_slow_interrupt_overruns_uart_fifo),
+    TEST(test_slow_super_loop_overflows_the_ring),
     TEST(test_default_super_loop_keeps_up_with_a_burst),
     TEST(test_baud_mismatch_frames_not_understood),
 };
@@ -1547,6 +1604,7 @@ int main(int argc, char **argv)
     int failed = 0;
     clock_t start = clock();
 
+    emu_get_costs(&default_costs);
     for (i = 0; i < sizeof tests / sizeof tests[0]; i++) {
         clock_t t0;
         if (argc > 1 && strstr(tests[i].name, argv[1]) == NULL) {
@@ -1554,7 +1612,7 @@ int main(int argc, char **argv)
         }
         t0 = clock();
         test_failures = 0;
-        emu_set_costs(50, 30); /* the cost model and the host's baud outlive emu_reset() */
+        emu_set_costs(&default_costs); /* the cost model and the host's baud outlive emu_reset() */
         emu_set_host_baud(115200);
         emu_set_supply(24.0);
         emu_reset();

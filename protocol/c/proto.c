@@ -13,10 +13,17 @@ static const uint16_t crc_nibble[16] = {
     0x8108u, 0x9129u, 0xA14Au, 0xB16Bu, 0xC18Cu, 0xD1ADu, 0xE1CEu, 0xF1EFu,
 };
 
+/* One byte through the CRC register, high nibble first. A macro, so that the encoder calls
+ * nothing: on a PIC16 each call level costs one of the 8 hardware stack slots. */
+#define CRC16_STEP(crc, byte)                                                                      \
+    do {                                                                                           \
+        (crc) = (uint16_t)((uint16_t)((crc) << 4) ^ crc_nibble[(uint8_t)(((crc) >> 12) ^ ((byte) >> 4))]); \
+        (crc) = (uint16_t)((uint16_t)((crc) << 4) ^ crc_nibble[(uint8_t)(((crc) >> 12) ^ ((byte) & 0x0Fu))]); \
+    } while (0)
+
 uint16_t proto_crc16_update(uint16_t crc, uint8_t byte)
 {
-    crc = (uint16_t)((uint16_t)(crc << 4) ^ crc_nibble[(uint8_t)((crc >> 12) ^ (byte >> 4))]);
-    crc = (uint16_t)((uint16_t)(crc << 4) ^ crc_nibble[(uint8_t)((crc >> 12) ^ (byte & 0x0Fu))]);
+    CRC16_STEP(crc, byte);
     return crc;
 }
 
@@ -83,56 +90,45 @@ int16_t proto_get_i16(const uint8_t *p)
     return (int16_t)((int32_t)u - (int32_t)65536L);
 }
 
-/* Byte i of the payload type | seq | body | crc LE, whose length is body_len + 4. */
-static uint8_t payload_byte(uint8_t type, uint8_t seq, const uint8_t *body, uint8_t body_len, uint16_t crc,
-                            uint8_t i)
-{
-    if (i == 0u) {
-        return type;
-    }
-    if (i == 1u) {
-        return seq;
-    }
-    if (i < (uint8_t)(body_len + 2u)) {
-        return body[i - 2u];
-    }
-    if (i == (uint8_t)(body_len + 2u)) {
-        return (uint8_t)(crc & 0xFFu);
-    }
-    return (uint8_t)(crc >> 8);
-}
+/* COBS, one payload byte at a time: a payload of at most 32 bytes never needs a 0xFF block,
+ * so each zero byte closes a block whose code is its distance to the previous code byte. */
+#define COBS_PUT(byte)                                                                             \
+    do {                                                                                           \
+        uint8_t b_ = (byte);                                                                       \
+        if (b_ == 0u) {                                                                            \
+            out[code_pos] = (uint8_t)(pos - code_pos);                                             \
+            code_pos = pos;                                                                        \
+        } else {                                                                                   \
+            out[pos] = b_;                                                                         \
+        }                                                                                          \
+        pos++;                                                                                     \
+    } while (0)
 
 uint8_t proto_encode(uint8_t type, uint8_t seq, const uint8_t *body, uint8_t body_len, uint8_t *out,
                      uint8_t out_cap)
 {
-    uint16_t crc;
-    uint8_t plen, i, b, code_pos, pos;
+    uint16_t crc = (uint16_t)PROTO_CRC_INIT;
+    uint8_t i, code_pos, pos;
 
     if (body_len > PROTO_MAX_BODY || out == NULL || (body == NULL && body_len != 0u) ||
         (uint16_t)out_cap < (uint16_t)PROTO_WIRE_LEN((uint16_t)body_len)) {
         return 0u;
     }
-    crc = proto_crc16_update((uint16_t)PROTO_CRC_INIT, type);
-    crc = proto_crc16_update(crc, seq);
+    CRC16_STEP(crc, type);
+    CRC16_STEP(crc, seq);
     for (i = 0; i < body_len; i++) {
-        crc = proto_crc16_update(crc, body[i]);
+        CRC16_STEP(crc, body[i]);
     }
 
-    /* COBS: a payload of at most 32 bytes never needs a 0xFF block, so each zero byte closes a
-     * block whose code is its distance to the previous code byte. */
-    plen = (uint8_t)(body_len + 4u);
     code_pos = 0u;
     pos = 1u;
-    for (i = 0; i < plen; i++) {
-        b = payload_byte(type, seq, body, body_len, crc, i);
-        if (b == 0u) {
-            out[code_pos] = (uint8_t)(pos - code_pos);
-            code_pos = pos;
-        } else {
-            out[pos] = b;
-        }
-        pos++;
+    COBS_PUT(type);
+    COBS_PUT(seq);
+    for (i = 0; i < body_len; i++) {
+        COBS_PUT(body[i]);
     }
+    COBS_PUT((uint8_t)(crc & 0xFFu));
+    COBS_PUT((uint8_t)(crc >> 8));
     out[code_pos] = (uint8_t)(pos - code_pos);
     out[pos] = 0u;
     pos++;
@@ -158,7 +154,7 @@ static void store(proto_decoder_t *d, uint8_t b)
         return;
     }
     if (d->len >= 2u) {
-        d->crc = proto_crc16_update(d->crc, d->payload[d->len - 2u]);
+        CRC16_STEP(d->crc, d->payload[d->len - 2u]);
     }
     d->payload[d->len] = b;
     d->len++;

@@ -3,6 +3,7 @@
 
 #include "app.h"
 #include "emu.h"
+#include "hal.h"
 
 uint8_t emu_reg[EMU_REGS];
 uint64_t emu_now;
@@ -11,8 +12,26 @@ emu_counters_t emu_count;
 static emu_read_fn read_hook[EMU_REGS];
 static emu_write_fn write_hook[EMU_REGS];
 static uint32_t events;
-static uint32_t poll_cycles = 50; /* a pass of an idle super-loop: ~10 us */
-static uint32_t isr_cycles = 30;  /* entry, context save, one flag, retfie */
+/* Defaults: the PIC16F877 estimates of firmware/README.md (the ISR budget). */
+static emu_costs_t costs = {
+    .pass = 40, .sfr_access = 3, .rx_byte = 90, .rx_frame = 300, .tx_byte = 60, .tx_frame = 150,
+    .isr_entry = 25, .isr_tick = 70, .isr_rx_byte = 20,
+};
+
+/* The super-loop's work not yet turned into time, and what it is made of. */
+static struct {
+    bool in_poll;             /* inside fw_poll(), not in the interrupt */
+    uint32_t owed;            /* cycles of work done since time last advanced */
+    uint32_t rx_bytes;        /* bytes the interrupt put in the ring since the last pass began */
+    uint32_t rx_frames;       /* ... of which 0x00 delimiters */
+    bool tx_in_frame;         /* the last byte written to TXREG was not a delimiter */
+    uint32_t isr_rx_bytes;    /* RCREG reads in the interrupt being run */
+} work;
+
+/* Interrupts are checked at least this often while owed work runs: 5 us. */
+#define SLICE_CYCLES 25u
+
+static void settle(void);
 
 /* Every bank mirror the firmware could use maps to one address here. */
 static uint16_t canonical(uint16_t addr)
@@ -26,15 +45,37 @@ void emu_bus_hook(uint16_t addr, emu_read_fn rd, emu_write_fn wr)
     write_hook[addr] = wr;
 }
 
+/* In the super-loop, every register access is a point where a due interrupt is taken: the
+ * work charged so far runs first, then the access. */
 uint8_t emu_sfr_read(uint16_t addr)
 {
+    uint8_t value;
+
     addr = canonical(addr);
-    return read_hook[addr] ? read_hook[addr](addr) : emu_reg[addr];
+    if (work.in_poll) {
+        work.owed += costs.sfr_access;
+        settle();
+    }
+    value = read_hook[addr] ? read_hook[addr](addr) : emu_reg[addr];
+    if (addr == SFR_ADDR_RCREG && !work.in_poll) {
+        work.isr_rx_bytes++;
+        work.rx_bytes++;
+        work.rx_frames += value == 0u;
+    }
+    return value;
 }
 
 void emu_sfr_write(uint16_t addr, uint8_t value)
 {
     addr = canonical(addr);
+    if (work.in_poll) {
+        work.owed += costs.sfr_access;
+        if (addr == SFR_ADDR_TXREG) {
+            work.owed += costs.tx_byte + (work.tx_in_frame ? 0u : costs.tx_frame);
+            work.tx_in_frame = value != 0u;
+        }
+        settle();
+    }
     if (write_hook[addr]) {
         write_hook[addr](addr, value);
     } else {
@@ -84,6 +125,44 @@ static void advance(uint32_t cycles)
     usart_advance();
 }
 
+/* The interrupt runs whole, with GIE clear, and its cost is charged after it. */
+static void take_interrupt(void)
+{
+    bool tick = (REG(PIR1) & SFR_BIT(PIR1, TMR2IF)) != 0u;
+    bool in_poll = work.in_poll;
+    uint32_t cycles;
+
+    work.in_poll = false;
+    work.isr_rx_bytes = 0;
+    /* The vector clears GIE; RETFIE sets it again. */
+    REG(INTCON) &= (uint8_t)~SFR_BIT(INTCON, GIE);
+    hal_isr();
+    REG(INTCON) |= SFR_BIT(INTCON, GIE);
+    cycles = costs.isr_entry + (tick ? costs.isr_tick : 0u) + costs.isr_rx_byte * work.isr_rx_bytes;
+    emu_count.isr_calls++;
+    emu_count.isr_cycles += cycles;
+    advance(cycles);
+    work.in_poll = in_poll;
+}
+
+/* Turns the owed work into time, taking each interrupt as it falls due. */
+static void settle(void)
+{
+    for (;;) {
+        uint32_t slice;
+        if (interrupt_pending()) {
+            take_interrupt();
+            continue;
+        }
+        if (work.owed == 0u) {
+            return;
+        }
+        slice = work.owed < SLICE_CYCLES ? work.owed : SLICE_CYCLES;
+        work.owed -= slice;
+        advance(slice);
+    }
+}
+
 int emu_abi_version(void)
 {
     return EMU_ABI_VERSION;
@@ -95,6 +174,7 @@ void emu_reset(void)
     memset(read_hook, 0, sizeof read_hook);
     memset(write_hook, 0, sizeof write_hook);
     memset(&emu_count, 0, sizeof emu_count);
+    memset(&work, 0, sizeof work);
     emu_now = 0;
     events = 0;
     emu_bus_hook(SFR_ADDR_PIR1, pir1_read, pir1_write);
@@ -116,10 +196,17 @@ uint64_t emu_cycles(void)
     return emu_now;
 }
 
-void emu_set_costs(uint32_t poll, uint32_t isr)
+void emu_set_costs(const emu_costs_t *c)
 {
-    poll_cycles = poll ? poll : 1u;
-    isr_cycles = isr ? isr : 1u;
+    costs = *c;
+    if (costs.pass == 0u) {
+        costs.pass = 1u; /* time must advance on every pass */
+    }
+}
+
+void emu_get_costs(emu_costs_t *out)
+{
+    *out = costs;
 }
 
 uint32_t emu_run(uint32_t max_cycles)
@@ -128,17 +215,16 @@ uint32_t emu_run(uint32_t max_cycles)
     uint64_t end = start + max_cycles;
 
     while (emu_now < end && events == 0u) {
-        if (interrupt_pending()) {
-            /* The vector clears GIE; RETFIE sets it again. */
-            REG(INTCON) &= (uint8_t)~SFR_BIT(INTCON, GIE);
-            fw_isr();
-            REG(INTCON) |= SFR_BIT(INTCON, GIE);
-            emu_count.isr_calls++;
-            advance(isr_cycles);
-        }
+        /* The bytes in the ring are decoded in this pass: receive() drains it first. */
+        work.owed += costs.pass + costs.rx_byte * work.rx_bytes + costs.rx_frame * work.rx_frames;
+        work.rx_bytes = 0;
+        work.rx_frames = 0;
+        work.in_poll = true;
+        settle();
         fw_poll();
+        settle();
+        work.in_poll = false;
         emu_count.poll_calls++;
-        advance(poll_cycles);
     }
     return (uint32_t)(emu_now - start);
 }

@@ -8,7 +8,7 @@
 
 /* sim_mcu/mcu.py restates the constants and signatures below for ctypes: bump the ABI
  * version whenever one of them changes, and the emulator refuses images of another version. */
-#define EMU_ABI_VERSION 1
+#define EMU_ABI_VERSION 2
 #define EMU_EEPROM_SIZE 256u
 #define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
 
@@ -22,7 +22,24 @@ typedef struct {
     uint32_t baud_garbled;    /* bytes garbled by a baud mismatch beyond 3 % */
     uint32_t isr_calls;
     uint32_t poll_calls;
+    uint64_t isr_cycles;      /* cycles charged to interrupts (the ISR load is this / emu_cycles()) */
 } emu_counters_t;
+
+/* The cost model, in instruction cycles of the PIC16F877 (firmware/README.md says how each
+ * figure was estimated). Time advances by the work the firmware did, as the emulator sees it
+ * on the register bus; interrupts are taken as soon as they are due, at the firmware's next
+ * register access or within the work charged before it. */
+typedef struct {
+    uint32_t pass;            /* one super-loop pass with nothing to do, besides its accesses */
+    uint32_t sfr_access;      /* each register access of the super-loop (bank select, move) */
+    uint32_t rx_byte;         /* the super-loop decoding one received byte */
+    uint32_t rx_frame;        /* ... and acting on the frame that a 0x00 ends */
+    uint32_t tx_byte;         /* encoding and sending one byte of a frame */
+    uint32_t tx_frame;        /* ... and building a frame's body, charged at its first byte */
+    uint32_t isr_entry;       /* latency, context save and restore, flag tests, retfie */
+    uint32_t isr_tick;        /* the Timer2 time base: encoders and the sample latch */
+    uint32_t isr_rx_byte;     /* moving one byte from RCREG into the ring */
+} emu_costs_t;
 
 int emu_abi_version(void);
 /* Power-on reset of every peripheral, then the firmware's fw_init(). EEPROM survives. */
@@ -36,8 +53,9 @@ uint64_t emu_cycles(void);
  * returns the cycles run. */
 uint32_t emu_run(uint32_t max_cycles);
 uint32_t emu_take_events(void);
-/* Cost model: cycles charged per super-loop pass and per interrupt (defaults 50 and 30). */
-void emu_set_costs(uint32_t poll_cycles, uint32_t isr_cycles);
+/* The cost model in force; emu_reset() keeps it. */
+void emu_set_costs(const emu_costs_t *costs);
+void emu_get_costs(emu_costs_t *out);
 
 /* The serial line. Bytes from the host queue on the wire and arrive at the host's baud;
  * returns how many were accepted (the wire queue holds 4096). */
