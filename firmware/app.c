@@ -7,7 +7,7 @@
 #include "hal.h"
 #include "proto.h"
 
-#define FW_VERSION 0x0100u
+#define FW_VERSION 0x0101u /* 1.1: 500 us time base, pwm_max 1000, counts latched at the instant */
 #define EE_BOOT_LO 0x00u /* data EEPROM: boot counter, little-endian */
 #define EE_BOOT_HI 0x01u
 

@@ -1,32 +1,32 @@
-"""Static RAM of the firmware against the PIC16F877's data memory, and the HAL's monopoly on SFRs.
+"""RAM of the firmware as a PIC16F877 would hold it, and the HAL's monopoly on SFRs.
 
-The firmware proper (HAL, application, protocol codec; not the emulator's peripheral models) is
-compiled with the host gcc, as for the emulation image, and the sizes of its .data and .bss
-sections are added up. On the PIC16F877 that static data must fit in the 368 bytes of
-general-purpose RAM; .rodata goes to program flash there, so it is reported apart. The host
-figure is an estimate: gcc pads structs for x86-64 alignment (XC8 packs them), so it errs on the
-large side, while the locals that XC8 places statically (its compiled stack) are not in it.
+The firmware is compiled on its XC8 code path (tests/xc8_build.py). XC8 gives every variable a
+fixed address: the globals, and the locals and parameters in a "compiled stack" whose size is
+that of the deepest call path of main plus that of the interrupt (which can interrupt any of
+it). No object may span a bank, and the interrupt's context save lives in common RAM. The
+figures are upper bounds: gcc's x86-64 objects pad structs and keep 8-byte pointers.
 """
 
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
+import xc8_build
 
-REPO = Path(__file__).resolve().parents[1]
-FIRMWARE_SOURCES = ("firmware/app.c", "firmware/hal.c", "firmware/ring.c", "protocol/c/proto.c")
-CFLAGS = ("-std=c99", "-Os", "-fno-common", "-Ifirmware", "-Iprotocol/c", "-Isim_mcu/csrc")
-GPR_BYTES = 368  # PIC16F877 general-purpose RAM (DS30292, Figure 2-3): 96 + 80 + 96 + 96
-LARGEST_BANK_BYTES = 96  # the largest GPR space in one bank (banks 2 and 3, 0x110-0x16F, 0x190-0x1EF)
-RAM_SECTION = re.compile(r"^\.(data|bss)(\..*)?$")
-ROM_SECTION = re.compile(r"^\.rodata(\..*)?$")
+REPO = xc8_build.REPO
+# PIC16F877 general-purpose RAM (DS30292, Figure 2-3), bank by bank without the common part.
+BANKS = (("bank 0", 80), ("bank 1", 80), ("bank 2", 96), ("bank 3", 96))  # 0x20, 0xA0, 0x110, 0x190
+COMMON_BYTES = 16  # 0x70-0x7F, seen from every bank
+GPR_BYTES = sum(size for _, size in BANKS) + COMMON_BYTES  # 368
+# XC8's mid-range interrupt entry saves W, STATUS, PCLATH and FSR in common RAM and keeps its
+# btemp scratch there: 6 bytes (the compiler's documented context save, not measured here).
+ISR_CONTEXT_BYTES = 6
 
 # Files of the firmware that must not name a register: everything but the HAL's source and the
-# register map itself. main.c may include <xc.h> (XC8 needs it for __interrupt) but names none.
+# register map itself. main.c may include <xc.h> (XC8 needs it) but names none.
 NO_SFR_FILES = (
     "firmware/app.c",
     "firmware/app.h",
@@ -39,81 +39,62 @@ NO_SFR_FILES = (
 )
 
 
-def _compile(tmp_path: Path) -> list[Path]:
-    if shutil.which("gcc") is None:
-        pytest.fail("gcc is needed to measure the firmware's static RAM")
-    objects = []
-    for source in FIRMWARE_SOURCES:
-        obj = tmp_path / (Path(source).stem + ".o")
-        subprocess.run(["gcc", *CFLAGS, "-c", "-o", str(obj), source], cwd=REPO, check=True)
-        objects.append(obj)
-    return objects
-
-
-def _sections(obj: Path) -> dict[str, int]:
-    """Section name -> size in bytes, from `size -A`."""
-    out = subprocess.run(["size", "-A", str(obj)], check=True, capture_output=True, text=True).stdout
-    sizes = {}
-    for line in out.splitlines():
-        fields = line.split()
-        if len(fields) == 3 and fields[0].startswith(".") and fields[1].isdigit():
-            sizes[fields[0]] = int(fields[1])
-    return sizes
-
-
-def _data_symbols(obj: Path) -> list[tuple[str, int]]:
-    """(name, size) of each object in .data/.bss, from `nm -S`."""
-    out = subprocess.run(
-        ["nm", "-S", "--size-sort", str(obj)], check=True, capture_output=True, text=True
-    ).stdout
-    symbols = []
-    for line in out.splitlines():
-        fields = line.split()
-        if len(fields) == 4 and fields[2] in "bBdDC":
-            symbols.append((fields[3], int(fields[1], 16)))
-    return symbols
-
-
 @pytest.fixture(scope="module")
-def objects(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
-    return _compile(tmp_path_factory.mktemp("fw_ram"))
+def xc8(tmp_path_factory: pytest.TempPathFactory):
+    return xc8_build.build(tmp_path_factory.mktemp("xc8"))
 
 
-def test_static_ram_fits_pic16f877_general_purpose_ram(objects: list[Path], record_property) -> None:
-    ram = {}
-    rom = {}
-    for obj in objects:
-        sections = _sections(obj)
-        ram[obj.stem] = sum(size for name, size in sections.items() if RAM_SECTION.match(name))
-        rom[obj.stem] = sum(size for name, size in sections.items() if ROM_SECTION.match(name))
-    total = sum(ram.values())
-    symbols = {obj.stem: _data_symbols(obj) for obj in objects}
-    breakdown = ", ".join(f"{stem}.o {size}" for stem, size in ram.items())
-    detail = "; ".join(
-        f"{stem}: " + " ".join(f"{name}={size}" for name, size in syms)
-        for stem, syms in symbols.items()
-        if syms
+def _globals(obj: Path) -> list[tuple[str, int]]:
+    """(name, size) of each object in .data/.bss, from `nm -S`."""
+    out = subprocess.run(["nm", "-S", str(obj)], check=True, capture_output=True, text=True).stdout
+    return [
+        (f[3], int(f[1], 16))
+        for f in (line.split() for line in out.splitlines())
+        if len(f) == 4 and f[2] in "bBdD"
+    ]
+
+
+def _first_fit(objects: list[tuple[str, int]]) -> dict[str, list[tuple[str, int]]] | tuple[str, int]:
+    """Objects placed in banks, largest first; the object that fits nowhere if one does not."""
+    free = dict(BANKS)
+    placed = {bank: [] for bank, _ in BANKS}
+    for name, size in sorted(objects, key=lambda o: -o[1]):
+        bank = next((b for b, room in free.items() if room >= size), None)
+        if bank is None:
+            return name, size
+        free[bank] -= size
+        placed[bank].append((name, size))
+    return placed
+
+
+def test_ram_fits_the_pic16f877_bank_by_bank(xc8, record_property) -> None:
+    objects, graph = xc8
+    main_locals, main_path = graph.locals_bytes("main")
+    isr_locals, _ = graph.locals_bytes(xc8_build.ISR)
+    data = [item for obj in objects for item in _globals(obj)]
+    data.append(("compiled stack", main_locals + isr_locals))
+    placed = _first_fit(data)
+    assert isinstance(placed, dict), f"{placed[0]} ({placed[1]} B) fits in no bank: {BANKS}"
+    total = sum(size for _, size in data) + ISR_CONTEXT_BYTES
+    table = "; ".join(
+        f"{bank} {sum(s for _, s in items)}/{room} B: " + " ".join(f"{n}={s}" for n, s in items)
+        for (bank, room), items in zip(BANKS, placed.values(), strict=True)
     )
     figure = (
-        f"static RAM (.data+.bss) {total} bytes of {GPR_BYTES} [{breakdown}]; objects: {detail}; "
-        f".rodata (program flash on the PIC) {sum(rom.values())} bytes"
+        f"{total} of {GPR_BYTES} B: {table}; compiled stack = main {main_locals} B ({' > '.join(main_path)}) "
+        f"+ interrupt {isr_locals} B; common {ISR_CONTEXT_BYTES}/{COMMON_BYTES} B (context save)"
     )
     print(figure)
-    record_property("static_ram_bytes", total)
-    record_property("rodata_bytes", sum(rom.values()))
-    assert total > 0, f"no static data found: {figure}"
-    assert sum(size for syms in symbols.values() for _, size in syms) <= total, figure
+    record_property("pic16_ram_bytes", total)
+    assert ("rx", 48) in data and any(name == "fw" for name, _ in data), figure  # the scan sees the state
+    assert ISR_CONTEXT_BYTES <= COMMON_BYTES
     assert total <= GPR_BYTES, figure
 
 
-def test_each_static_object_fits_in_one_ram_bank(objects: list[Path]) -> None:
-    too_big = [
-        (f"{obj.stem}.o", name, size)
-        for obj in objects
-        for name, size in _data_symbols(obj)
-        if size > LARGEST_BANK_BYTES
-    ]
-    assert not too_big, f"objects larger than a {LARGEST_BANK_BYTES}-byte bank: {too_big}"
+def test_a_bank_overflow_is_caught() -> None:
+    assert _first_fit([("big", 97)]) == ("big", 97)
+    assert isinstance(_first_fit([("a", 80), ("b", 80), ("c", 96), ("d", 96)]), dict)
+    assert _first_fit([("a", 80), ("b", 80), ("c", 96), ("d", 96), ("e", 1)]) == ("e", 1)
 
 
 def _sfr_names() -> set[str]:
@@ -157,27 +138,3 @@ def test_every_firmware_source_is_checked() -> None:
     sources = {str(p.relative_to(REPO)) for p in (REPO / "firmware").glob("*.[ch]")}
     unchecked = sources - set(NO_SFR_FILES) - {"firmware/hal.c", "firmware/pic16f877.h"}
     assert not unchecked, f"firmware files not scanned for register names: {sorted(unchecked)}"
-
-
-def test_firmware_with_its_locals_fits_in_368_bytes_on_an_8bit_target(tmp_path: Path) -> None:
-    """Debian's sdcc has no PIC port, but its hc08 port is an 8-bit target that, like XC8 on a
-    PIC16, places parameters and locals statically: its memory map is an upper bound that the
-    gcc symbol sizes above leave out. `.ci/run` installs sdcc."""
-    if shutil.which("sdcc") is None:
-        pytest.skip("sdcc is not installed (apt-get install sdcc; .ci/run does)")
-    sources = (*FIRMWARE_SOURCES, "firmware/tests/ram_map_main.c")
-    include = ["-I" + str(REPO / d) for d in ("firmware", "protocol/c", "sim_mcu/csrc")]
-    for source in sources:
-        cmd = ["sdcc", "-mhc08", "--std-c99", "-c", *include, "-o", f"{tmp_path}/", str(REPO / source)]
-        subprocess.run(cmd, check=True, capture_output=True)
-    rels = [str(tmp_path / (Path(s).stem + ".rel")) for s in reversed(sources)]  # main first
-    subprocess.run(["sdcc", "-mhc08", "-o", str(tmp_path / "fw.ihx"), *rels], check=True, capture_output=True)
-    areas = {}
-    for line in (tmp_path / "fw.map").read_text().splitlines():
-        m = re.match(r"^(DSEG|OSEG|XSEG|BSEG)\s+\S+\s+\S+\s+=\s+(\d+)\. bytes", line)
-        if m:
-            areas[m.group(1)] = int(m.group(2))
-    total = sum(areas.values())
-    print(f"\nsdcc -mhc08 memory map: {areas}, {total} bytes of {GPR_BYTES}")
-    assert "XSEG" in areas and total > 100, f"unexpected map: {areas}"
-    assert total <= GPR_BYTES, f"{total} bytes of data, locals included, exceed {GPR_BYTES}: {areas}"

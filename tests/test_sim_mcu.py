@@ -39,7 +39,7 @@ def test_ready_line_names_the_link_and_its_pty(sim):
 def test_hello_gets_info_with_the_firmware_facts(sim):
     host = Host(sim.link)
     info = host.request(p.Hello(), p.Info)
-    assert (info.proto_version, info.fw_version, info.pwm_max, info.encoder_cpr) == (1, 0x0100, 1023, 600)
+    assert (info.proto_version, info.fw_version, info.pwm_max, info.encoder_cpr) == (1, 0x0101, 1000, 600)
     assert (info.period_ms, info.watchdog_periods, info.flags) == (16, 6, 0)
 
 

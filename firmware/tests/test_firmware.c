@@ -517,7 +517,7 @@ static void test_hello_answers_info_with_every_field(void)
     CHECK(f->seq == 0u, "the first frame sent has seq %u", f->seq);
     info = to_info(f);
     CHECK(info.proto == 1u, "proto %u", info.proto);
-    CHECK(info.fw_version == 0x0100u, "fw_version 0x%04X", info.fw_version);
+    CHECK(info.fw_version == 0x0101u, "fw_version 0x%04X", info.fw_version);
     CHECK(info.period_ms == 16u, "period_ms %u", info.period_ms);
     CHECK(info.watchdog_periods == 6u, "watchdog_periods %u", info.watchdog_periods);
     CHECK(info.flags == 0u, "flags %u", info.flags);

@@ -53,8 +53,8 @@ VARIANTS = [
         (
             (
                 "app.c",
-                "fw.watchdog_ms_left = (uint16_t)((uint16_t)fw.watchdog_periods * fw.period_ms);",
-                "fw.watchdog_ms_left = 0u; /* variant: never armed */",
+                "fw.watchdog_left = fw.watchdog_ticks;",
+                "fw.watchdog_left = 0u; /* variant: never armed */",
             ),
         ),
         also=("not_streaming",),
@@ -137,8 +137,8 @@ VARIANTS += [
         (
             (
                 "app.c",
-                "    if (fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {\n        motors_off();\n",
-                "    if (fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {\n",
+                "            fw.watchdog_left = 0;\n            motors_off();\n",
+                "            fw.watchdog_left = 0;\n",
             ),
         ),
     ),
@@ -149,8 +149,8 @@ VARIANTS += [
         (
             (
                 "app.c",
-                "fw.watchdog_ms_left = (uint16_t)((uint16_t)fw.watchdog_periods * fw.period_ms);",
-                "fw.watchdog_ms_left = (uint16_t)(2u * (uint16_t)fw.watchdog_periods * fw.period_ms);",
+                "fw.watchdog_left = fw.watchdog_ticks;",
+                "fw.watchdog_left = (uint16_t)(2u * fw.watchdog_ticks);",
             ),
         ),
     ),
@@ -161,7 +161,7 @@ VARIANTS += [
         (
             (
                 "app.c",
-                "        motors_off();\n        fw.watchdog_ms_left = 0;\n",
+                "        motors_off();\n        fw.watchdog_left = 0;\n",
                 "        /* variant: ignored */\n",
             ),
         ),
@@ -223,8 +223,8 @@ VARIANTS += [
         (
             (
                 "app.c",
-                "    if (fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {",
-                "    if (streaming() && fw.watchdog_ms_left != 0u && --fw.watchdog_ms_left == 0u) {",
+                "    if (fw.watchdog_left != 0u && ticks != 0u) {",
+                "    if (STREAMING() && fw.watchdog_left != 0u && ticks != 0u) {",
             ),
         ),
     ),
@@ -237,7 +237,7 @@ VARIANTS += [
                 "app.c",
                 "    uint8_t sample_seq = body[0];\n    int16_t duty_r;\n    int16_t duty_l;\n",
                 "    uint8_t sample_seq = body[0];\n    int16_t duty_r;\n    int16_t duty_l;\n"
-                "    if (!streaming()) {\n        return; /* variant */\n    }\n",
+                "    if (!STREAMING()) {\n        return; /* variant */\n    }\n",
             ),
         ),
         also=("pwm_direction", "clamp", "watchdog"),
@@ -249,7 +249,7 @@ VARIANTS += [
         (
             (
                 "app.c",
-                "if (streaming() && (!fw.sample_sent || sample_seq != fw.last_sample_seq)) {",
+                "if (STREAMING() && (!fw.sample_sent || sample_seq != fw.last_sample_seq)) {",
                 "if (!fw.sample_sent || sample_seq != fw.last_sample_seq) {",
             ),
         ),

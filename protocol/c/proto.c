@@ -74,14 +74,17 @@ void proto_put_i16(uint8_t *p, int16_t v)
     proto_put_u16(p, (uint16_t)v);
 }
 
+/* A macro, so that proto_get_i16 calls nothing (it is at the firmware's deepest call). */
+#define GET_LE16(p) ((uint16_t)((uint16_t)(p)[0] | (uint16_t)((uint16_t)(p)[1] << 8)))
+
 uint16_t proto_get_u16(const uint8_t *p)
 {
-    return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8));
+    return GET_LE16(p);
 }
 
 int16_t proto_get_i16(const uint8_t *p)
 {
-    uint16_t u = proto_get_u16(p);
+    uint16_t u = GET_LE16(p);
 
     if (u <= 0x7FFFu) {
         return (int16_t)u;
