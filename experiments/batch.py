@@ -45,6 +45,7 @@ from model.robot import RobotParams
 from model.scenario import Scenario
 from model.trajectory import RefPoint, reference_at
 from protocol.link import count_delta
+from sim_mcu.mcu import PWM_MAX
 from sim_mcu.plant import encoder_counts, substeps
 from sim_mcu.plant_analytic import (
     default_max_substep_s,
@@ -233,7 +234,7 @@ def run_batch(
     settings: Settings | Sequence[Settings] | None = None,
     duration_s: float | None = None,
     period_s: float = 0.016,
-    pwm_max: int = 1023,
+    pwm_max: int = PWM_MAX,
     conditions: Conditions = Conditions(),
 ) -> BatchResult:
     """Run the named controller (host.control.registry.CONTROLLERS) on every robot of the fleet

@@ -51,7 +51,7 @@ def _table1(r: dict, mass_kg: float) -> list[str]:
     lines = [
         f"## Table 1: the paper's circle ({_describe(r['circle_setup'], mass_kg)})",
         "",
-        "In-process, analytic plant (23), 16 ms sampling, encoder quantization, duties of ±1023 steps;",
+        "In-process, analytic plant (23), 16 ms sampling, encoder quantization, duties of ±1000 steps;",
         "indices on the true pose.",
         "",
         "| | proposed (ours) | proposed (paper) | MLP (ours) | MLP (paper) |",

@@ -17,6 +17,7 @@ from host.control.interface import Controller
 from host.session import ControlSession, Metrics, Step
 from model.robot import RobotParams
 from model.scenario import Reference, Scenario
+from sim_mcu.mcu import PWM_MAX
 from sim_mcu.plant import Plant, encoder_counts, make_plant
 
 
@@ -36,7 +37,7 @@ def simulate(
     reference: Reference | None = None,
     duration_s: float | None = None,
     period_s: float = 0.016,
-    pwm_max: int = 1023,
+    pwm_max: int = PWM_MAX,
     command_delay_s: float = 0.0,
     on_step: Callable[[Step], None] | None = None,
 ) -> SimResult:

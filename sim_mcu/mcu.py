@@ -18,6 +18,8 @@ EEPROM_SIZE = 256
 EV_TX_BYTE = 0x01
 EV_DRIVE = 0x02
 RIGHT, LEFT = 0, 1
+# The firmware's full duty (firmware/hal.h HAL_PWM_MAX, sent in INFO), for the in-process runs.
+PWM_MAX = 1000
 
 
 class _Counters(ctypes.Structure):

@@ -83,8 +83,8 @@ def test_log_has_the_columns_and_bounded_weights(circle_run):
     weights = [abs(r[k]) for r in rows for k in ("U1", "U2", "U3")]
     assert max(weights) < 1.0  # Û stays bounded (and small: ec is small on this plant)
     # the duties sent are the voltages' nearest steps, and the MCU applied them
-    assert all(abs(r["duty_r"]) <= 1023 for r in rows)
-    assert rows[100]["u_r"] == pytest.approx(rows[100]["duty_r"] * 24.0 / 1023)
+    assert all(abs(r["duty_r"]) <= 1000 for r in rows)
+    assert rows[100]["u_r"] == pytest.approx(rows[100]["duty_r"] * 24.0 / 1000)
 
 
 def test_lockstep_runs_give_identical_logs(tmp_path):

@@ -11,6 +11,7 @@ import pytest
 from simhost import REPO, Host, Sim
 
 import protocol as p
+from sim_mcu.mcu import PWM_MAX
 
 
 @pytest.fixture
@@ -326,3 +327,8 @@ def test_a_truncated_image_is_refused_by_the_programmer(tmp_path):
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=30)
     assert res.returncode == 2 and "image truncated" in res.stderr
     assert not (tmp_path / "slot" / "firmware.img").exists()
+
+
+def test_in_process_runs_use_the_firmwares_full_duty():
+    hal = (REPO / "firmware" / "hal.h").read_text()
+    assert f"#define HAL_PWM_MAX {PWM_MAX} " in hal
