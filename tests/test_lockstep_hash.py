@@ -1,9 +1,14 @@
 """The full stack in lockstep is a fixed function of its inputs: `make run CLOCK=lockstep` on the
 paper's circle, 140 s, writes a log.csv whose SHA-256 is pinned here for each plant.
 
-The hashes were taken before the architecture redesign (issue 12) and held through it. A change
-that is meant to alter the robot's behaviour (a law, a plant, the firmware, the log's columns)
-updates them in the same commit and says why; any other change must leave them as they are.
+The hashes held through the architecture redesign (issue 12). The firmware's fitness for the
+PIC16F877 (issue 18) changed them, on purpose: the duty is 0..1000 (PR2 = 249), the counts are
+latched by the interrupt at the sample instant instead of by the super-loop up to a pass later,
+a reversal's zero holds two 500 us ticks, and the emulator charges cycles for the work done.
+Indices on the circle before/after: analytic 0.0216/0.0090 -> 0.0216/0.0090, pymunk
+0.0219/0.0084 -> 0.0218/0.0084. A change that is meant to alter the robot's behaviour (a law,
+a plant, the firmware, the log's columns) updates them in the same commit and says why; any
+other change must leave them as they are.
 """
 
 from __future__ import annotations
@@ -16,8 +21,8 @@ import pytest
 from simhost import REPO
 
 LOG_SHA256 = {
-    "analytic": "800160c6f0eeaf9a9ada119f9360dd12cd30e64d79dcc9a29bb61f053dcc6e95",
-    "pymunk": "c3069b2768d602e46c7e20e7a574b6f181fffd47012478ebeff43436e1a89fd1",
+    "analytic": "d4fbc9b7fcf01b861f6da3f1a9e32523dd8eff7ae1e0df53d4f368378ee4988f",
+    "pymunk": "adffd7a1496680a63b1bbb77a8d053f09a0c92d03a17747d50ef7e412798058c",
 }
 
 
