@@ -1053,9 +1053,42 @@ static void test_sample_reports_counts_latched_at_its_tick(void)
           delayed, to_ms(s[delayed].t - s[delayed - 1].t));
     for (i = 1; i < n; i++) {
         int d = (int16_t)(uint16_t)(s[i].count_r - s[i - 1].count_r);
-        CHECK(d >= 158 && d <= 162, "SAMPLE %u: %d counts since the previous one, want 160 (tick %u, %.3f ms gap)",
+        CHECK(d >= 159 && d <= 161, "SAMPLE %u: %d counts since the previous one, want 160 (tick %u, %.3f ms gap)",
               i, d, s[i].tick, to_ms(s[i].t - s[i - 1].t));
     }
+}
+
+/* The interrupt's share of the CPU by the cost model, in the paper's loop: a SAMPLE every
+ * 16 ms, each answered by a PWM, both motors turning. The budget is 5 % (firmware/README.md). */
+static void test_interrupt_load_stays_within_5_percent_in_the_control_loop(void)
+{
+    emu_counters_t c0, c1;
+    uint64_t t0;
+    double load;
+    unsigned answered = 0;
+
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    forget_frames();
+    emu_get_counters(&c0);
+    t0 = emu_cycles();
+    while (now_ms() - to_ms(t0) < 1000.0) {
+        move_shaft(0, 2);
+        move_shaft(1, -2);
+        run_cycles(100);
+        while (cursor < n_frames) {
+            const frame_t *f = &frames[cursor++];
+            if (f->type == PROTO_SAMPLE) {
+                send_pwm(f->seq, 300, -300);
+                answered++;
+            }
+        }
+    }
+    emu_get_counters(&c1);
+    load = (double)(c1.isr_cycles - c0.isr_cycles) / (double)(emu_cycles() - t0);
+    printf("  interrupt load %.2f %% (%u interrupts, %u PWMs in 1 s)\n", 100.0 * load,
+           (unsigned)(c1.isr_calls - c0.isr_calls), answered);
+    CHECK(answered >= 60u, "%u SAMPLEs answered in 1 s", answered);
+    CHECK(load <= 0.05, "the interrupt takes %.2f %% of the CPU", 100.0 * load);
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -1579,6 +1612,7 @@ static const test_t tests[] = {
     TEST(test_encoder_counts_wrap_modulo_65536),
     TEST(test_encoders_right_and_left_are_independent),
     TEST(test_sample_reports_counts_latched_at_its_tick),
+    TEST(test_interrupt_load_stays_within_5_percent_in_the_control_loop),
     TEST(test_watchdog_stops_motors_after_six_periods),
     TEST(test_watchdog_timeout_follows_config),
     TEST(test_watchdog_rearmed_by_each_pwm),
