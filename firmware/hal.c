@@ -20,11 +20,12 @@ static volatile uint8_t tick_count;      /* free-running count of time-base tick
 static volatile uint8_t sample_count;    /* free-running count of sample instants */
 static volatile uint8_t sample_left;     /* ticks to the next sample instant */
 static volatile uint8_t sample_ticks;    /* ticks per sample period */
-static volatile uint16_t count_r;        /* running encoder counts, forward positive */
-static volatile uint16_t count_l;
 static volatile uint16_t latched_r;      /* the counts at the newest sample instant */
 static volatile uint16_t latched_l;
-static uint8_t tmr0_last;                /* interrupt only */
+/* Interrupt only. */
+static uint16_t count_r;                 /* running encoder counts, forward positive */
+static uint16_t count_l;
+static uint8_t tmr0_last;
 static uint16_t tmr1_last;
 /* Super-loop only. */
 static uint8_t ticks_taken;

@@ -5,8 +5,8 @@ The hashes held through the architecture redesign (issue 12). The firmware's fit
 PIC16F877 (issue 18) changed them, on purpose: the duty is 0..1000 (PR2 = 249), the counts are
 latched by the interrupt at the sample instant instead of by the super-loop up to a pass later,
 a reversal's zero holds two 500 us ticks, and the emulator charges cycles for the work done.
-Indices on the circle before/after: analytic 0.0216/0.0090 -> 0.0216/0.0090, pymunk
-0.0219/0.0084 -> 0.0218/0.0084. A change that is meant to alter the robot's behaviour (a law,
+I(xr-x), I(yr-y) before -> after: analytic 0.021574, 0.009007 -> 0.021566, 0.008994;
+pymunk 0.021812, 0.0084115 -> 0.021812, 0.0084113. A change that is meant to alter the robot's behaviour (a law,
 a plant, the firmware, the log's columns) updates them in the same commit and says why; any
 other change must leave them as they are.
 """
