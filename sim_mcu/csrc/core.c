@@ -14,8 +14,8 @@ static emu_write_fn write_hook[EMU_REGS];
 static uint32_t events;
 /* Defaults: the PIC16F877 estimates of firmware/README.md (the ISR budget). */
 static emu_costs_t costs = {
-    .pass = 40, .sfr_access = 3, .rx_byte = 90, .rx_frame = 300, .tx_byte = 60, .tx_frame = 150,
-    .isr_entry = 25, .isr_tick = 70, .isr_rx_byte = 20,
+    .pass = 80, .sfr_access = 3, .rx_byte = 110, .rx_frame = 250, .tx_byte = 85, .tx_frame = 60,
+    .isr_entry = 33, .isr_tick = 65, .isr_rx_byte = 20,
 };
 
 /* The super-loop's work not yet turned into time, and what it is made of. */
