@@ -692,6 +692,7 @@ static void test_config_restarts_sample_clock_on_receipt(void)
     sample_t s;
     uint64_t t_rx;
     unsigned trial;
+    double after;
 
     REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG 16");
     for (trial = 0; trial < 12u; trial++) {
@@ -703,10 +704,11 @@ static void test_config_restarts_sample_clock_on_receipt(void)
         forget_frames();
         s = next_sample(&ok);
         REQUIRE(ok, "no SAMPLE after the second CONFIG");
-        /* The time base restarts too: the tick is one whole period after receipt (give or take
-         * a pass), then the SAMPLE takes its wire time. */
-        CHECK(near(to_ms(s.t - t_rx) - SAMPLE_WIRE_MS, 10.0, 0.1), "trial %u: first tick %.3f ms after the CONFIG",
-              trial, to_ms(s.t - t_rx) - SAMPLE_WIRE_MS);
+        /* The time base restarts too: the tick is one whole period after the CONFIG is acted
+         * on, then the SAMPLE is built and takes its wire time. */
+        after = to_ms(s.t - t_rx) - SAMPLE_WIRE_MS;
+        CHECK(after >= 9.95 && after <= 10.0 + to_ms(handling_tcy()), "trial %u: first tick %.3f ms after the CONFIG",
+              trial, after);
     }
 }
 

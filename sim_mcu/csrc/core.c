@@ -21,6 +21,7 @@ static emu_costs_t costs = {
 /* The super-loop's work not yet turned into time, and what it is made of. */
 static struct {
     bool in_poll;             /* inside fw_poll(), not in the interrupt */
+    bool may_interrupt;       /* time moved or a register was written since the last look */
     uint32_t owed;            /* cycles of work done since time last advanced */
     uint32_t rx_bytes;        /* bytes the interrupt put in the ring since the last pass began */
     uint32_t rx_frames;       /* ... of which 0x00 delimiters */
@@ -28,10 +29,12 @@ static struct {
     uint32_t isr_rx_bytes;    /* RCREG reads in the interrupt being run */
 } work;
 
-/* Interrupts are checked at least this often while owed work runs: 5 us. */
+/* While owed work runs, time advances to the next moment an interrupt can fall due: a
+ * Timer2 flag or a received byte, the sources this firmware enables; with any other enable
+ * set, in steps of 5 us. */
 #define SLICE_CYCLES 25u
 
-static void settle(void);
+static void settle(bool flush);
 
 /* Every bank mirror the firmware could use maps to one address here. */
 static uint16_t canonical(uint16_t addr)
@@ -54,7 +57,7 @@ uint8_t emu_sfr_read(uint16_t addr)
     addr = canonical(addr);
     if (work.in_poll) {
         work.owed += costs.sfr_access;
-        settle();
+        settle(false);
     }
     value = read_hook[addr] ? read_hook[addr](addr) : emu_reg[addr];
     if (addr == SFR_ADDR_RCREG && !work.in_poll) {
@@ -74,13 +77,14 @@ void emu_sfr_write(uint16_t addr, uint8_t value)
             work.owed += costs.tx_byte + (work.tx_in_frame ? 0u : costs.tx_frame);
             work.tx_in_frame = value != 0u;
         }
-        settle();
+        settle(false);
     }
     if (write_hook[addr]) {
         write_hook[addr](addr, value);
     } else {
         emu_reg[addr] = value;
     }
+    work.may_interrupt = true; /* GIE, an enable or a flag may have changed */
 }
 
 void emu_raise(uint32_t ev)
@@ -118,6 +122,7 @@ static bool interrupt_pending(void)
 
 static void advance(uint32_t cycles)
 {
+    work.may_interrupt = true;
     emu_now += cycles;
     timer0_advance();
     timer1_advance();
@@ -145,19 +150,42 @@ static void take_interrupt(void)
     work.in_poll = in_poll;
 }
 
-/* Turns the owed work into time, taking each interrupt as it falls due. */
-static void settle(void)
+static uint64_t cycles_to_next_interrupt(void)
+{
+    uint64_t t2 = timer2_cycles_to_flag();
+    uint64_t rx = usart_cycles_to_rx();
+    bool others = (REG(INTCON) & (SFR_BIT(INTCON, TMR0IE) | SFR_BIT(INTCON, INTE) | SFR_BIT(INTCON, RBIE))) ||
+                  (REG(PIE1) & (uint8_t)~(SFR_BIT(PIE1, TMR2IE) | SFR_BIT(PIE1, RCIE))) || REG(PIE2);
+    uint64_t next = t2 < rx ? t2 : rx;
+    return others && next > SLICE_CYCLES ? SLICE_CYCLES : next;
+}
+
+/* Turns the owed work into time, taking each interrupt as it falls due. Inside a pass, work
+ * of less than LAG_CYCLES with no interrupt due in it may wait for the next access (time on
+ * the bus lags by at most 12.8 us, and the peripherals are stepped less often); flush turns
+ * all of it into time. */
+#define LAG_CYCLES 64u
+
+static void settle(bool flush)
 {
     for (;;) {
         uint32_t slice;
-        if (interrupt_pending()) {
-            take_interrupt();
-            continue;
+        uint64_t next;
+        if (work.may_interrupt) {
+            work.may_interrupt = false;
+            if (interrupt_pending()) {
+                take_interrupt();
+                continue;
+            }
         }
         if (work.owed == 0u) {
             return;
         }
-        slice = work.owed < SLICE_CYCLES ? work.owed : SLICE_CYCLES;
+        next = cycles_to_next_interrupt();
+        if (!flush && work.owed < LAG_CYCLES && work.owed < next) {
+            return;
+        }
+        slice = work.owed < next ? work.owed : (next == 0u ? 1u : (uint32_t)next);
         work.owed -= slice;
         advance(slice);
     }
@@ -220,9 +248,9 @@ uint32_t emu_run(uint32_t max_cycles)
         work.rx_bytes = 0;
         work.rx_frames = 0;
         work.in_poll = true;
-        settle();
+        settle(true);
         fw_poll();
-        settle();
+        settle(true);
         work.in_poll = false;
         emu_count.poll_calls++;
     }

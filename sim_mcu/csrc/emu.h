@@ -35,6 +35,7 @@ uint8_t ports_latch(uint16_t port_addr);
 
 void usart_reset(void);
 void usart_advance(void);
+uint64_t usart_cycles_to_rx(void); /* until the byte on the wire is received */
 uint8_t usart_pir1_flags(void); /* RCIF and TXIF, which are read-only status */
 
 void timer0_reset(void);
@@ -47,6 +48,7 @@ void timer1_edge(bool rising); /* a T1CKI transition */
 
 void timer2_reset(void);
 void timer2_advance(void);
+uint64_t timer2_cycles_to_flag(void); /* until TMR2IF is next set */
 bool timer2_running(void);
 
 void ccp_reset(void);

@@ -43,6 +43,20 @@ bool timer2_running(void)
     return REG_BIT(T2CON, TMR2ON);
 }
 
+uint64_t timer2_cycles_to_flag(void)
+{
+    uint64_t ratio = prescale();
+    uint64_t period = ((uint64_t)REG(PR2) + 1u) * ratio;
+    uint8_t postscale = (uint8_t)(((REG(T2CON) >> _T2CON_TOUTPS0_POSN) & 0x0Fu) + 1u);
+    /* Counts to the next period start; TMR2 above PR2 wraps through 0xFF first. */
+    uint64_t to_start = ((uint64_t)(uint8_t)(REG(PR2) - REG(TMR2)) + 1u) * ratio - prescaled;
+
+    if (!timer2_running()) {
+        return UINT64_MAX;
+    }
+    return to_start + (uint64_t)(postscale - 1u - postscaled) * period;
+}
+
 void timer2_advance(void)
 {
     uint64_t elapsed = emu_now - last;

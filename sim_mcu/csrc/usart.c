@@ -196,6 +196,16 @@ static void advance_tx(void)
     }
 }
 
+uint64_t usart_cycles_to_rx(void)
+{
+    double left;
+    if (u.wire_len == 0u) {
+        return UINT64_MAX;
+    }
+    left = u.rx_done_at < 0.0 ? byte_cycles((double)u.host_baud) : u.rx_done_at - (double)emu_now;
+    return left <= 0.0 ? 0u : (uint64_t)left + 1u;
+}
+
 void usart_advance(void)
 {
     advance_rx();
