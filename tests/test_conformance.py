@@ -21,7 +21,15 @@ _spec.loader.exec_module(variants)
 VARIANT_DIR = REPO / "build" / "variants"
 
 
-def run_suite(tmp: Path, clock: str, slot: Path | None = None) -> tuple[int, dict[str, str], str]:
+# The variants run all at once on a lockstep clock, where an unanswered stream follows the wall
+# clock: on a busy machine the period it measures is the machine's, not the variant's, and no
+# variant targets timing. The real firmware runs it alone.
+VARIANT_CHECKS = [name for name in NAMES if name != "sample_period"]
+
+
+def run_suite(
+    tmp: Path, clock: str, slot: Path | None = None, only: list[str] | None = None
+) -> tuple[int, dict[str, str], str]:
     """Run the suite against a fresh emulator; returns (exit code, {check: PASS|FAIL|SKIP}, output)."""
     tmp.mkdir(parents=True, exist_ok=True)
     sim = Sim(tmp, "--clock", clock, *(["--slot", str(slot)] if slot else []))
@@ -35,6 +43,7 @@ def run_suite(tmp: Path, clock: str, slot: Path | None = None) -> tuple[int, dic
                 str(sim.link),
                 "--reset-pid",
                 str(sim.proc.pid),
+                *(["--only", ",".join(only)] if only else []),
             ],
             cwd=REPO,
             capture_output=True,
@@ -59,7 +68,10 @@ def variant_runs(tmp_path_factory):
         subprocess.run(["make", "-s", "variants"], cwd=REPO, check=True, capture_output=True)
     tmp = tmp_path_factory.mktemp("variants")
     with ThreadPoolExecutor(len(slots)) as pool:
-        futures = {name: pool.submit(run_suite, tmp / name, "lockstep", slot) for name, slot in slots.items()}
+        futures = {
+            name: pool.submit(run_suite, tmp / name, "lockstep", slot, VARIANT_CHECKS)
+            for name, slot in slots.items()
+        }
         return {name: f.result() for name, f in futures.items()}
 
 
@@ -78,7 +90,7 @@ def test_a_broken_firmware_fails_the_check_that_targets_it(variant_runs, variant
     assert code == 1, out
     assert set(variant.caught_by) <= failed, out
     assert failed <= set(variant.caught_by) | set(variant.also), out
-    assert results["hello"] == "PASS" and len(results) == len(NAMES), out
+    assert results["hello"] == "PASS" and len(results) == len(VARIANT_CHECKS), out
 
 
 def test_every_variant_patch_still_applies(tmp_path):
