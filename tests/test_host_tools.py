@@ -34,9 +34,9 @@ def test_probe_drives_the_wheels_forward_at_the_expected_speed(sim):
         for line in res.stdout.splitlines()
         if line.startswith("wheel")
     ]
-    # Steady state r u/(N Kb) for u = 400/1023 * 24 V: 1.161 rad/s; the start-up transient
+    # Steady state r u/(N Kb) for u = 400/1000 * 24 V: 1.188 rad/s; the start-up transient
     # takes a little off the mean.
-    assert speeds and all(1.08 < s < 1.17 for s in speeds)
+    assert speeds and all(1.11 < s < 1.195 for s in speeds)
 
 
 @pytest.mark.parametrize("tool", ["host.probe", "protocol.conformance"])
