@@ -110,6 +110,7 @@ void HAL_INTERRUPT hal_isr(void)
         uint8_t t0 = SFR_RD(TMR0);
         uint8_t hi = SFR_RD(TMR1H);
         uint8_t lo = SFR_RD(TMR1L);
+        uint8_t portb = SFR_RD(PORTB);
         uint8_t pulses_left;
         uint16_t pulses_right;
         uint16_t t1;
@@ -126,12 +127,12 @@ void HAL_INTERRUPT hal_isr(void)
         tmr1_last = t1;
         /* The latches give the direction of the last pulse; a reversal inside one tick
          * counts that tick's pulses the new way (about 1 pulse at reversal speeds). */
-        if (SFR_RD(PORTB) & PORTB_DIR_RIGHT) {
+        if (portb & PORTB_DIR_RIGHT) {
             count_r = (uint16_t)(count_r - pulses_right);
         } else {
             count_r = (uint16_t)(count_r + pulses_right);
         }
-        if (SFR_RD(PORTB) & PORTB_DIR_LEFT) {
+        if (portb & PORTB_DIR_LEFT) {
             count_l = (uint16_t)(count_l - pulses_left);
         } else {
             count_l = (uint16_t)(count_l + pulses_left);
