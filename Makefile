@@ -27,19 +27,21 @@ FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
 IMAGE   := $(BUILD)/firmware.img
 SLOT    := $(BUILD)/flash/firmware.img
 
-.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas sweep bench faults lint clean
+.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas sweep bench faults soak lint clean
 
 help:
 	@echo "make run                     run the main job"
 	@echo "make test                    all tests (Python and C, sanitizers on)"
 	@echo "make setup                   create .venv with the pinned packages (automatic)"
 	@echo "make firmware | flash        build the emulation image | write it to the emulator's flash"
+	@echo "make firmware-8bit           the firmware for an 8052 under ucsim (sdcc): build/mcs51/"
 	@echo "make conformance PORT=...    check a serial device against protocol v1"
 	@echo "make paper | bench | fuzz    paper figures | benchmarks | fuzzers (FUZZ_SECONDS=60 each)"
 	@echo "make atlas [QUICK=1]         where each controller breaks: runs/atlas/report.md"
 	@echo "make sweep SPEC=FILE         a sweep from a TOML spec (SCHEDULER=tcp://... for a cluster)"
 	@echo "make variants                broken firmware builds for the conformance tests"
-	@echo "make faults                  tracking under byte faults on the wire (0-5 %)"
+	@echo "make faults                  tracking under byte faults on the wire (0-20 %)"
+	@echo "make soak [DURATION=3600]    the full stack in real time: leaks and losses"
 	@echo "make lint | clean           ruff, and the import-linter layers (pyproject.toml)"
 
 # The venv is rebuilt when the lock file or the project metadata changes.
@@ -123,7 +125,9 @@ fuzz: $(STAMP) $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
 
 test: $(STAMP) ctest $(SLOT) variants
 	$(VENV)/bin/lint-imports --no-cache
-	$(PY) -m pytest
+	@command -v sdcc >/dev/null && command -v s51 >/dev/null || \
+		echo "note: sdcc or s51 not found: tests/test_firmware_8bit.py is skipped (apt-get install sdcc sdcc-ucsim)"
+	$(PY) -m pytest -rs
 
 lint: $(STAMP)
 	$(VENV)/bin/lint-imports --no-cache
@@ -165,6 +169,50 @@ $(VAR_DIR)/%/slot/firmware.json: firmware/tests/variants.py $(FW_SRC) $(FW_HDR) 
 
 variants: $(VAR_SLOTS)
 
+# --- the firmware on a real 8-bit core: an 8052 under ucsim (firmware/mcs51/README.md) -------
+# app.c, ring.c and proto.c unchanged with the 8052 HAL, by sdcc with warnings as errors (a
+# linker warning fails the build too). firmware.ihx: 36.864 MHz; firmware-9mhz.ihx: 9.216 MHz,
+# slow enough for s51 to simulate in real time; codec_tool: the C codec's test harness, for the
+# 8052 and for the host.
+SDCC       ?= sdcc
+MCS51      := $(BUILD)/mcs51
+MCS51_CC   := $(SDCC) -mmcs51 --model-medium --std-c99 --Werror -Ifirmware -Iprotocol/c -Ifirmware/mcs51
+MCS51_LD   := $(SDCC) -mmcs51 --model-medium --iram-size 256 --code-size 8192 --xram-size 512
+MCS51_FW   := firmware/mcs51/main.c firmware/mcs51/hal.c firmware/app.c firmware/ring.c $(PROTO_C)
+MCS51_TOOL := firmware/mcs51/codec_tool.c $(PROTO_C) firmware/ring.c
+MCS51_HDR  := $(wildcard firmware/mcs51/*.h) $(FW_HDR)
+
+# $(call mcs51_image,IMAGE,SOURCES,CFLAGS,LDFLAGS): each source into IMAGE's own folder, then
+# the link (the file with main() first), then the sizes from the linker's memory summary.
+define mcs51_image
+	@command -v $(SDCC) >/dev/null || { echo "error: $(SDCC) not found (Debian: apt-get install sdcc)" >&2; exit 1; }
+	@mkdir -p $(basename $(1))
+	@for src in $(2); do $(MCS51_CC) $(3) -c -o $(basename $(1))/ $$src || exit 1; done
+	@out=$$($(MCS51_LD) $(4) -o $(1) $(addprefix $(basename $(1))/,$(notdir $(2:.c=.rel))) 2>&1); \
+		if [ -n "$$out" ]; then echo "$$out" >&2; echo "error: the link of $(1) was not clean" >&2; exit 1; fi
+	@awk '/^0x[0-9a-f][0-9a-f]:\|/ { n = split($$0, c, "|"); for (i = 2; i < n; i++) if (c[i] != " " && c[i] != "S") iram++ } \
+		/ROM\/EPROM\/FLASH/ { code = $$4 } /PAGED EXT. RAM/ { pdata = $$6 } /EXTERNAL RAM/ { xdata = $$(NF - 1) } \
+		END { printf "$(1): code %d B, RAM %d B internal (registers, data, bits; the stack has the rest of 256) + %d B pdata + %d B xdata\n", \
+		code, iram, pdata, xdata }' $(1:.ihx=.mem)
+endef
+
+$(MCS51)/firmware.ihx: $(MCS51_FW) $(MCS51_HDR)
+	$(call mcs51_image,$@,$(MCS51_FW),-DHAL_XTAL_HZ=36864000ul,)
+
+$(MCS51)/firmware-9mhz.ihx: $(MCS51_FW) $(MCS51_HDR)
+	$(call mcs51_image,$@,$(MCS51_FW),-DHAL_XTAL_HZ=9216000ul,)
+
+$(MCS51)/codec_tool.ihx: $(MCS51_TOOL) $(MCS51_HDR)
+	$(call mcs51_image,$@,$(MCS51_TOOL),,--code-size 16384 --xram-size 1024)
+
+$(BUILD)/codec_tool: $(MCS51_TOOL) $(MCS51_HDR)
+	@mkdir -p $(BUILD)
+	$(CC) $(CSTD) $(SAN) -Ifirmware -Iprotocol/c -o $@ $(MCS51_TOOL)
+
+.PHONY: firmware-8bit
+firmware-8bit: $(MCS51)/firmware.ihx $(MCS51)/firmware-9mhz.ihx $(MCS51)/codec_tool.ihx
+# --- end of the 8-bit block -------------------------------------------------------------------
+
 # The C codec's throughput, built as the firmware's codec is: -O2, no sanitizers.
 $(BUILD)/codec_bench: bench/codec_bench.c $(PROTO_C) $(PROTO_H)
 	@mkdir -p $(BUILD)
@@ -177,6 +225,13 @@ bench: $(STAMP) $(SLOT) $(BUILD)/codec_bench
 # The circle on the full stack with 0, 0.1, 1 and 5 % of the wire's bytes damaged (README table).
 faults: $(STAMP) $(SLOT)
 	$(PY) bench/fault_table.py
+
+# The full stack in real time with the pymunk plant for DURATION s (default 3600 here, not run's
+# 140): RSS of both processes every 10 s, losses, log rows against samples (runs/soak/soak.json).
+SOAK_S   := $(if $(filter file,$(origin DURATION)),3600,$(DURATION))
+SOAK_OUT ?= runs/soak
+soak: $(STAMP) $(SLOT)
+	$(PY) bench/soak.py --duration $(SOAK_S) --out $(SOAK_OUT)
 
 # The robustness atlas: every controller along each axis, two maps, the full-stack subset.
 ATLAS_OUT ?= runs/atlas
