@@ -386,8 +386,11 @@ static uint64_t handling_tcy(void)
     const emu_costs_t *c = &default_costs;
     uint64_t isr = c->isr_entry + c->isr_tick + c->isr_rx_byte;
     uint64_t pass = c->pass + 40u * c->sfr_access + c->tx_frame + c->tx_byte;
+    /* A decoder slower than the line falls behind by the difference on each byte of a frame
+     * (11 of a PWM, 434 cycles each at 115200 baud). */
+    uint64_t backlog = c->rx_byte > 434u ? 11u * (c->rx_byte - 434u) : 0u;
 
-    return 2u * (isr + pass) + c->rx_byte + c->rx_frame;
+    return 2u * (isr + pass) + c->rx_byte + c->rx_frame + backlog;
 }
 
 static void host_reset(void)

@@ -7,18 +7,17 @@
 #define FLAG_HOST 0x01u    /* receiver is the host (else the MCU) */
 #define FLAG_NO_ZERO 0x02u /* the current COBS block has code 0xFF: no implied zero after it */
 
-/* CRC-16/CCITT-FALSE of each 4-bit value shifted through the register: 32 bytes of ROM. */
-static const uint16_t crc_nibble[16] = {
-    0x0000u, 0x1021u, 0x2042u, 0x3063u, 0x4084u, 0x50A5u, 0x60C6u, 0x70E7u,
-    0x8108u, 0x9129u, 0xA14Au, 0xB16Bu, 0xC18Cu, 0xD1ADu, 0xE1CEu, 0xF1EFu,
-};
-
-/* One byte through the CRC register, high nibble first. A macro, so that the encoder calls
- * nothing: on a PIC16 each call level costs one of the 8 hardware stack slots. */
+/* One byte through the CRC-16/CCITT-FALSE register (poly 0x1021) without a table: with
+ * x = the register's high byte ^ the data byte, folded as x ^= x >> 4, the polynomial's three
+ * taps are x << 12, x << 5 and x. Byte shifts and XORs only, cheap on an 8-bit core. A macro,
+ * so that the encoder calls nothing: on a PIC16 each call level costs one of the 8 hardware
+ * stack slots. */
 #define CRC16_STEP(crc, byte)                                                                      \
     do {                                                                                           \
-        (crc) = (uint16_t)((uint16_t)((crc) << 4) ^ crc_nibble[(uint8_t)(((crc) >> 12) ^ ((byte) >> 4))]); \
-        (crc) = (uint16_t)((uint16_t)((crc) << 4) ^ crc_nibble[(uint8_t)(((crc) >> 12) ^ ((byte) & 0x0Fu))]); \
+        uint8_t x_ = (uint8_t)(((crc) >> 8) ^ (byte));                                             \
+        x_ = (uint8_t)(x_ ^ (x_ >> 4));                                                            \
+        (crc) = (uint16_t)((uint16_t)((crc) << 8) ^ (uint16_t)((uint16_t)x_ << 12) ^               \
+                           (uint16_t)((uint16_t)x_ << 5) ^ x_);                                    \
     } while (0)
 
 uint16_t proto_crc16_update(uint16_t crc, uint8_t byte)

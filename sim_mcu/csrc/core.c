@@ -4,6 +4,7 @@
 #include "app.h"
 #include "emu.h"
 #include "hal.h"
+#include "proto.h"
 
 uint8_t emu_reg[EMU_REGS];
 uint64_t emu_now;
@@ -14,8 +15,8 @@ static emu_write_fn write_hook[EMU_REGS];
 static uint32_t events;
 /* Defaults: the PIC16F877 estimates of firmware/README.md (the ISR budget). */
 static emu_costs_t costs = {
-    .pass = 80, .sfr_access = 3, .rx_byte = 110, .rx_frame = 250, .tx_byte = 85, .tx_frame = 60,
-    .isr_entry = 33, .isr_tick = 65, .isr_rx_byte = 20,
+    .pass = 80, .sfr_access = 3, .rx_byte = 565, .rx_frame = 480, .rx_discard = 40, .tx_byte = 110, .tx_frame = 125,
+    .isr_entry = 33, .isr_tick = 65, .isr_rx_byte = 25,
 };
 
 /* The super-loop's work not yet turned into time, and what it is made of. */
@@ -25,6 +26,8 @@ static struct {
     uint32_t owed;            /* cycles of work done since time last advanced */
     uint32_t rx_bytes;        /* bytes the interrupt put in the ring since the last pass began */
     uint32_t rx_frames;       /* ... of which 0x00 delimiters */
+    uint32_t rx_discards;     /* ... and of which bytes past PROTO_MAX_ENCODED in one candidate */
+    uint32_t rx_run;          /* bytes since the last delimiter */
     bool tx_in_frame;         /* the last byte written to TXREG was not a delimiter */
     uint32_t isr_rx_bytes;    /* RCREG reads in the interrupt being run */
 } work;
@@ -61,9 +64,17 @@ uint8_t emu_sfr_read(uint16_t addr)
     }
     value = read_hook[addr] ? read_hook[addr](addr) : emu_reg[addr];
     if (addr == SFR_ADDR_RCREG && !work.in_poll) {
+        /* The decoder drops the bytes of an oversize candidate on a short path. */
         work.isr_rx_bytes++;
-        work.rx_bytes++;
-        work.rx_frames += value == 0u;
+        if (value == 0u) {
+            work.rx_frames++;
+            work.rx_bytes++;
+            work.rx_run = 0;
+        } else if (++work.rx_run > PROTO_MAX_ENCODED) {
+            work.rx_discards++;
+        } else {
+            work.rx_bytes++;
+        }
     }
     return value;
 }
@@ -244,9 +255,11 @@ uint32_t emu_run(uint32_t max_cycles)
 
     while (emu_now < end && events == 0u) {
         /* The bytes in the ring are decoded in this pass: receive() drains it first. */
-        work.owed += costs.pass + costs.rx_byte * work.rx_bytes + costs.rx_frame * work.rx_frames;
+        work.owed += costs.pass + costs.rx_byte * work.rx_bytes + costs.rx_frame * work.rx_frames +
+                     costs.rx_discard * work.rx_discards;
         work.rx_bytes = 0;
         work.rx_frames = 0;
+        work.rx_discards = 0;
         work.in_poll = true;
         settle(true);
         fw_poll();

@@ -34,6 +34,7 @@ typedef struct {
     uint32_t sfr_access;      /* each register access of the super-loop (bank select, move) */
     uint32_t rx_byte;         /* the super-loop decoding one received byte */
     uint32_t rx_frame;        /* ... and acting on the frame that a 0x00 ends */
+    uint32_t rx_discard;      /* dropping a byte of a candidate already too long to be a frame */
     uint32_t tx_byte;         /* encoding and sending one byte of a frame */
     uint32_t tx_frame;        /* ... and building a frame's body, charged at its first byte */
     uint32_t isr_entry;       /* latency, context save and restore, flag tests, retfie */
