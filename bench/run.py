@@ -15,10 +15,12 @@ timed just before and just after that figure's section, so that it holds on a no
   6. vectorised batch simulation (experiments.batch): robot-steps per second for N = 1, 100, 10,000
   7. the sweep runner on a local Dask cluster (experiments.runner): tasks per second with 1 and
      2 workers, for batch passes and for full-stack runs, and the speed-up
+  8. recording and the live view (bench/record_cost.py): the response latency in real time without
+     recording, recording run.mcap, and recording with a live client subscribed to every channel
 
 Writes bench/results.json (see RESULT KEYS in the table's footer). BENCH_QUICK=1 runs every
 section with short durations (about a minute in all). Options: --only SECTION,... (controller,
-codec, inprocess, lockstep, realtime, batch, sweep), --out FILE, --codec-bench PROGRAM, --profile DIR
+codec, inprocess, lockstep, realtime, batch, sweep, recording), --out FILE, --codec-bench PROGRAM, --profile DIR
 (cProfile stats of both processes of the lockstep runs).
 """
 
@@ -37,10 +39,11 @@ BENCH = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCH))
 
 import micro  # noqa: E402
+import record_cost  # noqa: E402
 import reference  # noqa: E402
 import stack  # noqa: E402
 
-SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch", "sweep")
+SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch", "sweep", "recording")
 PERIODS_MS = [16, 8, 6, 5, 4, 3]
 BATCH_N = (1, 100, 10_000)
 
@@ -50,10 +53,10 @@ def durations(quick: bool) -> dict[str, float]:
     if quick:
         return {"capture": 3, "codec": 0.3, "inprocess": 20, "inprocess_pymunk": 5, "lockstep": 20,
                 "realtime": 10, "period": 3, "batch_small": 2, "batch_large": 0.3, "sweep_batch": 2,
-                "sweep_stack": 5}  # fmt: skip
+                "sweep_stack": 5, "recording": 8, "recording_rounds": 1}  # fmt: skip
     return {"capture": 10, "codec": 1.0, "inprocess": None, "inprocess_pymunk": 20, "lockstep": None,
             "realtime": None, "period": 10, "batch_small": 10, "batch_large": 2, "sweep_batch": 10,
-            "sweep_stack": 20}  # fmt: skip
+            "sweep_stack": 20, "recording": 30, "recording_rounds": 2}  # fmt: skip
 
 
 class Bench:
@@ -232,6 +235,18 @@ class Bench:
             )
         self.results["sweep"] = out
 
+    def recording(self) -> None:
+        got = record_cost.latency_cost(self.d["recording"], self.d["recording_rounds"])
+        self.results["recording"] = got
+        for config in record_cost.CONFIGS:
+            print(
+                f"    {config:12s} latency p50 {got[config]['p50']:.3f} p99 {got[config]['p99']:.3f} ms (median)"
+            )
+        added = got["p99_added_ms"]
+        print(
+            f"    p99 added: recording {added['record']:+.3f} ms, recording + live {added['record_live']:+.3f} ms"
+        )
+
 
 # --- the table -------------------------------------------------------------------------------
 
@@ -300,6 +315,21 @@ ROWS = [
         "<= 4",
     ),
     ("realtime.wire_limit_ms", "  wire limit: one SAMPLE + one PWM (ms)", "{:.2f}", None, ""),
+    ("recording.no_record.p99", "realtime, no recording: latency p99 (ms)", "{:.3f}", None, ""),
+    (
+        "recording.p99_added_ms.record",
+        "  recording run.mcap adds to the p99 (ms)",
+        "{:+.3f}",
+        lambda v: v < 0.1,
+        "< 0.1",
+    ),
+    (
+        "recording.p99_added_ms.record_live",
+        "  recording + live view with a client adds (ms)",
+        "{:+.3f}",
+        lambda v: v < 0.1,
+        "< 0.1",
+    ),
     ("sweep.batch.tasks_per_s_1", "sweep runner, batch passes, 1 worker (tasks/s)", "{:.2f}", None, ""),
     ("sweep.batch.speedup_2_over_1", "  2 workers / 1", "{:.2f}x", None, ""),
     (

@@ -74,13 +74,14 @@ def host_run(
     baud: int = 115200,
     profile_dir: Path | None = None,
     emulator: tuple[str, ...] = ("-m", "sim_mcu"),
+    host_args: tuple[str, ...] = (),
 ) -> dict[str, object]:
     """One emulator and one `host run` of the proposed controller on the paper's circle.
 
     The real-time factor is the run's duration over the wall time of the host's control loop
     (HELLO to the last PWM); peak memory is each process's VmHWM, the emulator's read just before
     it is stopped, the host's just before it exits. emulator: how python starts the emulator (for
-    what-if experiments with a patched one)."""
+    what-if experiments with a patched one); host_args: more options for `host run`."""
     with tempfile.TemporaryDirectory(prefix="bench-") as tmp_name:
         tmp = Path(tmp_name)
         link = tmp / "robot"
@@ -110,7 +111,7 @@ def host_run(
                 host_cmd += ["--profile", str(profile_dir / f"host-{tag}.prof")]
             host_cmd += ["--", "run", "--port", str(link), "--trajectory", "circle", "--scenario", "circle"]
             host_cmd += ["--controller", "proposed", "--duration", f"{duration_s:g}", "--out", str(out)]
-            host_cmd += ["--config", str(config), "--baud", str(baud)]
+            host_cmd += ["--config", str(config), "--baud", str(baud), *host_args]
             with open(log, "w", encoding="utf-8") as log_f:
                 code = subprocess.run(
                     host_cmd, cwd=REPO, stdout=log_f, stderr=subprocess.STDOUT, timeout=duration_s + 300

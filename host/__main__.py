@@ -1,6 +1,8 @@
 """python -m host COMMAND: the host side of the robot.
 
 run     the controller on the robot at the end of a serial port (see host/run_command.py)
+replay  a recorded run (run.mcap) again: offline through the controller, or to a device
+export  log.csv rebuilt from a recorded run
 
 The experiments (`make paper`) are `python -m experiments`.
 """
@@ -17,6 +19,8 @@ from model.cli import OneLineParser, UsageError
 from model.robot import DEFAULT_ROBOT
 from model.scenario import available_scenarios
 from protocol.link import DEFAULT_BAUD
+
+from .live import DEFAULT_ADDRESS, parse_address
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -43,6 +47,33 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--robot", type=Path, default=DEFAULT_ROBOT, help="robot parameters (config/robot.toml)")
     run.add_argument("--out", type=Path, help="output folder (default runs/DATE-TIME-TRAJECTORY-CONTROLLER)")
     run.add_argument("--baud", type=int, default=DEFAULT_BAUD)
+    run.add_argument("--no-record", action="store_true", help="do not write run.mcap")
+    run.add_argument(
+        "--live",
+        nargs="?",
+        const=DEFAULT_ADDRESS,
+        metavar="HOST:PORT",
+        help=f"serve the run live to Foxglove over WebSocket (default {DEFAULT_ADDRESS}; 0 as port: any free one)",
+    )
+    replay = sub.add_parser(
+        "replay",
+        help="re-run the controller on a recorded run and compare its commands, or send them to a device",
+    )
+    replay.add_argument("mcap", type=Path, metavar="RUN.mcap")
+    replay.add_argument("--controller", help=f"another controller: one of {', '.join(CONTROLLERS)}")
+    replay.add_argument("--config", type=Path, help="other controller settings (default: the recorded ones)")
+    replay.add_argument(
+        "--out",
+        type=Path,
+        help="folder for the replay's log.csv (default with --controller or --config: beside RUN.mcap)",
+    )
+    replay.add_argument(
+        "--to-device", metavar="PORT", help="send the recorded host -> MCU bytes to this port"
+    )
+    replay.add_argument("--baud", type=int, default=DEFAULT_BAUD)
+    export = sub.add_parser("export", help="rebuild log.csv from a recorded run")
+    export.add_argument("mcap", type=Path, metavar="RUN.mcap")
+    export.add_argument("--csv", type=Path, required=True, metavar="OUT", help="the log.csv to write")
     return top
 
 
@@ -52,8 +83,17 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             if args.duration is not None and not args.duration > 0:
                 raise UsageError(f"--duration must be a positive number of seconds, got {args.duration}")
-            if not 300 <= args.baud <= 4_000_000:
-                raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
+            if args.live is not None:
+                try:
+                    args.live = parse_address(args.live)
+                except ValueError as exc:
+                    raise UsageError(str(exc)) from None
+        if args.command == "replay" and args.to_device and (args.controller or args.config or args.out):
+            raise UsageError(
+                "--to-device sends the recorded bytes as they are: no --controller, --config or --out"
+            )
+        if args.command in ("run", "replay") and not 300 <= args.baud <= 4_000_000:
+            raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -65,6 +105,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "export":
+        from .export import export_csv
+
+        return export_csv(args.mcap, args.csv)
+    if args.command == "replay" and args.to_device:
+        from .replay_device import to_device
+
+        return to_device(args.mcap, args.to_device, args.baud)
+    if args.command == "replay":
+        from .replay import ReplayArgs, replay
+
+        return replay(ReplayArgs(args.mcap, args.controller, args.config, args.out))
     from .run_command import RunArgs, run
 
     return run(
@@ -78,6 +130,8 @@ def _dispatch(args: argparse.Namespace) -> int:
             robot=args.robot,
             out=args.out,
             baud=args.baud,
+            record=not args.no_record,
+            live=args.live,
         )
     )
 

@@ -22,9 +22,10 @@ from typing import TypeVar
 
 import protocol as p
 from host.control.gains import LoopSettings
+from host.control.interface import Controller
 from protocol.link import LinkError, LinkRefused, LinkTimeout, RobotLink, tick_delta
 
-from .session import ControlSession
+from .session import ControlSession, session_fields
 
 LINK_DEAD_S = 0.5  # no SAMPLE for this long: the link is dead
 # No SAMPLE for this long: ask HELLO whether the MCU rebooted. Not shorter: the probe's INFO
@@ -39,6 +40,11 @@ CONFIG_TIMEOUT_S = 2.5
 ASK_ATTEMPTS = 10
 T = TypeVar("T")
 LINK_FIELDS = ("tick", "seq", "count_r", "count_l", "status", "lost")
+
+
+def log_columns(controller: Controller) -> tuple[str, ...]:
+    """log.csv's columns for this controller: the SAMPLE's link fields, then the session's."""
+    return (*LINK_FIELDS, *session_fields(controller))
 
 
 class LinkDead(LinkError):

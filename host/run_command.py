@@ -1,7 +1,8 @@
 """`python -m host run`: the paper's controller on the robot at the end of a serial port.
 
-Prints a live progress bar, then a summary table; writes log.csv (as it goes), summary.json and
-plot.png into the output folder. Exit codes: 0 done, 1 the link died or the MCU failed during
+Prints a live progress bar, then a summary table; writes log.csv (as it goes), summary.json,
+plot.png and run.mcap (host/record.py; not with --no-record) into the output folder, and with
+--live serves the run's channels to Foxglove as it goes (host/live.py). Exit codes: 0 done, 1 the link died or the MCU failed during
 the run (everything up to then is saved), 2 bad input or a device that cannot be set up
 (nothing was run), 130 Ctrl-C and 143 SIGTERM or SIGHUP (the motors are stopped and everything is
 saved).
@@ -9,25 +10,37 @@ saved).
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
+import functools
 import math
 import signal
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from foxglove.messages import LogLevel
+
 import protocol as p
-from host.control.gains import load_settings
+from host.control.gains import Settings, load_settings
+from host.control.interface import Controller
 from host.control.registry import make_controller
 from model.config_file import REPO_ROOT, ConfigError, display_path
-from model.robot import load_robot
-from model.scenario import load_scenario
+from model.robot import RobotParams, load_robot
+from model.scenario import Scenario, load_scenario
 from protocol.link import LinkError, RobotLink
 
+from .channels import CONFIG_FILES, run_channels
+from .live import LiveError, LiveSink
+from .mcap_sink import McapSink
 from .outputs import RunLog, plot_run, write_json
 from .progress import Progress
-from .run import CONFIG_TIMEOUT_S, LINK_FIELDS, ControlLoop, LinkDead, asked, hello
+from .record import Recorder, Sink, finish_file, link_stats, source_file, start_file
+from .run import CONFIG_TIMEOUT_S, ControlLoop, LinkDead, asked, hello, log_columns
+from .scene import reference_path
 from .session import ControlSession
+from .wiretap import TappedPort, tap
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
@@ -53,6 +66,42 @@ class RunArgs:
     robot: Path
     out: Path | None
     baud: int
+    record: bool = True  # write run.mcap
+    live: tuple[str, int] | None = None  # serve the live view here
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What a run is made of, read and checked."""
+
+    settings: Settings
+    robot: RobotParams
+    trajectory: Scenario
+    scenario: Scenario
+    controller: Controller
+
+
+def load_setup(
+    config: Path, robot: Path, trajectory: str | Path, scenario: str | Path | None, controller: str
+) -> Setup:
+    """Raises ConfigError or ValueError naming the file and field, or the unknown name."""
+    settings = load_settings(config)
+    params = load_robot(robot)
+    reference = load_scenario(trajectory, what="trajectory")
+    start = load_scenario(scenario) if scenario else reference
+    return Setup(settings, params, reference, start, make_controller(controller, params, settings))
+
+
+def start_session(setup: Setup, info: p.Info) -> ControlSession:
+    """The session for a device that answered HELLO with info."""
+    return ControlSession(
+        setup.controller,
+        setup.robot,
+        setup.trajectory.reference,
+        setup.scenario.robot_initial_pose.as_tuple(),
+        info.encoder_cpr,
+        info.pwm_max,
+    )
 
 
 def default_out(trajectory: str, controller: str) -> Path:
@@ -64,28 +113,37 @@ def run(args: RunArgs) -> int:
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _terminate)
     try:
-        settings = load_settings(args.config)
-        robot = load_robot(args.robot)
-        trajectory = load_scenario(args.trajectory, what="trajectory")
-        scenario = load_scenario(args.scenario) if args.scenario else trajectory
-        controller = make_controller(args.controller, robot, settings)
+        setup = load_setup(args.config, args.robot, args.trajectory, args.scenario, args.controller)
     except (ConfigError, ValueError) as exc:
         print(f"host run: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    if controller.needs_velocity:
+    if setup.controller.needs_velocity:
         print(
             f"host run: error: controller {args.controller!r} needs a velocity measurement, which the "
             "robot does not send; it runs in simulations only (make paper)",
             file=sys.stderr,
         )
         return EXIT_USAGE
-    duration = args.duration_s if args.duration_s is not None else scenario.duration_s
-    try:
-        link = RobotLink(args.port, args.baud)
-    except LinkError as exc:
-        print(f"host run: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    with link:
+    duration = args.duration_s if args.duration_s is not None else setup.scenario.duration_s
+    channels = run_channels(log_columns(setup.controller)) if args.record or args.live else ()
+    with contextlib.ExitStack() as stack:
+        live = None
+        if args.live is not None:
+            try:
+                live = LiveSink(
+                    *args.live, channels, f"neuro-robot {args.trajectory} {setup.controller.name}"
+                )
+            except LiveError as exc:
+                print(f"host run: error: {exc}", file=sys.stderr)
+                return EXIT_USAGE
+            stack.callback(live.close)
+            print(f"live view: {live.url} (Foxglove: Open connection > Foxglove WebSocket)", flush=True)
+        try:
+            link = stack.enter_context(RobotLink(args.port, args.baud))
+        except LinkError as exc:
+            print(f"host run: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        tapped = tap(link) if channels else None
         try:
             info = hello(link)
         except LinkError as exc:
@@ -97,26 +155,66 @@ def run(args: RunArgs) -> int:
         except OSError as exc:
             print(f"host run: error: --out {out}: {exc.strerror}", file=sys.stderr)
             return EXIT_USAGE
-        session = ControlSession(
-            controller,
-            robot,
-            trajectory.reference,
-            scenario.robot_initial_pose.as_tuple(),
-            info.encoder_cpr,
-            info.pwm_max,
+        session = start_session(setup, info)
+        mcap = stack.enter_context(_mcap_file(out, setup, args, duration, channels)) if args.record else None
+        sinks = [sink for sink in (mcap, live) if sink is not None]
+        return _run_session(link, session, setup, duration, out, args, Recording(tapped, mcap, sinks))
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Where a run's messages go: the tap on the link, run.mcap (when recorded) and every sink."""
+
+    tapped: TappedPort | None
+    mcap: McapSink | None
+    sinks: list[Sink]
+
+
+@contextlib.contextmanager
+def _mcap_file(out: Path, setup: Setup, args: RunArgs, duration_s: float, channels) -> Iterator[McapSink]:
+    """run.mcap with the run's facts and files; closed (its summary written) when the block ends."""
+    sink = McapSink(out / "run.mcap", channels)
+    facts = {
+        "trajectory": args.trajectory,
+        "scenario": setup.scenario.name,
+        "controller": setup.controller.name,
+        "port": args.port,
+        "requested_duration_s": repr(duration_s),
+        "period_ms": str(setup.settings.loop.period_ms),
+        "columns": ",".join(log_columns(setup.controller)),
+        "started": dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+    }
+    files = dict(
+        zip(
+            CONFIG_FILES,
+            (
+                args.config,
+                args.robot,
+                source_file(setup.trajectory.source),
+                source_file(setup.scenario.source),
+            ),
+            strict=True,
         )
-        return _run_session(link, session, settings, duration, out, args, scenario.name, trajectory.name)
+    )
+    try:
+        start_file(sink, facts, files)
+        yield sink
+    finally:
+        sink.close()
 
 
-def _run_session(link, session, settings, duration, out, args, scenario_name, trajectory_name) -> int:
-    log = RunLog(out / "log.csv", (*LINK_FIELDS, *session.fields))
+def _run_session(link, session, setup, duration, out, args, recording: Recording) -> int:
+    log = RunLog(out / "log.csv", log_columns(session.controller))
     rows: list[dict[str, float]] = []
     events: list[str] = []
-    progress = Progress(duration, f"{trajectory_name}/{session.controller.name}")
+    progress = Progress(duration, f"{setup.trajectory.name}/{session.controller.name}")
+    recorder: Recorder | None = None  # set once the loop is there
 
     def on_row(row: dict[str, float]) -> None:
         log.write(row)
         rows.append(row)
+        if recorder is not None:
+            recorder.on_row(row)
         progress.update(row["t"], lambda: health(row))
 
     def health(row: dict[str, float]) -> str:
@@ -130,8 +228,15 @@ def _run_session(link, session, settings, duration, out, args, scenario_name, tr
     def on_event(message: str) -> None:
         events.append(message)
         progress.stream.write(f"\nhost run: {message}\n")
+        if recorder is not None:
+            recorder.on_event(message)
 
-    loop = ControlLoop(link, session, settings.loop, on_row, on_event)
+    loop = ControlLoop(link, session, setup.settings.loop, on_row, on_event)
+    if recording.sinks:
+        assert recording.tapped is not None
+        path = reference_path(setup.trajectory.reference, duration)
+        stats = functools.partial(link_stats, loop.stats, link)
+        recorder = Recorder(recording.sinks, recording.tapped, path, setup.robot.half_axle_m, stats)
     outcome, code = "completed", EXIT_OK
     try:
         loop.run(duration)
@@ -151,12 +256,14 @@ def _run_session(link, session, settings, duration, out, args, scenario_name, tr
         log.close()
     if code in (EXIT_FAILED, EXIT_USAGE):  # at once: the saving and the plot take a while
         print(f"host run: error: {outcome.removeprefix('failed: ')}", file=sys.stderr, flush=True)
+    if recorder is not None:
+        recorder.on_event(f"run {outcome}", _OUTCOME_LEVEL[code])
     mcu_stats = _finish(link, code == EXIT_FAILED)
     summary = {
         "outcome": outcome,
         "port": args.port,
-        "trajectory": trajectory_name,
-        "scenario": scenario_name,
+        "trajectory": setup.trajectory.name,
+        "scenario": setup.scenario.name,
         "controller": session.controller.name,
         "duration_s": session.t_s,
         "requested_duration_s": duration,
@@ -169,19 +276,39 @@ def _run_session(link, session, settings, duration, out, args, scenario_name, tr
             "info": vars(loop.info) if loop.info is not None else None,
         },
         "events": events,
-        "config": {"settings": settings.source, "robot": session.robot.source},
+        "config": {"settings": setup.settings.source, "robot": session.robot.source},
     }
     write_json(out / "summary.json", summary)
+    if recorder is not None:
+        recorder.finish()
+    if recording.mcap is not None:
+        outcome_facts = {"outcome": outcome, "samples": str(len(rows)), "duration_s": repr(session.t_s)}
+        finish_file(recording.mcap, (out / "summary.json").read_bytes(), outcome_facts, session.t_s)
     print(summary_table(summary), flush=True)
     plotted = False
     if rows:
         try:
-            plot_run(rows, out / "plot.png", f"{trajectory_name}, {session.controller.name}: {outcome}")
+            plot_run(rows, out / "plot.png", f"{setup.trajectory.name}, {session.controller.name}: {outcome}")
             plotted = True
         except (KeyboardInterrupt, Terminated):
             print("host run: the plot was skipped (interrupted)", file=sys.stderr)
-    print(f"outputs: {display_path(out)}/ (log.csv, summary.json{', plot.png' if plotted else ''})")
+    written = [
+        "log.csv",
+        "summary.json",
+        *(["plot.png"] if plotted else []),
+        *(["run.mcap"] if recording.mcap else []),
+    ]
+    print(f"outputs: {display_path(out)}/ ({', '.join(written)})")
     return code
+
+
+_OUTCOME_LEVEL = {
+    EXIT_OK: LogLevel.Info,
+    EXIT_FAILED: LogLevel.Error,
+    EXIT_USAGE: LogLevel.Error,
+    EXIT_INTERRUPTED: LogLevel.Warning,
+    EXIT_TERMINATED: LogLevel.Warning,
+}
 
 
 def _finish(link: RobotLink, dead: bool) -> p.Stats | None:

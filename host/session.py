@@ -22,6 +22,11 @@ CORE_FIELDS = ("t", "x", "y", "theta", "xr", "yr", "thetar", "e1", "e2", "e3", "
 ACTUATOR_FIELDS = ("u_r_demand", "u_l_demand", "u_r", "u_l", "duty_r", "duty_l", "saturated")
 
 
+def session_fields(controller: Controller) -> tuple[str, ...]:
+    """The keys of Step.row for this controller, in the log's column order."""
+    return (*CORE_FIELDS, *controller.log_fields, *ACTUATOR_FIELDS)
+
+
 class Metrics:
     """The paper's index I(·) = sqrt((1/N) Σ ‖·‖²) of xr − x and yr − y, the largest position
     error and the control effort (RMS motor voltage), accumulated sample by sample."""
@@ -98,7 +103,7 @@ class ControlSession:
         self.pwm_max = pwm_max
         self.t_s = 0.0
         self.metrics = Metrics()
-        self.fields = (*CORE_FIELDS, *controller.log_fields, *ACTUATOR_FIELDS)
+        self.fields = session_fields(controller)
         self._counts: tuple[int, int] | None = None
         self._started = False
         controller.reset()

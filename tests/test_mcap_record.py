@@ -1,0 +1,252 @@
+"""run.mcap (issue 15): what `host run` records, read back with the mcap package's reader; the log
+rebuilt from it; the file a SIGKILLed host leaves; bad files refused with one line; the replay of
+a recorded lockstep run, as it is and with a changed gain or controller."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
+from simhost import REPO, Sim
+from test_host_run import finish, host_run, wait_rows
+
+from host.control.gains import load_settings
+from host.control.registry import make_controller
+from host.layout import LAYOUT_FILE, layout_json
+from host.outputs import read_log
+from host.recording import PARSE_ERRORS
+from host.session import ControlSession
+from model.robot import load_robot
+from model.scenario import load_scenario
+
+SAMPLES_140_S = 8751  # 140 s at 16 ms, both ends included
+TOPICS = {
+    "/wire/host_to_mcu": "neuro_robot.WireBytes",
+    "/wire/mcu_to_host": "neuro_robot.WireBytes",
+    **{f"/frames/{t}": f"neuro_robot.frame.{t}" for t in ("HELLO", "CONFIG", "PWM", "STOP", "GET_STATS")},
+    **{f"/frames/{t}": f"neuro_robot.frame.{t}" for t in ("INFO", "SAMPLE", "STATS", "NACK")},
+    "/pose": "foxglove.PoseInFrame",
+    "/reference": "foxglove.PoseInFrame",
+    "/tf": "foxglove.FrameTransforms",
+    "/scene": "foxglove.SceneUpdate",
+    "/controller": "neuro_robot.ControllerState",
+    "/link": "neuro_robot.LinkStats",
+    "/events": "foxglove.Log",
+}
+ONE_PER_SAMPLE = ("/pose", "/reference", "/tf", "/controller", "/frames/PWM")
+
+
+def host(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "host", *args], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
+
+
+@pytest.fixture(scope="module")
+def circle(tmp_path_factory):
+    """The paper's circle, 140 s, full stack in lockstep, recorded (the default)."""
+    tmp = tmp_path_factory.mktemp("mcap")
+    sim = Sim(tmp, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
+    try:
+        code, _, err = finish(host_run(sim.link, tmp / "out", "--trajectory", "circle"))
+    finally:
+        sim.close()
+    assert code == 0, err
+    return tmp / "out"
+
+
+def test_the_recording_has_every_channel_and_schema_and_one_message_per_sample(circle):
+    summary = json.loads((circle / "summary.json").read_text())
+    rows = (circle / "log.csv").read_text().splitlines()[1:]
+    assert summary["tracking"]["samples"] == len(rows) == SAMPLES_140_S
+    with (circle / "run.mcap").open("rb") as f:
+        reader = make_reader(f)
+        mcap_summary = reader.get_summary()
+        channels = {c.topic: c for c in mcap_summary.channels.values()}
+        assert {t: mcap_summary.schemas[c.schema_id].name for t, c in channels.items()} == TOPICS
+        counts = {t: 0 for t in TOPICS}
+        pose_times, publish_times = [], []
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            counts[channel.topic] += 1
+            assert schema.encoding in ("jsonschema", "protobuf") and schema.data
+            if channel.topic == "/pose":
+                pose_times.append(message.log_time)
+                publish_times.append(message.publish_time)
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        attachments = {a.name: a for a in reader.iter_attachments()}
+    assert all(counts[t] == SAMPLES_140_S for t in ONE_PER_SAMPLE), counts
+    # every SAMPLE received is there, also any that came after the last answered one
+    assert SAMPLES_140_S <= counts["/frames/SAMPLE"] <= SAMPLES_140_S + 3
+    assert counts["/scene"] > 0 and counts["/link"] > 0 and counts["/events"] >= 1
+    assert counts["/frames/INFO"] >= 3 and counts["/frames/STATS"] == 1 and counts["/frames/STOP"] == 1
+    # log time: the MCU's, tick x 16 ms; publish time: the wall clock, in order
+    assert pose_times == [16_000_000 * k for k in range(SAMPLES_140_S)]
+    assert publish_times == sorted(publish_times) and publish_times[0] > 1.6e18
+    assert metadata["neuro_robot.run"]["controller"] == "proposed"
+    assert metadata["neuro_robot.outcome"]["samples"] == str(SAMPLES_140_S)
+    assert set(attachments) == {
+        "controller.toml",
+        "robot.toml",
+        "trajectory.toml",
+        "scenario.toml",
+        "summary.json",
+    }
+    assert attachments["summary.json"].data == (circle / "summary.json").read_bytes()
+    assert attachments["controller.toml"].data == (REPO / "config" / "controller.toml").read_bytes()
+    assert (circle / "run.mcap").stat().st_size < 20e6
+
+
+def test_the_controller_channel_holds_the_log_rows(circle):
+    with (circle / "run.mcap").open("rb") as f:
+        rows = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=["/controller"])]
+    header = (circle / "log.csv").read_text().splitlines()[0].split(",")
+    assert list(rows[0]) == header
+    assert rows[100]["t"] == pytest.approx(1.6) and rows[100]["tick"] == 100
+
+
+def test_export_rebuilds_log_csv_byte_for_byte(circle, tmp_path):
+    r = host("export", str(circle / "run.mcap"), "--csv", str(tmp_path / "log.csv"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "log.csv").read_bytes() == (circle / "log.csv").read_bytes()
+    assert f"{SAMPLES_140_S:,} rows" in r.stdout
+
+
+def _read_what_is_there(path: Path) -> list[Message]:
+    """Every message before the cut, with the mcap package's stream reader (no footer needed)."""
+    messages = []
+    with path.open("rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Message):
+                    messages.append(record)
+        except PARSE_ERRORS:  # the cut: an unfinished record at the end
+            pass
+    return messages
+
+
+def test_a_host_killed_with_sigkill_leaves_a_file_readable_to_within_1_s_of_the_kill(tmp_path):
+    sim = Sim(tmp_path, "--clock", "realtime", "--plant", "analytic", "--scenario", "circle")
+    out = tmp_path / "out"
+    try:
+        proc = host_run(sim.link, out, "--duration", "30")
+        wait_rows(out / "log.csv", 2.5, proc)
+        killed_at_ns = time.time_ns()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+    finally:
+        sim.close()
+    messages = _read_what_is_there(out / "run.mcap")
+    assert max(m.publish_time for m in messages) >= killed_at_ns - 1_000_000_000
+    csv_rows = (out / "log.csv").read_text().splitlines()
+    t_csv = float(csv_rows[-2].split(",")[6])  # the last complete row's t
+    t_mcap = max(m.log_time for m in messages) / 1e9
+    assert t_mcap >= t_csv - 1.0
+    r = host("export", str(out / "run.mcap"), "--csv", str(tmp_path / "x.csv"))
+    assert r.returncode == 2 and "cut off before its end" in r.stderr and r.stderr.count("\n") == 1
+
+
+def _foreign(path: Path) -> None:
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start()
+        channel = writer.register_channel("/x", "json", writer.register_schema("x", "jsonschema", b"{}"))
+        writer.add_message(channel, 1, b"{}", 1)
+        writer.finish()
+
+
+@pytest.mark.parametrize("command", ["export", "replay"])
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (None, "No such file or directory"),
+        (lambda p, _: p.write_text("not mcap"), "not an MCAP file"),
+        (lambda p, _: p.write_bytes(b""), "not an MCAP file"),
+        (lambda p, _: _foreign(p), "not a recording of `python -m host run`"),
+        (lambda p, good: p.write_bytes(good.read_bytes()[: good.stat().st_size // 2]), "cut off"),
+    ],
+)
+def test_a_bad_file_gets_one_line_and_exit_2(circle, tmp_path, command, make, message):
+    path = tmp_path / "bad.mcap"
+    if make is not None:
+        make(path, circle / "run.mcap")
+    extra = ["--csv", str(tmp_path / "x.csv")] if command == "export" else []
+    r = host(command, str(path), *extra)
+    assert r.returncode == 2
+    assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_the_shipped_foxglove_layout_is_the_generated_one():
+    assert LAYOUT_FILE.read_text(encoding="utf-8") == layout_json()
+
+
+# --- replay ---------------------------------------------------------------------------------------
+
+
+def test_replay_of_the_recorded_run_is_identical(circle):
+    r = host("replay", str(circle / "run.mcap"))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == f"identical: {SAMPLES_140_S:,} commands"
+
+
+def test_replay_with_a_changed_gain_shows_the_first_affected_sample(circle, tmp_path):
+    config = (REPO / "config" / "controller.toml").read_text().replace("kv = 15.0", "kv = 30.0")
+    assert "kv = 30.0" in config
+    (tmp_path / "kv30.toml").write_text(config)
+    r = host(
+        "replay",
+        str(circle / "run.mcap"),
+        "--config",
+        str(tmp_path / "kv30.toml"),
+        "--out",
+        str(tmp_path / "kv30"),
+    )
+    assert r.returncode == 1, r.stderr
+    # The first affected sample, found here without the replay: the host's session with the new
+    # gain, stepped on the logged counts, until a duty differs from the logged one.
+    info = json.loads((circle / "summary.json").read_text())["link"]["info"]
+    settings, robot, circle_toml = (
+        load_settings(tmp_path / "kv30.toml"),
+        load_robot(),
+        load_scenario("circle"),
+    )
+    session = ControlSession(
+        make_controller("proposed", robot, settings),
+        robot,
+        circle_toml.reference,
+        circle_toml.robot_initial_pose.as_tuple(),
+        info["encoder_cpr"],
+        info["pwm_max"],
+    )
+    rows = read_log(circle / "log.csv")
+    for k, row in enumerate(rows):
+        ticks = row["tick"] - rows[k - 1]["tick"] if k else 1
+        step = session.step(int(row["count_r"]), int(row["count_l"]), ticks * settings.loop.period_s)
+        if (step.duty_r, step.duty_l) != (row["duty_r"], row["duty_l"]):
+            break
+    else:
+        raise AssertionError("kv = 30 changed no duty")
+    seq = int(row["seq"])
+    assert r.stdout.splitlines()[-1] == (
+        f"first difference at t = {row['t']:.3f} s (command {k + 1:,} of {SAMPLES_140_S:,}): "
+        f"recorded PWM seq {seq} duty_r {int(row['duty_r'])} duty_l {int(row['duty_l'])}, "
+        f"replayed seq {seq} duty_r {step.duty_r} duty_l {step.duty_l}"
+    )
+    assert len(read_log(tmp_path / "kv30" / "log.csv")) == SAMPLES_140_S
+
+
+def test_replay_with_another_controller_writes_its_log_beside_the_recording(circle):
+    r = host("replay", str(circle / "run.mcap"), "--controller", "pi")
+    assert r.returncode == 1 and "first difference at t = " in r.stdout, r.stderr
+    rows = read_log(circle / "replay-pi" / "log.csv")
+    assert len(rows) == SAMPLES_140_S and "xi_r" in rows[0] and "U1" not in rows[0]

@@ -1,0 +1,57 @@
+"""`host replay RUN.mcap --to-device PORT`: a recorded real-time run's host -> MCU bytes, sent to a
+fresh emulator running the real firmware, at the recorded times."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+from simhost import REPO, Sim
+from test_host_run import finish, host_run
+
+from host.channels import WIRE_TO_MCU
+from host.recording import read_recording
+
+
+def test_the_recorded_bytes_reach_the_device_and_its_answers_are_compared(tmp_path):
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+    recorded = Sim(tmp_path / "a", "--clock", "realtime")
+    try:
+        code, _, err = finish(host_run(recorded.link, tmp_path / "run", "--duration", "1.5"))
+    finally:
+        recorded.close()
+    assert code == 0, err
+    sent = sum(
+        len(data)
+        for _, data in read_recording(tmp_path / "run" / "run.mcap", {WIRE_TO_MCU}).chunks(WIRE_TO_MCU)
+    )
+    device = Sim(tmp_path / "b", "--clock", "realtime")
+    try:
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "host",
+                "replay",
+                str(tmp_path / "run" / "run.mcap"),
+                "--to-device",
+                str(device.link),
+            ],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        _, summary = device.close()
+    assert r.returncode in (0, 1), r.stderr  # 1: the device answered otherwise, and the output says where
+    lines = r.stdout.splitlines()
+    assert re.match(r"sent [\d,]+ frames \([\d,]+ PWM, .*\) at the recorded times over 1\.\d s", lines[0]), (
+        r.stdout
+    )
+    assert re.match(r"the device sent [\d,]+ frames \([\d,]+ SAMPLE, ", lines[1]), r.stdout
+    assert lines[-1].startswith(("identical to the recording", "first difference at frame")), r.stdout
+    # every recorded byte reached the device, and the 0x00 that opening a link sends (SPEC 2.1)
+    assert f"host->mcu {sent + 1} B" in summary, summary
