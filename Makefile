@@ -31,6 +31,7 @@ SLOT    := $(BUILD)/flash/firmware.img
 
 help:
 	@echo "make run                     run the main job"
+	@echo "make run LIVE=127.0.0.1:8765 watch it in Foxglove (NO_RECORD=1: no run.mcap)"
 	@echo "make test                    all tests (Python and C, sanitizers on)"
 	@echo "make setup                   create .venv with the pinned packages (automatic)"
 	@echo "make firmware | flash        build the emulation image | write it to the emulator's flash"
@@ -68,6 +69,13 @@ $(BUILD)/proto_libfuzzer: protocol/c/tests/fuzz_libfuzzer.c $(PROTO_C) $(PROTO_H
 	$(CLANG) $(CSTD) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -Iprotocol/c -o $@ \
 		protocol/c/tests/fuzz_libfuzzer.c $(PROTO_C)
 
+# The firmware's whole receive path under libFuzzer: the emulation image's sources, not the image.
+FW_CORPUS := firmware/tests/corpus
+$(BUILD)/fw_libfuzzer: firmware/tests/fuzz_rx_libfuzzer.c $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
+	@mkdir -p $(BUILD)
+	$(CLANG) $(CSTD) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(FW_INC) -o $@ \
+		firmware/tests/fuzz_rx_libfuzzer.c $(FW_SRC) $(EMU_SRC)
+
 # --- firmware: the emulation image (firmware + peripheral models) and its C tests ----------
 $(IMAGE): $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
 	@mkdir -p $(BUILD)
@@ -94,34 +102,50 @@ ctest: $(BUILD)/proto_tool $(BUILD)/proto_fuzz $(BUILD)/test_firmware $(BUILD)/f
 	$(BUILD)/proto_fuzz $(FUZZ_N) 1
 	$(BUILD)/test_firmware
 	$(BUILD)/fuzz_firmware 300 1
-	@if [ "$(LIBFUZZER)" = yes ]; then $(MAKE) -s $(BUILD)/proto_libfuzzer && \
+	@if [ "$(LIBFUZZER)" = yes ]; then $(MAKE) -s $(BUILD)/proto_libfuzzer $(BUILD)/fw_libfuzzer && \
 		$(BUILD)/proto_libfuzzer -runs=200000 -seed=1 -max_len=256 2>&1 | grep -E "^Done|ERROR|SUMMARY"; \
-		test $${PIPESTATUS[0]} -eq 0; \
-	else echo "skipped the libFuzzer run: clang with -fsanitize=fuzzer not found (apt-get install clang)"; fi
+		test $${PIPESTATUS[0]} -eq 0 && rm -rf $(BUILD)/fuzz/fw-scratch && mkdir -p $(BUILD)/fuzz/fw-scratch && \
+		$(BUILD)/fw_libfuzzer -runs=2000 -seed=1 -max_len=512 $(BUILD)/fuzz/fw-scratch $(FW_CORPUS) 2>&1 | \
+			grep -E "^Done|ERROR|SUMMARY"; test $${PIPESTATUS[0]} -eq 0; \
+	else echo "skipped the libFuzzer runs: clang with -fsanitize=fuzzer not found (apt-get install clang)"; fi
 
-# make fuzz [FUZZ_SECONDS=60]: each fuzzer runs for FUZZ_SECONDS (about 3 x that in all) with a
-# fresh seed, and reports its executions; a crash stops make with the fuzzer's report (libFuzzer
-# saves the input in build/fuzz/). The C decoder runs under libFuzzer when clang has it
-# (Debian: apt-get install clang), else under the random fuzzer (protocol/c/tests/fuzz.c).
-fuzz: $(STAMP) $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
-	@echo "== C decoder ($(FUZZ_SECONDS) s)"
+# make fuzz [FUZZ_SECONDS=60]: each fuzzer runs for FUZZ_SECONDS (about 5 x that in all) with a
+# fresh seed, and reports its executions, then their total; a crash stops make with the fuzzer's
+# report (libFuzzer saves the input in build/fuzz/; a fixed crash's input goes into $(FW_CORPUS)).
+# The libFuzzer targets (the C decoder, the firmware's receive path) need clang's libFuzzer
+# (Debian: apt-get install clang) and are skipped without it.
+FUZZ_DIR  := $(BUILD)/fuzz
+FUZZ_RUNS := $(FUZZ_DIR)/executions
+# libfuzz NAME BINARY MAX_LEN CORPUS...: one libFuzzer target for FUZZ_SECONDS, new inputs into
+# $(FUZZ_DIR)/NAME-corpus, its executions into $(FUZZ_RUNS)
+define libfuzz
+	@echo "== $(1) under libFuzzer, ASan/UBSan ($(FUZZ_SECONDS) s)"
 	@if [ "$(LIBFUZZER)" = yes ]; then \
-		$(MAKE) -s $(BUILD)/proto_libfuzzer && mkdir -p $(BUILD)/fuzz/corpus && \
-		$(BUILD)/proto_libfuzzer -max_total_time=$(FUZZ_SECONDS) -max_len=256 -print_final_stats=1 -artifact_prefix=$(BUILD)/fuzz/ \
-			$(BUILD)/fuzz/corpus 2>$(BUILD)/fuzz/libfuzzer.log; rc=$$?; \
-		grep -E "^(Done|stat::number_of_executed_units|stat::peak_rss)" $(BUILD)/fuzz/libfuzzer.log; \
-		if [ $$rc -ne 0 ]; then tail -40 $(BUILD)/fuzz/libfuzzer.log; exit $$rc; fi; \
-		echo "libFuzzer: no crash (log $(BUILD)/fuzz/libfuzzer.log)"; \
-	else \
-		echo "clang with libFuzzer not found (apt-get install clang): using the random fuzzer"; \
-		seed=$$RANDOM; echo "seed $$seed (rerun: $(BUILD)/proto_fuzz N $$seed)"; \
-		$(BUILD)/proto_fuzz 1000000000000 $$seed $(FUZZ_SECONDS); \
-	fi
-	@echo "== firmware receive path under ASan/UBSan ($(FUZZ_SECONDS) s)"
-	@seed=$$RANDOM; echo "seed $$seed (rerun: $(BUILD)/fuzz_firmware N $$seed)"; \
-		$(BUILD)/fuzz_firmware 1000000000 $$seed $(FUZZ_SECONDS)
+		$(MAKE) -s $(2) && mkdir -p $(FUZZ_DIR)/$(1)-corpus && \
+		$(2) -max_total_time=$(FUZZ_SECONDS) -max_len=$(3) -print_final_stats=1 -artifact_prefix=$(FUZZ_DIR)/$(1)- \
+			$(FUZZ_DIR)/$(1)-corpus $(4) 2>$(FUZZ_DIR)/$(1).log; rc=$$?; \
+		grep -E "^(Done|stat::number_of_executed_units|stat::peak_rss)" $(FUZZ_DIR)/$(1).log; \
+		if [ $$rc -ne 0 ]; then tail -40 $(FUZZ_DIR)/$(1).log; exit $$rc; fi; \
+		sed -n 's/^stat::number_of_executed_units: */$(1) /p' $(FUZZ_DIR)/$(1).log >> $(FUZZ_RUNS); \
+		echo "libFuzzer: no crash (log $(FUZZ_DIR)/$(1).log)"; \
+	else echo "skipped: clang with -fsanitize=fuzzer not found (apt-get install clang)"; fi
+endef
+fuzz: $(STAMP) $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
+	@mkdir -p $(FUZZ_DIR) && : > $(FUZZ_RUNS)
+	$(call libfuzz,decoder,$(BUILD)/proto_libfuzzer,256,)
+	$(call libfuzz,firmware,$(BUILD)/fw_libfuzzer,512,$(FW_CORPUS))
+	@echo "== C codec against its reference model, random and mutated inputs ($(FUZZ_SECONDS) s)"
+	@set -o pipefail; seed=$$RANDOM; echo "seed $$seed (rerun: $(BUILD)/proto_fuzz N $$seed)"; \
+		$(BUILD)/proto_fuzz 1000000000000 $$seed $(FUZZ_SECONDS) | tee $(FUZZ_DIR)/proto_fuzz.log && \
+		sed -n 's/^fuzz: \([0-9]*\) inputs.*/codec-random \1/p' $(FUZZ_DIR)/proto_fuzz.log >> $(FUZZ_RUNS)
+	@echo "== firmware receive path, random streams under ASan/UBSan ($(FUZZ_SECONDS) s)"
+	@set -o pipefail; seed=$$RANDOM; echo "seed $$seed (rerun: $(BUILD)/fuzz_firmware N $$seed)"; \
+		$(BUILD)/fuzz_firmware 1000000000 $$seed $(FUZZ_SECONDS) | tee $(FUZZ_DIR)/fuzz_firmware.log && \
+		sed -n 's/^fuzz_firmware: \([0-9]*\) rounds.*/firmware-random \1/p' $(FUZZ_DIR)/fuzz_firmware.log >> $(FUZZ_RUNS)
 	@echo "== Python decoder under hypothesis ($(FUZZ_SECONDS) s)"
-	$(PY) tests/test_decoder_fuzz.py --seconds $(FUZZ_SECONDS)
+	@set -o pipefail; $(PY) tests/test_decoder_fuzz.py --seconds $(FUZZ_SECONDS) | tee $(FUZZ_DIR)/hypothesis.log && \
+		sed -n 's/^python decoder fuzz: \([0-9]*\) executions.*/python-hypothesis \1/p' $(FUZZ_DIR)/hypothesis.log >> $(FUZZ_RUNS)
+	@awk '{ n += $$2; printf "  %-18s %d\n", $$1, $$2 } END { printf "total executions: %d\n", n }' $(FUZZ_RUNS)
 
 test: $(STAMP) ctest $(SLOT) variants
 	$(VENV)/bin/lint-imports --no-cache
@@ -146,7 +170,8 @@ SCENARIO   ?= $(TRAJECTORY)
 run: $(STAMP) $(SLOT)
 	$(PY) -m sim_mcu.with_host --clock $(CLOCK) --plant $(PLANT) --scenario $(SCENARIO) -- \
 	  $(PY) -m host run --port {port} --trajectory $(TRAJECTORY) --scenario $(SCENARIO) \
-	  --controller $(CONTROLLER) --duration $(DURATION) $(if $(OUT),--out $(OUT))
+	  --controller $(CONTROLLER) --duration $(DURATION) $(if $(OUT),--out $(OUT)) \
+	  $(if $(NO_RECORD),--no-record) $(if $(LIVE),--live $(LIVE))
 
 # PORT: a serial port or pyserial URL; BAUD (default 115200); RESET_CMD: a shell command that
 # resets the device, for the boot_id check (else it is skipped), e.g. "kill -USR1 <emulator pid>".
