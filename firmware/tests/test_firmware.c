@@ -1023,14 +1023,20 @@ static void test_sample_reports_counts_latched_at_its_tick(void)
     unsigned delayed = 0;
     unsigned i;
     uint64_t ask_at = 0;
+    uint64_t longest = 0; /* the shaft moves between runs only: the longest run bounds its lag */
+    int slack;
 
     REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
     forget_frames();
     while (n < 8u && now_ms() < 500.0) {
         int64_t due = (int64_t)((emu_cycles() - t0) / tcy_per_pulse);
+        uint64_t before = emu_cycles();
         move_shaft(0, (int32_t)(due - moved));
         moved = due;
         run_cycles(100);
+        if (emu_cycles() - before > longest) {
+            longest = emu_cycles() - before;
+        }
         while (cursor < n_frames) {
             const frame_t *f = &frames[cursor++];
             if (f->type == PROTO_SAMPLE) {
@@ -1056,10 +1062,13 @@ static void test_sample_reports_counts_latched_at_its_tick(void)
     REQUIRE(asked && delayed > 0u && stats_before_delayed, "the STATS answer did not precede SAMPLE %u", delayed);
     CHECK(to_ms(s[delayed].t - s[delayed - 1].t) > 16.5, "SAMPLE %u not delayed by the STATS (%.3f ms gap)",
           delayed, to_ms(s[delayed].t - s[delayed - 1].t));
+    slack = 1 + (int)(longest / tcy_per_pulse);
+    CHECK(slack <= 10, "a run of %llu cycles: the shaft lags too much to judge", (unsigned long long)longest);
     for (i = 1; i < n; i++) {
         int d = (int16_t)(uint16_t)(s[i].count_r - s[i - 1].count_r);
-        CHECK(d >= 159 && d <= 161, "SAMPLE %u: %d counts since the previous one, want 160 (tick %u, %.3f ms gap)",
-              i, d, s[i].tick, to_ms(s[i].t - s[i - 1].t));
+        CHECK(d >= 160 - slack && d <= 160 + slack,
+              "SAMPLE %u: %d counts since the previous one, want 160 +- %d (tick %u, %.3f ms gap)", i, d, slack,
+              s[i].tick, to_ms(s[i].t - s[i - 1].t));
     }
 }
 

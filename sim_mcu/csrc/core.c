@@ -23,6 +23,8 @@ static emu_costs_t costs = {
 static struct {
     bool in_poll;             /* inside fw_poll(), not in the interrupt */
     bool may_interrupt;       /* time moved or a register was written since the last look */
+    bool busy;                /* this pass decoded a byte or wrote a register but INTCON */
+    uint8_t quiet;            /* passes in a row that were not busy */
     uint32_t owed;            /* cycles of work done since time last advanced */
     uint32_t rx_bytes;        /* bytes the interrupt put in the ring since the last pass began */
     uint32_t rx_frames;       /* ... of which 0x00 delimiters */
@@ -84,6 +86,7 @@ void emu_sfr_write(uint16_t addr, uint8_t value)
     addr = canonical(addr);
     if (work.in_poll) {
         work.owed += costs.sfr_access;
+        work.busy = work.busy || addr != SFR_ADDR_INTCON;
         if (addr == SFR_ADDR_TXREG) {
             work.owed += costs.tx_byte + (work.tx_in_frame ? 0u : costs.tx_frame);
             work.tx_in_frame = value != 0u;
@@ -157,6 +160,7 @@ static void take_interrupt(void)
     cycles = costs.isr_entry + (tick ? costs.isr_tick : 0u) + costs.isr_rx_byte * work.isr_rx_bytes;
     emu_count.isr_calls++;
     emu_count.isr_cycles += cycles;
+    work.busy = true; /* the super-loop has something new to look at */
     advance(cycles);
     work.in_poll = in_poll;
 }
@@ -254,7 +258,9 @@ uint32_t emu_run(uint32_t max_cycles)
     uint64_t end = start + max_cycles;
 
     while (emu_now < end && events == 0u) {
+        uint64_t idle;
         /* The bytes in the ring are decoded in this pass: receive() drains it first. */
+        work.busy = work.rx_bytes + work.rx_discards != 0u;
         work.owed += costs.pass + costs.rx_byte * work.rx_bytes + costs.rx_frame * work.rx_frames +
                      costs.rx_discard * work.rx_discards;
         work.rx_bytes = 0;
@@ -266,6 +272,25 @@ uint32_t emu_run(uint32_t max_cycles)
         settle(true);
         work.in_poll = false;
         emu_count.poll_calls++;
+        work.quiet = work.busy ? 0u : (uint8_t)(work.quiet < 2u ? work.quiet + 1u : 2u);
+        if (work.quiet < 2u || events != 0u) {
+            continue;
+        }
+        /* Two passes in a row decoded nothing and wrote no register (one may have built a
+         * frame in RAM: the next writes its first byte): the super-loop only polls until an
+         * interrupt or TXIF changes something, so time skips to that moment. Besides saving
+         * the host's CPU, this makes the super-loop's phase start afresh at every such event
+         * instead of carrying the whole history since reset. */
+        idle = cycles_to_next_interrupt();
+        if (usart_cycles_to_txif() < idle) {
+            idle = usart_cycles_to_txif();
+        }
+        if (idle > end - emu_now) {
+            idle = end - emu_now;
+        }
+        if (idle != 0u) {
+            advance((uint32_t)idle);
+        }
     }
     return (uint32_t)(emu_now - start);
 }

@@ -36,6 +36,7 @@ uint8_t ports_latch(uint16_t port_addr);
 void usart_reset(void);
 void usart_advance(void);
 uint64_t usart_cycles_to_rx(void); /* until the byte on the wire is received */
+uint64_t usart_cycles_to_txif(void); /* until TXREG empties again (UINT64_MAX: it is empty) */
 uint8_t usart_pir1_flags(void); /* RCIF and TXIF, which are read-only status */
 
 void timer0_reset(void);

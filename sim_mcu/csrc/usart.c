@@ -196,6 +196,16 @@ static void advance_tx(void)
     }
 }
 
+uint64_t usart_cycles_to_txif(void)
+{
+    double left;
+    if (!u.txreg_full || !REG_BIT(TXSTA, TXEN) || !REG_BIT(RCSTA, SPEN)) {
+        return UINT64_MAX;
+    }
+    left = u.tsr_busy ? u.tsr_done_at - (double)emu_now : 0.0;
+    return left <= 0.0 ? 0u : (uint64_t)left + 1u;
+}
+
 uint64_t usart_cycles_to_rx(void)
 {
     double left;
@@ -215,6 +225,9 @@ void usart_advance(void)
 uint32_t emu_host_send(const uint8_t *data, uint32_t len)
 {
     uint32_t i;
+    if (u.wire_len == 0u && len != 0u) {
+        u.rx_done_at = (double)emu_now + byte_cycles((double)u.host_baud); /* it starts now */
+    }
     for (i = 0; i < len && u.wire_len < WIRE_SIZE; i++) {
         u.wire[(u.wire_head + u.wire_len) % WIRE_SIZE] = data[i];
         u.wire_len++;
