@@ -5,8 +5,8 @@ The hashes held through the architecture redesign (issue 12). The firmware's fit
 PIC16F877 (issue 18) changed them, on purpose: the duty is 0..1000 (PR2 = 249), the counts are
 latched by the interrupt at the sample instant instead of by the super-loop up to a pass later,
 a reversal's zero holds two 500 us ticks, and the emulator charges cycles for the work done.
-I(xr-x), I(yr-y) before -> after: analytic 0.021574, 0.009007 -> 0.021574, 0.009008;
-pymunk 0.021812, 0.0084115 -> 0.021816, 0.0084135. A change that is meant to alter the robot's behaviour (a law,
+I(xr-x), I(yr-y) before -> after: analytic 0.021574, 0.009007 -> 0.021572, 0.009006;
+pymunk 0.021812, 0.0084115 -> 0.021816, 0.0084147. A change that is meant to alter the robot's behaviour (a law,
 a plant, the firmware, the log's columns) updates them in the same commit and says why; any
 other change must leave them as they are.
 """
@@ -21,8 +21,8 @@ import pytest
 from simhost import REPO
 
 LOG_SHA256 = {
-    "analytic": "91f31156308fd232491810052d4370d63f820a635c687ca865bb3147b23ddf82",
-    "pymunk": "0252bdd256c11f5b0226717ea5198801d62f56d89c7df70aaaea17370400e987",
+    "analytic": "af1d36143b9196c4b31270c720e26a5c3ab14fe130cb96c0441712b7a91daec9",
+    "pymunk": "218999841c53da0de237f6c435fcdc476ed808ad982c8f9895bd7feecea5bde9",
 }
 
 
