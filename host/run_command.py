@@ -34,7 +34,7 @@ from protocol.link import LinkError, RobotLink
 from .channels import CONFIG_FILES, run_channels
 from .live import LiveError, LiveSink
 from .mcap_sink import McapSink
-from .outputs import RunLog, plot_run, write_json
+from .outputs import RunLog, plot_run, read_log, write_json
 from .progress import Progress
 from .record import Recorder, Sink, finish_file, link_stats, source_file, start_file
 from .run import CONFIG_TIMEOUT_S, ControlLoop, LinkDead, asked, hello, log_columns
@@ -205,14 +205,15 @@ def _mcap_file(out: Path, setup: Setup, args: RunArgs, duration_s: float, channe
 
 def _run_session(link, session, setup, duration, out, args, recording: Recording) -> int:
     log = RunLog(out / "log.csv", log_columns(session.controller))
-    rows: list[dict[str, float]] = []
+    rows_written = 0  # the rows stay on disk only: an hour is 225,000 of them (about 450 MB)
     events: list[str] = []
     progress = Progress(duration, f"{setup.trajectory.name}/{session.controller.name}")
     recorder: Recorder | None = None  # set once the loop is there
 
     def on_row(row: dict[str, float]) -> None:
+        nonlocal rows_written
         log.write(row)
-        rows.append(row)
+        rows_written += 1
         if recorder is not None:
             recorder.on_row(row)
         progress.update(row["t"], lambda: health(row))
@@ -282,13 +283,14 @@ def _run_session(link, session, setup, duration, out, args, recording: Recording
     if recorder is not None:
         recorder.finish()
     if recording.mcap is not None:
-        outcome_facts = {"outcome": outcome, "samples": str(len(rows)), "duration_s": repr(session.t_s)}
+        outcome_facts = {"outcome": outcome, "samples": str(rows_written), "duration_s": repr(session.t_s)}
         finish_file(recording.mcap, (out / "summary.json").read_bytes(), outcome_facts, session.t_s)
     print(summary_table(summary), flush=True)
     plotted = False
-    if rows:
+    if rows_written:
         try:
-            plot_run(rows, out / "plot.png", f"{setup.trajectory.name}, {session.controller.name}: {outcome}")
+            title = f"{setup.trajectory.name}, {session.controller.name}: {outcome}"
+            plot_run(read_log(out / "log.csv"), out / "plot.png", title)
             plotted = True
         except (KeyboardInterrupt, Terminated):
             print("host run: the plot was skipped (interrupted)", file=sys.stderr)
