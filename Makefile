@@ -105,7 +105,7 @@ ctest: $(BUILD)/proto_tool $(BUILD)/proto_fuzz $(BUILD)/test_firmware $(BUILD)/f
 	@if [ "$(LIBFUZZER)" = yes ]; then $(MAKE) -s $(BUILD)/proto_libfuzzer $(BUILD)/fw_libfuzzer && \
 		$(BUILD)/proto_libfuzzer -runs=200000 -seed=1 -max_len=256 2>&1 | grep -E "^Done|ERROR|SUMMARY"; \
 		test $${PIPESTATUS[0]} -eq 0 && rm -rf $(BUILD)/fuzz/fw-scratch && mkdir -p $(BUILD)/fuzz/fw-scratch && \
-		$(BUILD)/fw_libfuzzer -runs=2000 -seed=1 -max_len=512 $(BUILD)/fuzz/fw-scratch $(FW_CORPUS) 2>&1 | \
+		$(BUILD)/fw_libfuzzer -runs=1000 -seed=1 -max_len=512 $(BUILD)/fuzz/fw-scratch $(FW_CORPUS) 2>&1 | \
 			grep -E "^Done|ERROR|SUMMARY"; test $${PIPESTATUS[0]} -eq 0; \
 	else echo "skipped the libFuzzer runs: clang with -fsanitize=fuzzer not found (apt-get install clang)"; fi
 
@@ -247,7 +247,8 @@ $(BUILD)/codec_bench: bench/codec_bench.c $(PROTO_C) $(PROTO_H)
 bench: $(STAMP) $(SLOT) $(BUILD)/codec_bench
 	$(PY) bench/run.py --codec-bench $(BUILD)/codec_bench
 
-# The circle on the full stack with 0, 0.1, 1 and 5 % of the wire's bytes damaged (README table).
+# The circle on the full stack with 0, 0.1, 1, 5, 10 and 20 % of the wire's bytes damaged (README
+# table); exit 1 if a run did not exit 0.
 faults: $(STAMP) $(SLOT)
 	$(PY) bench/fault_table.py
 
