@@ -39,10 +39,12 @@ class RunLog:
     def write(self, row: dict[str, object]) -> None:
         self._csv.writerow([_cell(row.get(k, "")) for k in self.fields])
         self.rows += 1
-        now = time.monotonic()
-        if now - self._flushed_at >= FLUSH_EVERY_S:
-            self._file.flush()
-            self._flushed_at = now
+        if time.monotonic() - self._flushed_at >= FLUSH_EVERY_S:
+            self.flush()
+
+    def flush(self) -> None:
+        self._file.flush()
+        self._flushed_at = time.monotonic()
 
     def close(self) -> None:
         self._file.close()

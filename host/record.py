@@ -160,7 +160,7 @@ def link_stats(stats: LoopStats, link: RobotLink) -> dict[str, float]:
         "rx_frames": dec.rx_frames,
         "rx_errors": dec.errors,
         "lost_frames": dec.lost_frames,
-        "latency_ms": 1e3 * stats.latencies_s[-1] if stats.latencies_s else 0.0,
+        "latency_ms": 1e3 * stats.latency.last_s if stats.latency.count else 0.0,
     }
 
 

@@ -14,7 +14,6 @@ Supervision:
 from __future__ import annotations
 
 import contextlib
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from host.control.interface import Controller
 from protocol.link import LinkError, LinkRefused, LinkTimeout, RobotLink, tick_delta
 
 from .session import ControlSession, session_fields
+from .timings import Timings
 
 LINK_DEAD_S = 0.5  # no SAMPLE for this long: the link is dead
 # No SAMPLE for this long: ask HELLO whether the MCU rebooted. Not shorter: the probe's INFO
@@ -38,6 +38,11 @@ CONFIG_TIMEOUT_S = 2.5
 # and on a noisy line one of HELLO or INFO is damaged with a chance of 1 − (1 − p)^25 (p: the
 # byte error rate), 22 % at p = 1 %.
 ASK_ATTEMPTS = 10
+# On a line that has damaged frames, a request is asked again for much longer: at 20 % of bytes
+# damaged a HELLO and its INFO both arrive intact about once in 400 tries. A clean line keeps
+# the short policy, so a silent port still fails within HELLO_TIMEOUT_S.
+NOISY_TIMEOUT_S = 120.0
+NOISY_ATTEMPTS = 4800  # 25 ms each: a request and its answer take 2-3 ms of wire time
 T = TypeVar("T")
 LINK_FIELDS = ("tick", "seq", "count_r", "count_l", "status", "lost")
 
@@ -53,10 +58,10 @@ class LinkDead(LinkError):
 
 @dataclass
 class LoopStats:
-    """Wall-clock timing of the loop and what supervision saw."""
+    """Wall-clock timing of the loop and what supervision saw; bounded in memory."""
 
-    arrivals_s: list[float] = field(default_factory=list)  # monotonic time each SAMPLE was read
-    latencies_s: list[float] = field(default_factory=list)  # SAMPLE read → PWM written
+    inter_arrival: Timings = field(default_factory=Timings)  # one SAMPLE read to the next
+    latency: Timings = field(default_factory=Timings)  # SAMPLE read → PWM written
     lost_samples: int = 0  # tick gaps not explained by SAMPLEs skipped as stale: lost on the wire
     late_flags: int = 0  # SAMPLEs whose status says the previous PWM came late
     watchdog_flags: int = 0  # SAMPLEs taken while the watchdog held the motors
@@ -64,10 +69,9 @@ class LoopStats:
     reboots: list[float] = field(default_factory=list)  # run time of each detected MCU reboot
 
     def summary(self) -> dict[str, object]:
-        gaps = [b - a for a, b in zip(self.arrivals_s, self.arrivals_s[1:], strict=False)]
         return {
-            "inter_arrival_ms": _percentiles(gaps),
-            "latency_ms": _percentiles(self.latencies_s),
+            "inter_arrival_ms": self.inter_arrival.summary_ms(),
+            "latency_ms": self.latency.summary_ms(),
             "lost_samples": self.lost_samples,
             "late_flags": self.late_flags,
             "watchdog_flags": self.watchdog_flags,
@@ -77,30 +81,33 @@ class LoopStats:
         }
 
 
-def _percentiles(values_s: list[float]) -> dict[str, float]:
-    if not values_s:
-        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
-    ordered = sorted(values_s)
-
-    def pick(q: float) -> float:
-        return 1e3 * ordered[min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1)]
-
-    return {"p50": pick(0.50), "p99": pick(0.99), "max": 1e3 * ordered[-1]}
-
-
-def asked(call: Callable[[float], T], within_s: float) -> T:
+def asked(call: Callable[[float], T], within_s: float, noisy: Callable[[], bool] = lambda: False) -> T:
     """call(timeout_s) tried ASK_ATTEMPTS times within within_s: a request or an answer that
-    the wire damaged is asked again (each is idempotent)."""
+    the wire damaged is asked again (each is idempotent). If they all time out and noisy()
+    says the line damages frames, it goes on for NOISY_ATTEMPTS within NOISY_TIMEOUT_S."""
     for _ in range(ASK_ATTEMPTS - 1):
         with contextlib.suppress(LinkTimeout):
             return call(within_s / ASK_ATTEMPTS)
-    return call(within_s / ASK_ATTEMPTS)
+    try:
+        return call(within_s / ASK_ATTEMPTS)
+    except LinkTimeout:
+        if not noisy():
+            raise
+    for _ in range(NOISY_ATTEMPTS - 1):
+        with contextlib.suppress(LinkTimeout):
+            return call(NOISY_TIMEOUT_S / NOISY_ATTEMPTS)
+    return call(NOISY_TIMEOUT_S / NOISY_ATTEMPTS)
+
+
+def damaged_frames_seen(link: RobotLink) -> Callable[[], bool]:
+    """Whether the host's decoder has met a damaged frame on this link so far."""
+    return lambda: link.decoder.stats.errors > 0
 
 
 def hello(link: RobotLink) -> p.Info:
     """HELLO, and check that the MCU speaks our protocol version."""
     try:
-        info = asked(link.hello, HELLO_TIMEOUT_S)
+        info = asked(link.hello, HELLO_TIMEOUT_S, damaged_frames_seen(link))
     except LinkTimeout:
         raise LinkError(
             f"{link.port_name}: no answer to HELLO within {HELLO_TIMEOUT_S:g} s "
@@ -126,6 +133,7 @@ def connect(link: RobotLink, loop: LoopSettings) -> p.Info:
         info = asked(
             lambda timeout_s: link.configure(loop.period_ms, loop.watchdog_periods, True, timeout_s),
             CONFIG_TIMEOUT_S,
+            damaged_frames_seen(link),
         )
     except LinkTimeout:
         raise LinkError(f"{link.port_name}: no answer to CONFIG within {CONFIG_TIMEOUT_S:g} s") from None
@@ -159,6 +167,7 @@ class ControlLoop:
         self.info: p.Info | None = None
         self._last_tick: int | None = None
         self._last_sample_at = 0.0
+        self._last_arrival: float | None = None  # when the previous SAMPLE was read
         self._gap_s: float | None = None  # wall time without SAMPLEs across a reboot
 
     def run(self, duration_s: float) -> None:
@@ -183,7 +192,7 @@ class ControlLoop:
             step = self.session.step(sample.count_r, sample.count_l, elapsed)
             try:
                 self.link.pwm(seq, step.duty_r, step.duty_l)
-                self.stats.latencies_s.append(time.monotonic() - arrived)
+                self.stats.latency.add(time.monotonic() - arrived)
             finally:  # the sample is in the metrics: its row is logged even if the PWM failed
                 row = {
                     "tick": sample.tick,
@@ -209,8 +218,9 @@ class ControlLoop:
             self._silence()
             return None
         now = time.monotonic()
-        self._last_sample_at = now
-        self.stats.arrivals_s.append(now)
+        if self._last_arrival is not None:
+            self.stats.inter_arrival.add(now - self._last_arrival)
+        self._last_arrival = self._last_sample_at = now
         st = sample.status
         self.stats.late_flags += bool(st & p.STATUS_LATE)
         self.stats.watchdog_flags += bool(st & p.STATUS_WATCHDOG)

@@ -29,7 +29,7 @@ from host.control.registry import make_controller
 from model.config_file import REPO_ROOT, ConfigError, display_path
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario
-from protocol.link import LinkError, RobotLink
+from protocol.link import LinkError, LinkTimeout, RobotLink
 
 from .channels import CONFIG_FILES, run_channels
 from .live import LiveError, LiveSink
@@ -37,7 +37,16 @@ from .mcap_sink import McapSink
 from .outputs import RunLog, plot_run, read_log, write_json
 from .progress import Progress
 from .record import Recorder, Sink, finish_file, link_stats, source_file, start_file
-from .run import CONFIG_TIMEOUT_S, ControlLoop, LinkDead, asked, hello, log_columns
+from .run import (
+    ASK_ATTEMPTS,
+    CONFIG_TIMEOUT_S,
+    ControlLoop,
+    LinkDead,
+    asked,
+    damaged_frames_seen,
+    hello,
+    log_columns,
+)
 from .scene import reference_path
 from .session import ControlSession
 from .wiretap import TappedPort, tap
@@ -227,6 +236,7 @@ def _run_session(link, session, setup, duration, out, args, recording: Recording
         )
 
     def on_event(message: str) -> None:
+        log.flush()  # what follows (a reboot's handling) may take long on a noisy line
         events.append(message)
         progress.stream.write(f"\nhost run: {message}\n")
         if recorder is not None:
@@ -313,14 +323,25 @@ _OUTCOME_LEVEL = {
 }
 
 
+STATS_ATTEMPTS = 50  # the final GET_STATS on a damaging line, each within CONFIG_TIMEOUT_S / ASK_ATTEMPTS
+
+
 def _finish(link: RobotLink, dead: bool) -> p.Stats | None:
-    """STOP the motors and fetch the MCU's STATS; a dead link gets one STOP attempt only."""
+    """STOP the motors and fetch the MCU's STATS; a dead link gets one STOP attempt only. The
+    STATS are asked for even when the stream-off CONFIG got no answer, and on a line that damaged
+    frames STATS_ATTEMPTS times: they tell the wire's damage from the MCU's side."""
     try:
         link.stop()
         if dead:
             return None
-        asked(lambda timeout_s: link.configure(stream=False, timeout_s=timeout_s), CONFIG_TIMEOUT_S)
-        return asked(lambda timeout_s: link.request(p.GetStats(), p.Stats, timeout_s), CONFIG_TIMEOUT_S)
+        with contextlib.suppress(LinkTimeout):
+            asked(lambda timeout_s: link.configure(stream=False, timeout_s=timeout_s), CONFIG_TIMEOUT_S)
+        timeout_s = CONFIG_TIMEOUT_S / ASK_ATTEMPTS
+        attempts = STATS_ATTEMPTS if damaged_frames_seen(link)() else ASK_ATTEMPTS
+        for _ in range(attempts - 1):
+            with contextlib.suppress(LinkTimeout):
+                return link.request(p.GetStats(), p.Stats, timeout_s)
+        return link.request(p.GetStats(), p.Stats, timeout_s)
     except LinkError:
         return None
 

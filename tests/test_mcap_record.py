@@ -4,6 +4,7 @@ a recorded lockstep run, as it is and with a changed gain or controller."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import signal
@@ -16,13 +17,14 @@ import pytest
 from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 from simhost import REPO, Sim
 from test_host_run import finish, host_run, wait_rows
 
 from host.control.gains import load_settings
 from host.control.registry import make_controller
 from host.layout import LAYOUT_FILE, layout_json
+from host.mcap_sink import spill_chunk_indexes
 from host.outputs import read_log
 from host.recording import PARSE_ERRORS
 from host.session import ControlSession
@@ -250,3 +252,33 @@ def test_replay_with_another_controller_writes_its_log_beside_the_recording(circ
     assert r.returncode == 1 and "first difference at t = " in r.stdout, r.stderr
     rows = read_log(circle / "replay-pi" / "log.csv")
     assert len(rows) == SAMPLES_140_S and "xi_r" in rows[0] and "U1" not in rows[0]
+
+
+def _chunked_file(spill: bool) -> tuple[bytes, int]:
+    """An MCAP file of 200 chunks, written by mcap's Writer as it is or with its chunk indexes
+    spilled to a temporary file; (its bytes, the length of the writer's index list)."""
+    out = io.BytesIO()
+    writer = Writer(out, compression=CompressionType.ZSTD)
+    spilled = spill_chunk_indexes(writer) if spill else None
+    writer.start(profile="", library="test")
+    schema = writer.register_schema("s", "jsonschema", b"{}")
+    channels = [writer.register_channel(f"/c{i}", "json", schema) for i in range(5)]
+    for k in range(1000):
+        writer.add_message(channels[k % 5], k * 1000, b'{"k": %d}' % k, k * 1000, k)
+        if k % 5 == 4:
+            writer.flush()
+    held = len(spilled) if spilled is not None else len(writer._Writer__chunk_indices)
+    writer.finish()
+    if spilled is not None:
+        spilled.close()
+    return out.getvalue(), held
+
+
+def test_spilled_chunk_indexes_give_the_same_file_byte_for_byte():
+    plain, chunks = _chunked_file(spill=False)
+    spilled, spilled_chunks = _chunked_file(spill=True)
+    assert chunks == spilled_chunks == 200
+    assert spilled == plain
+    reader = make_reader(io.BytesIO(spilled))
+    assert len(reader.get_summary().chunk_indexes) == 200
+    assert sum(1 for _ in reader.iter_messages()) == 1000
