@@ -12,13 +12,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO
 
-
-def _cell(value: object) -> str:
-    if isinstance(value, float):
-        return f"{value:.9g}"
-    return str(value)
-
-
 FLUSH_EVERY_S = 0.2  # a crash loses at most the rows of the last 0.2 s of wall time
 
 
@@ -29,6 +22,7 @@ class RunLog:
     def __init__(self, path: Path, fields: Sequence[str]) -> None:
         self.path = path
         self.fields = tuple(fields)
+        self._blanks = ("",) * len(self.fields)  # a field missing from a row is an empty cell
         self._file: IO[str] = path.open("w", newline="", encoding="utf-8")
         self._csv = csv.writer(self._file, lineterminator="\n")
         self._csv.writerow(self.fields)
@@ -37,7 +31,9 @@ class RunLog:
         self.rows = 0
 
     def write(self, row: dict[str, object]) -> None:
-        self._csv.writerow([_cell(row.get(k, "")) for k in self.fields])
+        self._csv.writerow(
+            [f"{v:.9g}" if isinstance(v, float) else v for v in map(row.get, self.fields, self._blanks)]
+        )
         self.rows += 1
         if time.monotonic() - self._flushed_at >= FLUSH_EVERY_S:
             self.flush()

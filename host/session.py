@@ -146,20 +146,12 @@ class ControlSession:
 
         x, y, th = self.pose
         v, w = (ds / dt, dth / dt) if dt > 0.0 else (0.0, 0.0)
-        row = dict(
-            zip(
-                CORE_FIELDS,
-                (self.t_s, x, y, th, ref.x_m, ref.y_m, ref.theta_rad, *cmd.e, *cmd.vc, v, w),
-                strict=True,
-            )
-        )
-        row.update(cmd.extras)
-        saturated = max(abs(cmd.u_r_V), abs(cmd.u_l_V)) > supply
-        row.update(
-            zip(
-                ACTUATOR_FIELDS,
-                (cmd.u_r_V, cmd.u_l_V, u_r, u_l, duty_r, duty_l, int(saturated)),
-                strict=True,
-            )
-        )
+        (e1, e2, e3), (vc, wc) = cmd.e, cmd.vc
+        # keys: CORE_FIELDS, the controller's log_fields, ACTUATOR_FIELDS (a test holds them equal)
+        row = {"t": self.t_s, "x": x, "y": y, "theta": th, "xr": ref.x_m, "yr": ref.y_m,
+               "thetar": ref.theta_rad, "e1": e1, "e2": e2, "e3": e3, "vc": vc, "wc": wc, "v": v, "w": w,
+               **cmd.extras,
+               "u_r_demand": cmd.u_r_V, "u_l_demand": cmd.u_l_V, "u_r": u_r, "u_l": u_l,
+               "duty_r": duty_r, "duty_l": duty_l,
+               "saturated": int(max(abs(cmd.u_r_V), abs(cmd.u_l_V)) > supply)}  # fmt: skip
         return Step(duty_r, duty_l, u_r, u_l, ref, cmd, row)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import binascii
 import struct
-from dataclasses import astuple, dataclass
+from dataclasses import dataclass
 from typing import Literal
 
 from cobs import cobs
@@ -38,16 +38,24 @@ def encode(msg: Message, seq: int) -> bytes:
         raise ValueError(f"not a protocol message: {msg!r}")
     if not 0 <= seq <= 0xFF:
         raise ValueError(f"seq must be 0..255, got {seq}")
-    values = astuple(msg)
-    for name, code, value in zip(field_names(type(msg)), layout.body.format[1:], values, strict=True):
-        lo, hi = _RANGES[code]
+    values = []
+    for name, lo, hi in _FIELD_RANGES[type(msg)]:
+        value = getattr(msg, name)
         if not isinstance(value, int) or not lo <= value <= hi:
             raise ValueError(f"{layout.name}.{name} must be an integer {lo}..{hi}, got {value!r}")
+        values.append(value)
     head = bytes((layout.code, seq)) + layout.body.pack(*values)
     return cobs.encode(head + struct.pack("<H", crc16(head))) + b"\x00"
 
 
 _RANGES = {"B": (0, 0xFF), "H": (0, 0xFFFF), "h": (-0x8000, 0x7FFF)}
+# Each message type's fields in wire order with their ranges, looked up once (encode is per frame).
+_FIELD_RANGES = {
+    cls: tuple(
+        (name, *_RANGES[code]) for name, code in zip(field_names(cls), layout.body.format[1:], strict=True)
+    )
+    for cls, layout in LAYOUTS.items()
+}
 
 
 @dataclass

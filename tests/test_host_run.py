@@ -263,3 +263,22 @@ def test_a_device_with_another_protocol_or_a_bad_info_is_refused(tmp_path, chang
         os.close(slave)
     assert r.returncode == 2
     assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
+
+
+@pytest.mark.parametrize("name", ["proposed", "proposed-ec", "mlp", "pi", "computed-torque"])
+def test_a_sessions_row_has_exactly_the_logs_columns_in_order(name):
+    from host.control.gains import load_settings
+    from host.control.registry import make_controller
+    from host.session import ControlSession, session_fields
+    from model.robot import load_robot
+    from model.scenario import load_scenario
+
+    robot = load_robot(REPO / "config" / "robot.toml")
+    controller = make_controller(name, robot, load_settings(REPO / "config" / "controller.toml"))
+    circle = load_scenario("circle")
+    session = ControlSession(
+        controller, robot, circle.reference, circle.robot_initial_pose.as_tuple(), 500, 1000
+    )
+    for k in range(3):
+        step = session.step(7 * k, 5 * k, 0.016, velocity=(0.1, 0.0))
+        assert tuple(step.row) == session_fields(controller)
