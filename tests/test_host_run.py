@@ -50,15 +50,9 @@ def wait_rows(log: Path, t_s: float, proc: subprocess.Popen, timeout_s: float = 
 
 
 @pytest.fixture(scope="module")
-def circle_run(tmp_path_factory):
+def circle_run(lockstep_circle):
     """The paper's circle, 140 s, full stack in lockstep (analytic plant)."""
-    tmp = tmp_path_factory.mktemp("circle")
-    sim = Sim(tmp, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
-    try:
-        code, out, err = finish(host_run(sim.link, tmp / "out", "--trajectory", "circle"))
-    finally:
-        sim.close()
-    return code, out, err, tmp / "out"
+    return lockstep_circle("analytic")
 
 
 def test_full_stack_tracks_the_papers_circle(circle_run):

@@ -14,11 +14,8 @@ other change must leave them as they are.
 from __future__ import annotations
 
 import hashlib
-import subprocess
-import sys
 
 import pytest
-from simhost import REPO
 
 LOG_SHA256 = {
     "analytic": "af1d36143b9196c4b31270c720e26a5c3ab14fe130cb96c0441712b7a91daec9",
@@ -27,17 +24,7 @@ LOG_SHA256 = {
 
 
 @pytest.mark.parametrize("plant", sorted(LOG_SHA256))
-def test_lockstep_circle_log_is_byte_identical_to_the_pinned_run(plant, tmp_path):
-    out = tmp_path / "run"
-    host = [sys.executable, "-m", "host", "run", "--port", "{port}", "--trajectory", "circle"]
-    host += ["--scenario", "circle", "--controller", "proposed", "--duration", "140", "--out", str(out)]
-    emulator = [sys.executable, "-m", "sim_mcu.with_host", "--clock", "lockstep", "--plant", plant]
-    res = subprocess.run(
-        [*emulator, "--scenario", "circle", "--", *host],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
+def test_lockstep_circle_log_is_byte_identical_to_the_pinned_run(plant, lockstep_circle):
+    code, _, err, out = lockstep_circle(plant)
+    assert code == 0, err[-2000:]
     assert hashlib.sha256((out / "log.csv").read_bytes()).hexdigest() == LOG_SHA256[plant]

@@ -19,7 +19,7 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from simhost import REPO, Sim
-from test_host_run import finish, host_run, wait_rows
+from test_host_run import host_run, wait_rows
 
 from host.control.gains import load_settings
 from host.control.registry import make_controller
@@ -55,16 +55,11 @@ def host(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def circle(tmp_path_factory):
+def circle(lockstep_circle):
     """The paper's circle, 140 s, full stack in lockstep, recorded (the default)."""
-    tmp = tmp_path_factory.mktemp("mcap")
-    sim = Sim(tmp, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
-    try:
-        code, _, err = finish(host_run(sim.link, tmp / "out", "--trajectory", "circle"))
-    finally:
-        sim.close()
+    code, _, err, folder = lockstep_circle("analytic")
     assert code == 0, err
-    return tmp / "out"
+    return folder
 
 
 def test_the_recording_has_every_channel_and_schema_and_one_message_per_sample(circle):
