@@ -27,7 +27,7 @@ FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
 IMAGE   := $(BUILD)/firmware.img
 SLOT    := $(BUILD)/flash/firmware.img
 
-.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas sweep bench faults soak lint clean
+.PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas sweep bench faults soak mutation lint clean
 
 help:
 	@echo "make run                     run the main job"
@@ -43,6 +43,7 @@ help:
 	@echo "make variants                broken firmware builds for the conformance tests"
 	@echo "make faults                  tracking under byte faults on the wire (0-20 %)"
 	@echo "make soak [DURATION=3600]    the full stack in real time: leaks and losses"
+	@echo "make mutation                mutation scores of the C firmware/codec and the Python codec/laws (long)"
 	@echo "make lint | clean           ruff, and the import-linter layers (pyproject.toml)"
 
 # The venv is rebuilt when the lock file or the project metadata changes.
@@ -258,6 +259,15 @@ SOAK_S   := $(if $(filter file,$(origin DURATION)),3600,$(DURATION))
 SOAK_OUT ?= runs/soak
 soak: $(STAMP) $(SLOT)
 	$(PY) bench/soak.py --duration $(SOAK_S) --out $(SOAK_OUT)
+
+# Mutation testing (long; not part of make test): each mutant of firmware/app.c and
+# protocol/c/proto.c against the C tests and the conformance suite in lockstep, and mutmut over
+# protocol/ and the control laws with their pytest suites; then one table (runs/mutation/).
+MUTATION_OUT ?= runs/mutation
+mutation: $(STAMP) $(SLOT)
+	$(PY) bench/mutation/c.py --out $(MUTATION_OUT)
+	$(PY) bench/mutation/py.py --out $(MUTATION_OUT)
+	$(PY) bench/mutation/table.py $(MUTATION_OUT)
 
 # The robustness atlas: every controller along each axis, two maps, the full-stack subset.
 ATLAS_OUT ?= runs/atlas
