@@ -30,7 +30,6 @@ from .outputs import RunLog
 from .recording import Recording, RecordingError, read_recording
 from .run import ControlLoop, LinkDead, hello, log_columns
 from .run_command import Setup, load_setup, start_session
-from .wiretap import wrap_port
 
 EXIT_OK, EXIT_DIFFERENT, EXIT_USAGE = 0, 1, 2
 END_OF_RECORDING = "end of the recording"
@@ -100,7 +99,7 @@ def replay(args: ReplayArgs) -> int:
     link = RobotLink("loop://")  # any port will do: it is replaced at once
     link.port_name = str(args.mcap)
     chunks = (data for _, data in recording.chunks(WIRE_TO_HOST))
-    port = wrap_port(link, lambda _loopback: RecordedPort(chunks))
+    port = link.wrap_port(lambda _loopback: RecordedPort(chunks))
     rows: list[dict[str, float]] = []
     try:
         session = start_session(setup, hello(link))

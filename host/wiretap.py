@@ -1,17 +1,15 @@
 """The bytes on the serial line, as the host's link reads and writes them.
 
-RobotLink has no hook for its port, so wrap_port puts another object with the same four members
-(read, write, in_waiting, close) in its place: TappedPort for a recording (it notes each chunk
-with the wall clock and passes it on), or the replay's port of recorded chunks. This module is
-the one place that reaches into the link.
+RobotLink.wrap_port puts another object with the same four members (read, write, in_waiting,
+close) in the port's place: TappedPort for a recording (it notes each chunk with the wall clock
+and passes it on), or the replay's port of recorded chunks.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol, TypeVar
+from typing import Protocol
 
 from protocol.link import RobotLink
 
@@ -27,15 +25,6 @@ class Port(Protocol):
     def write(self, data: bytes) -> int | None: ...
 
     def close(self) -> None: ...
-
-
-P = TypeVar("P", bound=Port)
-
-
-def wrap_port(link: RobotLink, wrap: Callable[[Port], P]) -> P:
-    """Put wrap(the link's port) in the port's place; returns it."""
-    link._port = wrap(link._port)
-    return link._port
 
 
 @dataclass(frozen=True)
@@ -81,4 +70,4 @@ class TappedPort:
 def tap(link: RobotLink) -> TappedPort:
     """From now on, every byte the link reads or writes is kept in the returned TappedPort (the
     0x00 that RobotLink writes when it opens the port comes before, and is not)."""
-    return wrap_port(link, TappedPort)
+    return link.wrap_port(TappedPort)

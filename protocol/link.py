@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 import stat
 import time
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import serial
 
@@ -19,6 +21,7 @@ import protocol as p
 DEFAULT_BAUD = 115200
 MAX_PENDING = 256  # frames kept unread before the oldest are dropped
 ANSWER_TIMEOUT_S = 2.0  # a lockstep emulator may hold a request up to 1 s behind a SAMPLE
+T = TypeVar("T")
 
 
 class LinkError(Exception):
@@ -63,6 +66,13 @@ class RobotLink:
 
     def close(self) -> None:
         self._port.close()
+
+    def wrap_port(self, wrap: Callable[[Any], T]) -> T:
+        """Put wrap(the port) in the port's place, so that every byte read or written from now
+        on goes through it (a recorder, a replay's recorded port); returns it. The wrapper needs
+        what the link uses of a pyserial port: read(size), write(data), in_waiting and close()."""
+        self._port = wrap(self._port)
+        return self._port
 
     def __enter__(self) -> RobotLink:
         return self

@@ -188,6 +188,39 @@ def test_link_opens_with_one_flush_byte_and_nothing_known(link):
     assert link.info is None and link.nacks == [] and link.skipped_samples == 0
 
 
+class _Counting:
+    """A port wrapper that counts the bytes through it each way and passes everything on."""
+
+    def __init__(self, port) -> None:
+        self.port, self.read_bytes, self.written_bytes = port, 0, 0
+
+    @property
+    def in_waiting(self) -> int:
+        return self.port.in_waiting
+
+    def read(self, size: int = 1) -> bytes:
+        data = self.port.read(size)
+        self.read_bytes += len(data)
+        return data
+
+    def write(self, data: bytes):
+        self.written_bytes += len(data)
+        return self.port.write(data)
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def test_link_sends_and_receives_through_a_wrapped_port(link):
+    counting = link.wrap_port(_Counting)
+    frame = encode(INFO, 0)
+    _device_says(link, INFO)
+    assert link.receive(p.Info, 1.0) == (0, INFO)
+    assert counting.written_bytes == len(frame)
+    assert counting.read_bytes == 1 + len(frame)  # the flush byte was written before, read after
+    assert bytes(link.received) == b"\x00" + frame  # the flush byte came before the wrap
+
+
 def test_link_keeps_no_bytes_unless_asked():
     with RobotLink("loop://") as lnk:
         _device_says(lnk, INFO)
