@@ -496,6 +496,23 @@ static void test_ring_get_on_empty_fails(void)
 }
 
 /* ---------------------------------------------------------------------------------------- */
+/* The codec's decoder accessors, directly (tests/test_protocol_c.py does the rest).         */
+
+static void test_decoder_body_len_is_0_until_a_frame_is_decoded(void)
+{
+    static const uint8_t too_short[] = {0x02, 0x11, 0x00};
+    proto_decoder_t d;
+    size_t i;
+
+    proto_decoder_init(&d, PROTO_RX_MCU);
+    CHECK(proto_decoder_body_len(&d) == 0u, "body_len %u of a fresh decoder", proto_decoder_body_len(&d));
+    for (i = 0; i < sizeof too_short; i++) {
+        (void)proto_decoder_push(&d, too_short[i]);
+    }
+    CHECK(proto_decoder_body_len(&d) == 0u, "body_len %u after a 1-byte payload", proto_decoder_body_len(&d));
+}
+
+/* ---------------------------------------------------------------------------------------- */
 /* Boot, HELLO, CONFIG.                                                                      */
 
 static void test_mcu_sends_nothing_until_spoken_to(void)
@@ -571,6 +588,43 @@ static void test_boot_id_continues_from_stored_counter(void)
     CHECK(info.boot_id == 0x1300u, "boot_id 0x%04X after 0x12FF", info.boot_id);
     emu_eeprom_save(ee);
     CHECK(ee[0] == 0x00u && ee[1] == 0x13u, "EEPROM counter bytes %02X %02X", ee[0], ee[1]);
+}
+
+/* A reset in the middle of everything (streaming at 1 ms, the watchdog armed, a STATS waiting,
+ * a SAMPLE pending) boots as from power-on: nothing is sent until spoken to, no trip, and the
+ * first SAMPLE shows applied_seq 0 and status 0. */
+static void test_reset_forgets_what_the_previous_boot_was_doing(void)
+{
+    bool ok;
+    sample_t s;
+    stats_t st;
+    const frame_t *f;
+
+    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    s = next_sample(&ok);
+    REQUIRE(ok && s.seq != 0u, "no SAMPLE");
+    send_pwm(s.seq, 300, -300);
+    send_frame(0x7E, NULL, 0);
+    send_frame(PROTO_HELLO, NULL, 0);
+    send_frame(PROTO_GET_STATS, NULL, 0);
+    REQUIRE(wait_frame(PROTO_NACK, 20.0) != NULL, "no NACK");
+    f = wait_frame(PROTO_SAMPLE, 5.0);
+    REQUIRE(f != NULL, "no SAMPLE after the NACK");
+    /* The INFO is on the wire now (1.58 ms), the STATS waits, and a tick within 1 ms makes a
+     * SAMPLE pending. */
+    run_cycles(f->t + ms(1.1) - emu_cycles());
+    emu_reset();
+    host_reset();
+    run_ms(300); /* longer than the armed watchdog's 255 ms */
+    CHECK(host_bytes == 0u, "the MCU sent %llu bytes after the reset, unasked", (unsigned long long)host_bytes);
+    CHECK(volts(0) == 0.0 && volts(1) == 0.0, "motors at %.2f / %.2f V after the reset", volts(0), volts(1));
+    REQUIRE(ask_stats(&st), "no STATS");
+    CHECK(st.watchdog_trips == 0u, "watchdog_trips %u after the reset", st.watchdog_trips);
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(s.applied_seq == 0u && s.status == 0u, "first SAMPLE after the reset: applied_seq %u, status 0x%02X",
+          s.applied_seq, s.status);
 }
 
 static void test_config_valid_applies_settings_and_answers_info(void)
@@ -904,6 +958,48 @@ static void test_pwm_is_never_late_while_not_streaming(void)
     REQUIRE(ok, "no SAMPLE");
     CHECK(!(s.status & PROTO_STATUS_LATE), "status 0x%02X", s.status);
     CHECK(s.applied_seq == 0x99u, "applied_seq 0x%02X, want 0x99", s.applied_seq);
+}
+
+/* The seq of the last SAMPLE logged so far (0 if none). */
+static uint8_t last_sample_seq(void)
+{
+    size_t i = n_frames;
+
+    while (i > 0u) {
+        if (frames[--i].type == PROTO_SAMPLE) {
+            return frames[i].seq;
+        }
+    }
+    return 0u;
+}
+
+static void test_late_is_judged_against_the_latest_sample_of_the_stream(void)
+{
+    bool ok;
+    sample_t s;
+    stats_t st;
+    uint8_t old;
+
+    /* A CONFIG while streaming keeps the stream: a PWM answering the SAMPLE sent before it is on time. */
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG while streaming");
+    send_pwm(last_sample_seq(), 100, 100);
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(!(s.status & PROTO_STATUS_LATE), "status 0x%02X: a PWM answering the latest SAMPLE judged late", s.status);
+    /* Streaming off and on again starts a new stream: before its first SAMPLE every PWM is late,
+     * even one naming the previous stream's last SAMPLE. */
+    REQUIRE(configure(10, 6, 0), "CONFIG stream off");
+    old = last_sample_seq();
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG stream on");
+    send_pwm(old, 100, 100);
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(s.status & PROTO_STATUS_LATE, "status 0x%02X: a PWM before the stream's first SAMPLE was on time", s.status);
+    REQUIRE(ask_stats(&st), "STATS");
+    CHECK(st.late_commands == 1u, "late_commands %u, want 1", st.late_commands);
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -1293,6 +1389,66 @@ static void test_answers_are_not_starved_by_samples_at_period_1ms(void)
     CHECK(wait_frame(PROTO_SAMPLE, 5.0) != NULL, "SAMPLEs stopped");
 }
 
+/* Index of the first logged frame of `type` from `from` on; n_frames if there is none. */
+static size_t find_frame(size_t from, uint8_t type)
+{
+    while (from < n_frames && frames[from].type != type) {
+        from++;
+    }
+    return from;
+}
+
+static void test_samples_and_answers_alternate_at_period_1ms(void)
+{
+    static const uint8_t order[] = {PROTO_NACK, PROTO_SAMPLE, PROTO_INFO, PROTO_SAMPLE, PROTO_STATS};
+    size_t first;
+    size_t k;
+
+    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    /* An INFO alone gets through too, not only a STATS. */
+    forget_frames();
+    send_frame(PROTO_HELLO, NULL, 0);
+    CHECK(wait_frame(PROTO_INFO, 5.0) != NULL, "no INFO within 5 ms while streaming at 1 ms");
+    /* Three requests at once: a SAMPLE is always pending, so each answer goes after one SAMPLE,
+     * NACK before INFO before STATS, and no frame is lost on the way (seq +1 each). */
+    forget_frames();
+    first = n_frames;
+    send_frame(0x7E, NULL, 0);
+    send_frame(PROTO_HELLO, NULL, 0);
+    send_frame(PROTO_GET_STATS, NULL, 0);
+    run_ms(15);
+    first = find_frame(first, PROTO_NACK);
+    REQUIRE(first + sizeof order <= n_frames, "no NACK followed by four frames");
+    for (k = 0; k < sizeof order; k++) {
+        const frame_t *f = &frames[first + k];
+        CHECK(f->type == order[k], "frame %u after the NACK is 0x%02X, want 0x%02X", (unsigned)k, f->type, order[k]);
+        CHECK(f->seq == (uint8_t)(frames[first].seq + k), "frame %u after the NACK has seq %u", (unsigned)k, f->seq);
+    }
+}
+
+/* A CONFIG drops a SAMPLE that was waiting for the line: none follows the INFO that says
+ * streaming is off. At 1 ms one nearly always waits; each trial hits another phase. */
+static void test_config_stream_off_drops_the_waiting_sample_at_period_1ms(void)
+{
+    unsigned trial;
+
+    for (trial = 0; trial < 6u; trial++) {
+        const frame_t *info;
+        size_t i;
+
+        REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "trial %u: CONFIG stream on", trial);
+        run_cycles(ms(3.0) + 1637u * trial);
+        forget_frames();
+        send_config(1, 255, 0);
+        info = wait_frame(PROTO_INFO, 20.0);
+        REQUIRE(info != NULL, "trial %u: no INFO for the stream-off CONFIG", trial);
+        run_ms(20);
+        i = find_frame((size_t)(info - frames) + 1u, PROTO_SAMPLE);
+        CHECK(i == n_frames, "trial %u: a SAMPLE (tick %u) after the INFO of a stream-off CONFIG", trial,
+              i < n_frames ? proto_get_u16(frames[i].body) : 0u);
+    }
+}
+
 static void test_stop_zeroes_both_voltages_at_once(void)
 {
     static const int16_t duties[][2] = {{800, 800}, {-800, 800}, {800, -800}, {-HAL_PWM_MAX, -HAL_PWM_MAX}};
@@ -1519,6 +1675,42 @@ static void test_slow_interrupt_overruns_uart_fifo(void)
     CHECK(st.rx_frames < 4u, "rx_frames %u: all three HELLOs survived the overrun", st.rx_frames);
 }
 
+/* Bytes lost to an overrun are counted one by one and set status bit3, even when they were
+ * only delimiters and no frame was damaged. */
+static void test_overrun_alone_is_counted_and_sets_status_bit3(void)
+{
+    uint8_t zeros[24];
+    bool ok;
+    sample_t s;
+    stats_t st;
+    emu_counters_t c;
+    emu_costs_t slow = default_costs;
+
+    memset(zeros, 0, sizeof zeros);
+    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    slow.isr_entry = 1200;
+    emu_set_costs(&slow);
+    send_bytes(zeros, sizeof zeros);
+    (void)wait_delivered();
+    run_ms(1);
+    emu_set_costs(&default_costs);
+    emu_get_counters(&c);
+    REQUIRE(c.oerr_events > 0u, "the emulator saw no OERR");
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(s.status & PROTO_STATUS_RX_ERROR, "status 0x%02X in the SAMPLE after the overrun", s.status);
+    s = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK(!(s.status & PROTO_STATUS_RX_ERROR), "status 0x%02X in the second SAMPLE after", s.status);
+    REQUIRE(ask_stats(&st), "no STATS");
+    CHECK(st.overruns >= 1u && st.overruns <= sizeof zeros, "overruns %u for %u zeros sent", st.overruns,
+          (unsigned)sizeof zeros);
+    CHECK(st.crc_errors == 0u && st.framing_errors == 0u && st.unknown_type == 0u && st.bad_length == 0u,
+          "errors %u/%u/%u/%u from lost delimiters", st.crc_errors, st.framing_errors, st.unknown_type, st.bad_length);
+}
+
 /* A super-loop pass of 8 ms: the interrupt keeps up with the line, but a 36-byte burst
  * overflows the 32-byte ring before the pass ends. */
 static void test_slow_super_loop_overflows_the_ring(void)
@@ -1601,10 +1793,12 @@ static const test_t tests[] = {
     TEST(test_ring_indices_wrap_after_many_puts_and_gets),
     TEST(test_ring_full_refuses_33rd_byte_and_keeps_first_32),
     TEST(test_ring_get_on_empty_fails),
+    TEST(test_decoder_body_len_is_0_until_a_frame_is_decoded),
     TEST(test_mcu_sends_nothing_until_spoken_to),
     TEST(test_hello_answers_info_with_every_field),
     TEST(test_boot_id_starts_at_zero_from_erased_eeprom_and_changes_each_boot),
     TEST(test_boot_id_continues_from_stored_counter),
+    TEST(test_reset_forgets_what_the_previous_boot_was_doing),
     TEST(test_config_valid_applies_settings_and_answers_info),
     TEST(test_config_invalid_is_nacked_and_changes_nothing),
     TEST(test_streaming_sends_a_sample_every_16ms),
@@ -1618,10 +1812,13 @@ static const test_t tests[] = {
     TEST(test_pwm_same_direction_takes_effect_within_one_pwm_period_and_a_poll),
     TEST(test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty),
     TEST(test_answers_are_not_starved_by_samples_at_period_1ms),
+    TEST(test_samples_and_answers_alternate_at_period_1ms),
+    TEST(test_config_stream_off_drops_the_waiting_sample_at_period_1ms),
     TEST(test_pwm_clamped_sets_status_bit1_until_in_range_pwm),
     TEST(test_late_pwm_is_applied_counted_and_flagged),
     TEST(test_on_time_pwm_is_not_late_and_sets_applied_seq),
     TEST(test_pwm_is_never_late_while_not_streaming),
+    TEST(test_late_is_judged_against_the_latest_sample_of_the_stream),
     TEST(test_encoder_forward_raises_and_reverse_lowers_counts),
     TEST(test_encoder_counts_wrap_modulo_65536),
     TEST(test_encoders_right_and_left_are_independent),
@@ -1640,6 +1837,7 @@ static const test_t tests[] = {
     TEST(test_empty_frames_are_not_errors),
     TEST(test_receive_error_sets_status_bit3_for_one_sample),
     TEST(test_slow_interrupt_overruns_uart_fifo),
+    TEST(test_overrun_alone_is_counted_and_sets_status_bit3),
     TEST(test_slow_super_loop_overflows_the_ring),
     TEST(test_default_super_loop_keeps_up_with_a_burst),
     TEST(test_baud_mismatch_frames_not_understood),
