@@ -257,8 +257,10 @@ faults: $(STAMP) $(SLOT)
 # 140): RSS of both processes every 10 s, losses, log rows against samples (runs/soak/soak.json).
 SOAK_S   := $(if $(filter file,$(origin DURATION)),3600,$(DURATION))
 SOAK_OUT ?= runs/soak
+# RT=1: both processes at real-time priority (SCHED_FIFO 20; root or CAP_SYS_NICE), as a control
+# PC would run its loop, so that a loaded machine's other work cannot stall them.
 soak: $(STAMP) $(SLOT)
-	$(PY) bench/soak.py --duration $(SOAK_S) --out $(SOAK_OUT)
+	$(if $(RT),chrt -f 20) $(PY) bench/soak.py --duration $(SOAK_S) --out $(SOAK_OUT)
 
 # Mutation testing (long; not part of make test): each mutant of firmware/app.c and
 # protocol/c/proto.c against the C tests and the conformance suite in lockstep, and mutmut over
