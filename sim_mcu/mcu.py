@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 # Restated from csrc/emu_api.h; an image of another ABI version is refused (flash.py).
-ABI_VERSION = 2
+ABI_VERSION = 3
 TCY_HZ = 5_000_000  # 20 MHz crystal / 4
 EEPROM_SIZE = 256
 EV_TX_BYTE = 0x01
@@ -40,6 +40,7 @@ _SIGNATURES = {
     "emu_cycles": ([], ctypes.c_uint64),
     "emu_run": ([ctypes.c_uint32], ctypes.c_uint32),
     "emu_take_events": ([], ctypes.c_uint32),
+    "emu_step": ([ctypes.c_uint32, ctypes.c_int64, ctypes.c_int64], ctypes.c_uint64),
     "emu_host_send": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
     "emu_host_recv": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
     "emu_wire_pending": ([], ctypes.c_uint32),
@@ -66,6 +67,7 @@ class Mcu:
         for name, (args, res) in _SIGNATURES.items():
             fn = getattr(self._lib, name)
             fn.argtypes, fn.restype = args, res
+        self._step = self._lib.emu_step
         if eeprom is not None:
             self.load_eeprom(eeprom)
         self._rx = ctypes.create_string_buffer(4096)
@@ -95,6 +97,12 @@ class Mcu:
 
     def take_events(self) -> int:
         return self._lib.emu_take_events()
+
+    def step(self, max_cycles: int, right_quarters: int, left_quarters: int) -> tuple[int, int]:
+        """set_encoder for both motors, run(max_cycles) and take_events() in one call into the
+        image (the emulator's main loop makes one a chunk); returns (cycles run, events)."""
+        done = self._step(max_cycles, right_quarters, left_quarters)
+        return done & 0xFFFFFFFF, done >> 32
 
     def host_send(self, data: bytes) -> int:
         """Queue bytes on the wire towards the MCU; returns how many fitted."""

@@ -14,6 +14,8 @@ virtual time.
 
 from __future__ import annotations
 
+import ctypes
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,14 +24,28 @@ from protocol import FLAG_STREAM, Decoder, Info, Pwm, Sample, Stop
 
 from .faults import FaultModel
 from .machine import Machine
-from .mcu import TCY_HZ
+from .mcu import EV_TX_BYTE, TCY_HZ
 from .pty_link import PtyLink
 
 CHUNK_CYCLES = TCY_HZ // 1000  # the plant is stepped at least every 1 ms of virtual time
+# The realtime clock runs the MCU ahead of the wall clock by up to a chunk: a frame can reach the
+# host up to that early, and the host's bytes can start on the wire up to that late. With 1 ms
+# chunks that added up to 1 ms to a round trip, a quarter of a 4 ms period.
+REALTIME_CHUNK_CYCLES = TCY_HZ // 4000
 MAX_LAG_S = 0.200  # catch up on scheduling hiccups up to this; slip beyond
 ANSWER_TIMEOUT_S = 1.0
-LOCKSTEP_BURST = 4  # chunks run in lockstep between two looks at the host's side
+LOCKSTEP_BURST = 16  # chunks run in lockstep between two looks at the host's side
 IDLE_WAIT_S = 0.005
+PR_SET_TIMERSLACK = 29  # linux/prctl.h
+TIMER_SLACK_NS = 1000  # the kernel's default lets a timed wait end up to 50 us late
+
+
+def precise_timers() -> None:
+    """Let this process's timed waits end when they should (Linux; elsewhere nothing changes):
+    the realtime clock waits for the wall clock to reach each 0.25 ms chunk, and at a 4 ms
+    period the default 50 us of slack on each of those waits is felt."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None).prctl(PR_SET_TIMERSLACK, TIMER_SLACK_NS, 0, 0, 0)
 
 
 @dataclass
@@ -74,7 +90,8 @@ class Runner:
         self._from_mcu = Decoder("host")  # what the MCU sent (before faults)
         self._to_host = Decoder("host")  # what the host receives (after faults)
         self.faults = faults
-        self._outbox = b""  # MCU bytes held until a frame ends
+        self._sent = b""  # MCU bytes not yet looked at: a frame's, until its delimiter
+        self._outbox = b""  # MCU bytes held until a frame ends (after faults)
         self._streaming = False
         self._waiting_since: float | None = None  # wall time the current SAMPLE went out
         self._host_gone = False  # an answer timed out: wall clock until the next PWM or STOP
@@ -98,6 +115,7 @@ class Runner:
         self._virtual_before_s += self.machine.t_s
         self.machine.power_cycle()
         self._backlog = b""
+        self._sent = b""
         self._outbox = b""
         self._from_host = Decoder("mcu")
         self._from_mcu = Decoder("host")
@@ -108,6 +126,8 @@ class Runner:
             self.on_reset()
 
     def run(self) -> Summary:
+        if not self.lockstep:
+            precise_timers()
         wall0 = time.monotonic()
         anchor = wall0  # wall time at virtual time 0, for realtime pacing
         while not self._stop:
@@ -140,7 +160,9 @@ class Runner:
             if lag > MAX_LAG_S:
                 self.overruns += 1
                 anchor = now - vt
-            self._advance()
+            # Lockstep keeps whole 1 ms chunks while it follows the wall clock too: where a chunk
+            # ends can shift the super-loop's phase, so the pinned runs depend on the chunk size.
+            self._advance(CHUNK_CYCLES if self.lockstep else REALTIME_CHUNK_CYCLES)
         wall = time.monotonic() - wall0
         return Summary(
             virtual_s=self._virtual_before_s + self.machine.t_s,
@@ -168,11 +190,16 @@ class Runner:
             taken = self.machine.mcu.host_send(self._backlog)
             self._backlog = self._backlog[taken:]
 
-    def _advance(self) -> None:
-        self.machine.advance(CHUNK_CYCLES)
-        out = self.machine.mcu.host_recv()
-        if not out:
+    def _advance(self, max_cycles: int = CHUNK_CYCLES) -> None:
+        if not self.machine.advance(max_cycles) & EV_TX_BYTE:
+            return  # bytes reach the host side only with this event
+        # What the MCU sent is looked at a frame at a time: nothing can happen before a frame's
+        # delimiter, and decoding a byte at a time cost as much as running the chunk.
+        self._sent += self.machine.mcu.host_recv()
+        end = self._sent.rfind(0)
+        if end < 0:
             return
+        out, self._sent = self._sent[: end + 1], self._sent[end + 1 :]
         sample_out = False
         for _, msg in self._from_mcu.feed(out):
             if isinstance(msg, Sample):

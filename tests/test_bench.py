@@ -47,7 +47,7 @@ def test_table_marks_missed_targets_and_lists_them(tmp_path):
         "realtime": {"late_commands": 0},
     }
     text = run.table(results)
-    assert results["targets"]["inprocess_rtf"] == {"target": ">= 300", "met": False}
+    assert results["targets"]["inprocess_rtf"] == {"target": ">= 1000", "met": False}
     assert results["targets"]["realtime.late_commands"]["met"] is True
     assert results["targets"]["lockstep_rtf.analytic"]["met"] is None
     assert "NO" in text and run.lookup(results, "realtime.late_commands") == 0

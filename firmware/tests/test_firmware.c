@@ -1009,6 +1009,33 @@ static void test_encoders_right_and_left_are_independent(void)
     CHECK(l0 == (uint16_t)(l1 - 77u), "count_l %u, want %u", l0, (uint16_t)(l1 - 77u));
 }
 
+/* emu_step, the emulator's one call a chunk: both encoders, then emu_run, then the events. */
+static void test_step_moves_both_encoders_then_runs_and_hands_over_the_events(void)
+{
+    uint16_t r0, l0, r1, l1;
+    uint32_t seen = 0;
+    int chunks = 0;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
+    REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
+    shaft[0] += 4 * 200;
+    shaft[1] -= 4 * 50;
+    while (!(seen & EMU_EV_TX_BYTE) && chunks < 40) {
+        uint64_t before = emu_cycles();
+        uint64_t done = emu_step((uint32_t)ms(1.0), shaft[0], shaft[1]);
+        CHECK((done & 0xFFFFFFFFu) == emu_cycles() - before, "cycles %llu returned, %llu run",
+              (unsigned long long)(done & 0xFFFFFFFFu), (unsigned long long)(emu_cycles() - before));
+        CHECK(emu_take_events() == 0u, "events left behind by emu_step");
+        seen |= (uint32_t)(done >> 32);
+        pump();
+        chunks++;
+    }
+    CHECK(seen & EMU_EV_TX_BYTE, "no byte sent in %d chunks of 1 ms", chunks);
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    CHECK(r1 == (uint16_t)(r0 + 200u), "count_r %u, want %u", r1, (uint16_t)(r0 + 200u));
+    CHECK(l1 == (uint16_t)(l0 - 50u), "count_l %u, want %u", l1, (uint16_t)(l0 - 50u));
+}
+
 static void test_sample_reports_counts_latched_at_its_tick(void)
 {
     /* The right shaft turns at 10 pulses per ms throughout. While a STATS answer holds the
@@ -1625,6 +1652,7 @@ static const test_t tests[] = {
     TEST(test_encoder_forward_raises_and_reverse_lowers_counts),
     TEST(test_encoder_counts_wrap_modulo_65536),
     TEST(test_encoders_right_and_left_are_independent),
+    TEST(test_step_moves_both_encoders_then_runs_and_hands_over_the_events),
     TEST(test_sample_reports_counts_latched_at_its_tick),
     TEST(test_interrupt_load_stays_within_5_percent_in_the_control_loop),
     TEST(test_watchdog_stops_motors_after_six_periods),

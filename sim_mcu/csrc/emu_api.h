@@ -8,7 +8,7 @@
 
 /* sim_mcu/mcu.py restates the constants and signatures below for ctypes: bump the ABI
  * version whenever one of them changes, and the emulator refuses images of another version. */
-#define EMU_ABI_VERSION 2
+#define EMU_ABI_VERSION 3
 #define EMU_EEPROM_SIZE 256u
 #define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
 
@@ -54,6 +54,10 @@ uint64_t emu_cycles(void);
  * returns the cycles run. */
 uint32_t emu_run(uint32_t max_cycles);
 uint32_t emu_take_events(void);
+/* One call per chunk of the emulator's main loop: both encoders to these shaft positions
+ * (as emu_set_encoder), then emu_run(max_cycles), then emu_take_events(); returns the cycles
+ * run in the low 32 bits and the events in the high 32. */
+uint64_t emu_step(uint32_t max_cycles, int64_t right_quarters, int64_t left_quarters);
 /* The cost model in force; emu_reset() keeps it. */
 void emu_set_costs(const emu_costs_t *costs);
 void emu_get_costs(emu_costs_t *out);

@@ -66,6 +66,8 @@ from .space import (
 
 # How many times one substep may revise its guess of which drives stick or which gears are open.
 MAX_MODE_PASSES = 6
+# How many pieces of different spans _integrate keeps for reuse within a quiet stretch.
+MAX_PIECES_KEPT = 16
 
 
 class _Piece(NamedTuple):
@@ -158,7 +160,11 @@ class PymunkPlant:
         # caches of step(): the drive torques of the last voltages, the last piece's constants
         self._voltages: tuple[float, float] | None = None
         self._drive = (0.0, 0.0)
-        self._last_piece: tuple[float, float, int, float, _Piece] | None = None
+        # (n, h, piece) by span over a quiet stretch: the emulator's chunks come in a few spans
+        # (1 ms, and those its UART's bytes cut), often alternating, and a piece costs a
+        # mobility, stiffnesses and a limit each; for max_substep_s as it was when filled
+        self._pieces: dict[float, tuple[int, float, _Piece]] = {}
+        self._pieces_substep_s = self.max_substep_s
 
     @classmethod
     def from_scenario(
@@ -212,12 +218,12 @@ class PymunkPlant:
             self._t = t_end
             return
         for start, stop in self._timeline.pieces(self._t, t_end):
-            self._last_piece = None  # pushes, patches or the mass may change at its ends
+            self._pieces.clear()  # pushes, patches or the mass may change at its ends
             self._integrate(start, stop)
             self._t = stop
             self._apply_due_events()
             sync_obstacles(self.handles, self._t)
-        self._last_piece = None
+        self._pieces.clear()
         self._next_change = self._change_after(self._t)
 
     def motor_angles_rad(self) -> tuple[float, float]:
@@ -268,14 +274,17 @@ class PymunkPlant:
         span = stop - start
         if span <= 0.0:
             return
-        last = self._last_piece
-        if last is not None and last[0] == span and last[1] == self.max_substep_s:
-            n, h, piece = last[2], last[3], last[4]
-        else:
+        if self._pieces_substep_s != self.max_substep_s:
+            self._pieces.clear()
+            self._pieces_substep_s = self.max_substep_s
+        known = self._pieces.get(span)
+        if known is None:
+            if len(self._pieces) >= MAX_PIECES_KEPT:
+                self._pieces.clear()
             n = substeps(span, self.max_substep_s)
             h = span / n
-            piece = self._piece(h, start + 0.5 * h)
-            self._last_piece = (span, self.max_substep_s, n, h, piece)
+            known = self._pieces[span] = (n, h, self._piece(h, start + 0.5 * h))
+        n, h, piece = known
         drive = self._drive
         for i in range(n):
             self._substep(h, start + (i + 0.5) * h, drive, piece)
