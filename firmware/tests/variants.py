@@ -165,6 +165,9 @@ VARIANTS += [
                 "        /* variant: ignored */\n",
             ),
         ),
+        # the watchdog check ends with a PWM (its bit is cleared) and then STOP: ignored, the
+        # re-armed watchdog may trip again before the check reads STATS (it depends on timing)
+        also=("watchdog",),
     ),
     Variant(
         "nack_wrong_reason",
