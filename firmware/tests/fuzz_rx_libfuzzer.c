@@ -188,9 +188,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         }
     }
     run((uint64_t)OWED_MS * CYCLES_PER_MS, false);
-    s.got_stats = false;
     n = proto_encode(PROTO_GET_STATS, 0, NULL, 0, wire, sizeof wire);
     send(&delimiter, 1); /* ends a candidate the input left open, as a host's flush would */
+    /* That candidate may be a GET_STATS of the input's: its STATS, with fewer frames counted,
+     * must not pass for the answer to ours. */
+    run((uint64_t)OWED_MS * CYCLES_PER_MS, false);
+    s.got_stats = false;
     send(wire, n);
     run((uint64_t)STATS_WAIT_MS * CYCLES_PER_MS, true);
     require(s.got_stats);
