@@ -11,8 +11,10 @@
  * Under ASan and UBSan, each boot is checked against a reference decoder (proto.c on its own)
  * fed the same bytes:
  *   - every byte the MCU sends decodes as a host-bound frame, and the frames' seq counts up by one;
- *   - with no valid frame received it sends nothing but NACKs; with no valid PWM received the
- *     motors stay at 0 V; the motors never go beyond the 24 V supply;
+ *   - with no valid frame received it sends nothing but NACKs, and with no valid PWM received the
+ *     motors stay at 0 V, unless bytes were lost to an overrun in that boot (the rest of the
+ *     bytes can then make a frame the reference never saw: STATS is asked before the boot ends);
+ *     the motors never go beyond the 24 V supply;
  *   - INFO says protocol 1, pwm_max 1000, encoder_cpr 600 and the boot count as boot_id;
  *   - SAMPLE ticks only go forward;
  *   - the final STATS equal the reference's counts (each bad frame counted once, under the right
@@ -47,6 +49,7 @@ static struct {
     uint16_t last_tick;
     unsigned valid_frames;
     unsigned valid_pwms;
+    bool unexplained; /* this boot answered or drove with no valid frame or PWM received */
     bool got_stats;
     uint16_t stats[8];
 } s;
@@ -66,6 +69,7 @@ static void boot(void)
     proto_decoder_init(&s.ref, PROTO_RX_MCU);
     s.seq_known = s.tick_known = false;
     s.valid_frames = s.valid_pwms = 0;
+    s.unexplained = false;
     emu_reset();
 }
 
@@ -78,7 +82,7 @@ static void on_mcu_frame(void)
     require(!s.seq_known || proto_decoder_seq(&s.from_mcu) == s.next_seq);
     s.seq_known = true;
     s.next_seq = (uint8_t)(proto_decoder_seq(&s.from_mcu) + 1u);
-    require(s.valid_frames != 0u || type == PROTO_NACK);
+    s.unexplained |= s.valid_frames == 0u && type != PROTO_NACK;
     switch (type) {
     case PROTO_INFO:
         require(body[0] == PROTO_VERSION && proto_get_u16(&body[3]) == (uint16_t)(BOOT_ID_0 + s.boots));
@@ -117,7 +121,7 @@ static void run(uint64_t cycles, bool until_stats)
         v_r = emu_motor_voltage(0);
         v_l = emu_motor_voltage(1);
         require(v_r <= SUPPLY_V && v_r >= -SUPPLY_V && v_l <= SUPPLY_V && v_l >= -SUPPLY_V);
-        require(s.valid_pwms != 0u || (v_r == 0.0 && v_l == 0.0));
+        s.unexplained |= s.valid_pwms == 0u && (v_r != 0.0 || v_l != 0.0);
         n = emu_host_recv(out, sizeof out);
         for (i = 0; i < n; i++) {
             proto_result_t r = proto_decoder_push(&s.from_mcu, out[i]);
@@ -158,12 +162,36 @@ static void send(const uint8_t *bytes, size_t n)
     run((uint64_t)SETTLE_MS * CYCLES_PER_MS, false);
 }
 
-int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+/* Let the MCU send what it owes, then ask GET_STATS and wait for the answer (into s.stats). */
+static void query_stats(void)
 {
     static const uint8_t delimiter = 0x00u;
-    uint8_t erased[EMU_EEPROM_SIZE];
     uint8_t wire[PROTO_MAX_WIRE];
-    uint8_t n;
+    uint8_t n = proto_encode(PROTO_GET_STATS, 0, NULL, 0, wire, sizeof wire);
+
+    run((uint64_t)OWED_MS * CYCLES_PER_MS, false);
+    send(&delimiter, 1); /* ends a candidate the input left open, as a host's flush would */
+    /* That candidate may be a GET_STATS of the input's: its STATS, with fewer frames counted,
+     * must not pass for the answer to ours. */
+    run((uint64_t)OWED_MS * CYCLES_PER_MS, false);
+    s.got_stats = false;
+    send(wire, n);
+    run((uint64_t)STATS_WAIT_MS * CYCLES_PER_MS, true);
+    require(s.got_stats);
+}
+
+/* What this boot did unexplained needs bytes lost to an overrun (STATS, before the boot ends). */
+static void check_explained(void)
+{
+    if (s.unexplained) {
+        query_stats();
+        require(s.stats[3] != 0u);
+    }
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    uint8_t erased[EMU_EEPROM_SIZE];
     size_t at = 0;
 
     memset(erased, 0xFF, sizeof erased);
@@ -181,22 +209,15 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         send(data + at, len);
         at += len;
         if (then == 3u) {
+            check_explained();
             s.boots++;
             boot();
         } else {
             run((uint64_t)run_after_ms[then] * CYCLES_PER_MS, false);
         }
     }
-    run((uint64_t)OWED_MS * CYCLES_PER_MS, false);
-    n = proto_encode(PROTO_GET_STATS, 0, NULL, 0, wire, sizeof wire);
-    send(&delimiter, 1); /* ends a candidate the input left open, as a host's flush would */
-    /* That candidate may be a GET_STATS of the input's: its STATS, with fewer frames counted,
-     * must not pass for the answer to ours. */
-    run((uint64_t)OWED_MS * CYCLES_PER_MS, false);
-    s.got_stats = false;
-    send(wire, n);
-    run((uint64_t)STATS_WAIT_MS * CYCLES_PER_MS, true);
-    require(s.got_stats);
+    query_stats();
+    require(!s.unexplained || s.stats[3] != 0u);
     if (s.stats[3] == 0u) {
         require(s.stats[0] == s.ref.rx_frames && s.stats[1] == s.ref.crc_errors &&
                 s.stats[2] == s.ref.framing_errors && s.stats[4] == s.ref.unknown_type &&
