@@ -99,15 +99,15 @@ def asked(call: Callable[[float], T], within_s: float, noisy: Callable[[], bool]
     return call(NOISY_TIMEOUT_S / NOISY_ATTEMPTS)
 
 
-def damaged_frames_seen(link: RobotLink) -> Callable[[], bool]:
+def damaged_frames_seen(link: RobotLink) -> bool:
     """Whether the host's decoder has met a damaged frame on this link so far."""
-    return lambda: link.decoder.stats.errors > 0
+    return link.decoder.stats.errors > 0
 
 
 def hello(link: RobotLink) -> p.Info:
     """HELLO, and check that the MCU speaks our protocol version."""
     try:
-        info = asked(link.hello, HELLO_TIMEOUT_S, damaged_frames_seen(link))
+        info = asked(link.hello, HELLO_TIMEOUT_S, lambda: damaged_frames_seen(link))
     except LinkTimeout:
         raise LinkError(
             f"{link.port_name}: no answer to HELLO within {HELLO_TIMEOUT_S:g} s "
@@ -133,7 +133,7 @@ def connect(link: RobotLink, loop: LoopSettings) -> p.Info:
         info = asked(
             lambda timeout_s: link.configure(loop.period_ms, loop.watchdog_periods, True, timeout_s),
             CONFIG_TIMEOUT_S,
-            damaged_frames_seen(link),
+            lambda: damaged_frames_seen(link),
         )
     except LinkTimeout:
         raise LinkError(f"{link.port_name}: no answer to CONFIG within {CONFIG_TIMEOUT_S:g} s") from None

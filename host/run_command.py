@@ -337,7 +337,7 @@ def _finish(link: RobotLink, dead: bool) -> p.Stats | None:
         with contextlib.suppress(LinkTimeout):
             asked(lambda timeout_s: link.configure(stream=False, timeout_s=timeout_s), CONFIG_TIMEOUT_S)
         timeout_s = CONFIG_TIMEOUT_S / ASK_ATTEMPTS
-        attempts = STATS_ATTEMPTS if damaged_frames_seen(link)() else ASK_ATTEMPTS
+        attempts = STATS_ATTEMPTS if damaged_frames_seen(link) else ASK_ATTEMPTS
         for _ in range(attempts - 1):
             with contextlib.suppress(LinkTimeout):
                 return link.request(p.GetStats(), p.Stats, timeout_s)
