@@ -26,6 +26,12 @@ EMU_HDR := $(wildcard sim_mcu/csrc/*.h)
 FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
 IMAGE   := $(BUILD)/firmware.img
 SLOT    := $(BUILD)/flash/firmware.img
+# The analytic plant's integration in C (sim_mcu/plant_csrc/analytic.h): no fused multiply-adds
+# and no sin/cos pairing into sincos, so it gives the bits of the Python reference.
+PLANT_LIB := $(BUILD)/plant_analytic.so
+PLANT_CFLAGS := -O2 -fPIC -shared -ffp-contract=off -fno-builtin
+# what every run of the emulator or the in-process simulation needs
+SIM     := $(SLOT) $(PLANT_LIB)
 
 .PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas sweep bench faults soak mutation lint clean
 
@@ -84,13 +90,17 @@ $(IMAGE): $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
 
 $(BUILD)/test_firmware: firmware/tests/test_firmware.c $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
 	@mkdir -p $(BUILD)
-	$(CC) $(CSTD) $(SAN) $(FW_INC) -o $@ firmware/tests/test_firmware.c $(FW_SRC) $(EMU_SRC)
+	$(CC) $(CSTD) $(SAN) $(FW_INC) -o $@ firmware/tests/test_firmware.c $(FW_SRC) $(EMU_SRC) -lm
 
 $(BUILD)/fuzz_firmware: firmware/tests/fuzz_firmware.c $(FW_SRC) $(FW_HDR) $(EMU_SRC) $(EMU_HDR)
 	@mkdir -p $(BUILD)
 	$(CC) $(CSTD) $(SAN) $(FW_INC) -o $@ firmware/tests/fuzz_firmware.c $(FW_SRC) $(EMU_SRC)
 
-firmware: $(IMAGE)
+$(PLANT_LIB): sim_mcu/plant_csrc/analytic.c sim_mcu/plant_csrc/analytic.h
+	@mkdir -p $(BUILD)
+	$(CC) $(CSTD) $(PLANT_CFLAGS) -o $@ sim_mcu/plant_csrc/analytic.c -lm
+
+firmware: $(IMAGE) $(PLANT_LIB)
 
 # The flash slot is rewritten only when the image changed.
 $(SLOT): $(IMAGE) $(STAMP)
@@ -148,7 +158,7 @@ fuzz: $(STAMP) $(BUILD)/proto_fuzz $(BUILD)/fuzz_firmware
 		sed -n 's/^python decoder fuzz: \([0-9]*\) executions.*/python-hypothesis \1/p' $(FUZZ_DIR)/hypothesis.log >> $(FUZZ_RUNS)
 	@awk '{ n += $$2; printf "  %-18s %d\n", $$1, $$2 } END { printf "total executions: %d\n", n }' $(FUZZ_RUNS)
 
-test: $(STAMP) ctest $(SLOT) variants
+test: $(STAMP) ctest $(SIM) variants
 	$(VENV)/bin/lint-imports --no-cache
 	@command -v sdcc >/dev/null && command -v s51 >/dev/null || \
 		echo "note: sdcc or s51 not found: tests/test_firmware_8bit.py is skipped (apt-get install sdcc sdcc-ucsim)"
@@ -168,7 +178,7 @@ TRAJECTORY ?= circle
 PLANT      ?= pymunk
 CONTROLLER ?= proposed
 SCENARIO   ?= $(TRAJECTORY)
-run: $(STAMP) $(SLOT)
+run: $(STAMP) $(SIM)
 	$(PY) -m sim_mcu.with_host --clock $(CLOCK) --plant $(PLANT) --scenario $(SCENARIO) -- \
 	  $(PY) -m host run --port {port} --trajectory $(TRAJECTORY) --scenario $(SCENARIO) \
 	  --controller $(CONTROLLER) --duration $(DURATION) $(if $(OUT),--out $(OUT)) \
@@ -245,12 +255,12 @@ $(BUILD)/codec_bench: bench/codec_bench.c $(PROTO_C) $(PROTO_H)
 	$(CC) $(CSTD) -O2 -Iprotocol/c -o $@ bench/codec_bench.c $(PROTO_C)
 
 # Figures, not tests (nothing fails on a slow machine); BENCH_QUICK=1 for a short run.
-bench: $(STAMP) $(SLOT) $(BUILD)/codec_bench
+bench: $(STAMP) $(SIM) $(BUILD)/codec_bench
 	$(PY) bench/run.py --codec-bench $(BUILD)/codec_bench
 
 # The circle on the full stack with 0, 0.1, 1, 5, 10 and 20 % of the wire's bytes damaged (README
 # table); exit 1 if a run did not exit 0.
-faults: $(STAMP) $(SLOT)
+faults: $(STAMP) $(SIM)
 	$(PY) bench/fault_table.py
 
 # The full stack in real time with the pymunk plant for DURATION s (default 3600 here, not run's
@@ -259,31 +269,31 @@ SOAK_S   := $(if $(filter file,$(origin DURATION)),3600,$(DURATION))
 SOAK_OUT ?= runs/soak
 # RT=1: both processes at real-time priority (SCHED_FIFO 20; root or CAP_SYS_NICE), as a control
 # PC would run its loop, so that a loaded machine's other work cannot stall them.
-soak: $(STAMP) $(SLOT)
+soak: $(STAMP) $(SIM)
 	$(if $(RT),chrt -f 20) $(PY) bench/soak.py --duration $(SOAK_S) --out $(SOAK_OUT)
 
 # Mutation testing (long; not part of make test): each mutant of firmware/app.c and
 # protocol/c/proto.c against the C tests and the conformance suite in lockstep, and mutmut over
 # protocol/ and the control laws with their pytest suites; then one table (runs/mutation/).
 MUTATION_OUT ?= runs/mutation
-mutation: $(STAMP) $(SLOT)
+mutation: $(STAMP) $(SIM)
 	$(PY) bench/mutation/c.py --out $(MUTATION_OUT)
 	$(PY) bench/mutation/py.py --out $(MUTATION_OUT)
 	$(PY) bench/mutation/table.py $(MUTATION_OUT)
 
 # The robustness atlas: every controller along each axis, two maps, the full-stack subset.
 ATLAS_OUT ?= runs/atlas
-atlas: $(STAMP) $(SLOT)
+atlas: $(STAMP) $(SIM)
 	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume)
 
 # A sweep from a TOML spec (sweeps/example.toml), on a local Dask cluster or SCHEDULER=tcp://HOST:8786.
 SPEC ?= sweeps/example.toml
 SWEEP_OUT ?= runs/sweep
-sweep: $(STAMP) $(SLOT)
+sweep: $(STAMP) $(SIM)
 	$(PY) -m experiments sweep --spec $(SPEC) --out $(SWEEP_OUT) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume)
 
 PAPER_OUT ?= runs/paper
-paper: $(STAMP) $(SLOT)
+paper: $(STAMP) $(SIM)
 	$(PY) -m experiments paper --out $(PAPER_OUT) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 
 clean:

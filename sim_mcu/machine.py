@@ -3,7 +3,9 @@
 Virtual time belongs to the MCU (its instruction-cycle counter); the plant is stepped over
 exactly the interval the MCU just ran, with the motor voltages that were in force, and its
 shaft angles go back to the encoder models, quantized to quarter pulses, before the MCU runs
-again (with the next chunk, in the same call into the image).
+again. That loop runs in the image (emu_machine_run, csrc/machine.c), many chunks a call: a
+plant with a C step (the analytic one) is called from there directly, any other through a
+ctypes callback.
 
 The scenario clock (the plant's time: disturbance, payload events) starts at the first SAMPLE
 the MCU sends, or at the first moment a motor is driven if that comes first. Until then the
@@ -13,11 +15,12 @@ configure leaves no trace in the run.
 
 from __future__ import annotations
 
+import ctypes
 import math
 
 from model.robot import RobotParams
 
-from .mcu import EV_DRIVE, LEFT, RIGHT, TCY_HZ, Mcu
+from .mcu import LEFT, MACHINE_PLANT_FAILED, PLANT_STEP, RIGHT, TCY_HZ, MachineState, Mcu
 from .plant import Plant
 
 
@@ -25,57 +28,59 @@ class Machine:
     def __init__(self, mcu: Mcu, plant: Plant, robot: RobotParams) -> None:
         self.mcu = mcu
         self.plant = plant
-        self._quarters_per_rad = 4 * robot.encoder_cpr / (2.0 * math.pi)
-        self._started = False
-        self._voltages: tuple[float, float] | None = None  # motor voltages, until the drive changes
-        # the encoder positions of the plant's shaft angles, given to the MCU with its next chunk
-        self._quarters = self._encoder_quarters()
-        self._cycles = mcu.cycles  # the MCU's virtual time, counted here to save a call a chunk
+        self._state = state = MachineState()
+        self._error: BaseException | None = None
+        native = getattr(plant, "native_step", None)
+        if native is not None:  # (function, its plant argument)
+            state.plant_step, state.plant = native()
+        else:
+            self._callback = PLANT_STEP(self._step_python_plant)  # kept alive with the machine
+            state.plant_step = ctypes.cast(self._callback, ctypes.c_void_p)
+        state.quarters_per_rad = 4 * robot.encoder_cpr / (2.0 * math.pi)
+        right, left = plant.motor_angles_rad()
+        state.quarters[RIGHT] = math.floor(right * state.quarters_per_rad)
+        state.quarters[LEFT] = math.floor(left * state.quarters_per_rad)
+        state.cycles = mcu.cycles
         mcu.set_supply(robot.supply_V)
         self._give_encoders()
 
     @property
     def t_s(self) -> float:
         """Virtual time since the MCU's last reset."""
-        return self._cycles / TCY_HZ
-
-    @property
-    def started(self) -> bool:
-        return self._started
+        return self._state.cycles / TCY_HZ
 
     def start_scenario(self) -> None:
         """Start the scenario clock now (idempotent)."""
-        self._started = True
+        self._state.started = 1
 
     def power_cycle(self) -> None:
         """Reset the MCU (virtual time restarts at 0); the plant and its encoders go on."""
         self._give_encoders()  # the shafts moved in the last chunk, before the reset
         self.mcu.reset()
-        self._voltages = None
-        self._cycles = self.mcu.cycles
+        self._state.cycles = self.mcu.cycles
 
-    def advance(self, max_cycles: int) -> int:
-        """Run the MCU up to max_cycles (less if an event stops it) and the plant alongside;
-        returns the MCU's event bits."""
-        if self._voltages is None:  # the drive changes only at an EV_DRIVE event
-            self._voltages = (self.mcu.motor_voltage(RIGHT), self.mcu.motor_voltage(LEFT))
-        u_r, u_l = self._voltages
-        q_r, q_l = self._quarters
-        cycles, events = self.mcu.step(max_cycles, q_r, q_l)
-        self._cycles += cycles
-        if not self._started and (u_r != 0.0 or u_l != 0.0):
-            self._started = True
-        if self._started:
-            self.plant.step(cycles / TCY_HZ, u_r, u_l)
-            self._quarters = self._encoder_quarters()
-        if events & EV_DRIVE:
-            self._voltages = None
-        return events
+    def run(self, chunks: int, chunk_cycles: int) -> tuple[int, bytes]:
+        """Run up to `chunks` chunks of at most chunk_cycles MCU cycles, the plant alongside,
+        stopping early after a chunk in which the MCU finished sending a frame. Returns the
+        chunks run and the bytes the MCU sent in them. A plant's error is raised here."""
+        ran, sent = self.mcu.run_machine(self._state, chunks, chunk_cycles)
+        failed, self._state.failed = self._state.failed, 0
+        if failed:
+            error, self._error = self._error, None
+            if failed == MACHINE_PLANT_FAILED and error is not None:
+                raise error
+            raise ValueError(f"the plant's motor angles are not finite at t = {self.plant.t_s:.6f} s")
+        return ran, sent
 
-    def _encoder_quarters(self) -> tuple[int, int]:
-        right, left = self.plant.motor_angles_rad()
-        return math.floor(right * self._quarters_per_rad), math.floor(left * self._quarters_per_rad)
+    def _step_python_plant(self, _plant, dt_s, u_r_V, u_l_V, angles_rad) -> int:
+        try:
+            self.plant.step(dt_s, u_r_V, u_l_V)
+            angles_rad[0], angles_rad[1] = self.plant.motor_angles_rad()
+        except BaseException as exc:  # noqa: BLE001 - raised again by run(), out of the C loop
+            self._error = exc
+            return MACHINE_PLANT_FAILED
+        return 0
 
     def _give_encoders(self) -> None:
-        self.mcu.set_encoder(RIGHT, self._quarters[0])
-        self.mcu.set_encoder(LEFT, self._quarters[1])
+        self.mcu.set_encoder(RIGHT, self._state.quarters[RIGHT])
+        self.mcu.set_encoder(LEFT, self._state.quarters[LEFT])

@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 # Restated from csrc/emu_api.h; an image of another ABI version is refused (flash.py).
-ABI_VERSION = 3
+ABI_VERSION = 4
 TCY_HZ = 5_000_000  # 20 MHz crystal / 4
 EEPROM_SIZE = 256
 EV_TX_BYTE = 0x01
@@ -33,6 +33,33 @@ class _Counters(ctypes.Structure):
     ]
 
 
+# emu_plant_fn: (plant, dt_s, u_r_V, u_l_V, angles_rad out) -> 0, or nonzero to stop
+PLANT_STEP = ctypes.CFUNCTYPE(
+    ctypes.c_int,
+    ctypes.c_void_p,
+    ctypes.c_double,
+    ctypes.c_double,
+    ctypes.c_double,
+    ctypes.POINTER(ctypes.c_double),
+)
+MACHINE_PLANT_FAILED = 1
+MACHINE_ANGLE_INVALID = 2
+
+
+class MachineState(ctypes.Structure):
+    """emu_machine_t: the chunk loop's state, kept by sim_mcu.machine.Machine."""
+
+    _fields_ = [
+        ("plant_step", ctypes.c_void_p),
+        ("plant", ctypes.c_void_p),
+        ("quarters_per_rad", ctypes.c_double),
+        ("quarters", ctypes.c_int64 * 2),
+        ("cycles", ctypes.c_uint64),
+        ("started", ctypes.c_uint32),
+        ("failed", ctypes.c_uint32),
+    ]
+
+
 _SIGNATURES = {
     "emu_reset": ([], None),
     "emu_eeprom_load": ([ctypes.c_char_p], None),
@@ -40,7 +67,17 @@ _SIGNATURES = {
     "emu_cycles": ([], ctypes.c_uint64),
     "emu_run": ([ctypes.c_uint32], ctypes.c_uint32),
     "emu_take_events": ([], ctypes.c_uint32),
-    "emu_step": ([ctypes.c_uint32, ctypes.c_int64, ctypes.c_int64], ctypes.c_uint64),
+    "emu_machine_run": (
+        [
+            ctypes.POINTER(MachineState),
+            ctypes.c_uint32,
+            ctypes.c_uint32,
+            ctypes.c_char_p,
+            ctypes.c_uint32,
+            ctypes.POINTER(ctypes.c_uint32),
+        ],
+        ctypes.c_uint32,
+    ),
     "emu_host_send": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
     "emu_host_recv": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
     "emu_wire_pending": ([], ctypes.c_uint32),
@@ -67,10 +104,11 @@ class Mcu:
         for name, (args, res) in _SIGNATURES.items():
             fn = getattr(self._lib, name)
             fn.argtypes, fn.restype = args, res
-        self._step = self._lib.emu_step
+        self._machine_run = self._lib.emu_machine_run
         if eeprom is not None:
             self.load_eeprom(eeprom)
         self._rx = ctypes.create_string_buffer(4096)
+        self._rx_len = ctypes.c_uint32(0)
 
     def reset(self) -> None:
         """Power-on reset: every peripheral to its reset state, then the firmware's fw_init()."""
@@ -98,11 +136,12 @@ class Mcu:
     def take_events(self) -> int:
         return self._lib.emu_take_events()
 
-    def step(self, max_cycles: int, right_quarters: int, left_quarters: int) -> tuple[int, int]:
-        """set_encoder for both motors, run(max_cycles) and take_events() in one call into the
-        image (the emulator's main loop makes one a chunk); returns (cycles run, events)."""
-        done = self._step(max_cycles, right_quarters, left_quarters)
-        return done & 0xFFFFFFFF, done >> 32
+    def run_machine(self, state: MachineState, chunks: int, chunk_cycles: int) -> tuple[int, bytes]:
+        """Up to `chunks` chunks of the MCU with its plant (emu_machine_run); returns the chunks
+        run and the bytes the MCU sent, which end with a frame's delimiter if one was sent."""
+        self._rx_len.value = 0
+        ran = self._machine_run(state, chunks, chunk_cycles, self._rx, len(self._rx), self._rx_len)
+        return ran, self._rx[: self._rx_len.value]
 
     def host_send(self, data: bytes) -> int:
         """Queue bytes on the wire towards the MCU; returns how many fitted."""

@@ -80,7 +80,7 @@ class Timeline:
             if not math.isfinite(event.t_s) or event.t_s < 0.0:
                 raise ValueError(f"payload event time must be >= 0 s, got {event.t_s!r}")
         self.pushes = tuple(pushes)
-        self._edges = sorted({*edges, *(e for q in self.pushes for e in (q.t_s, q.t_s + q.duration_s))})
+        self.edges = sorted({*edges, *(e for q in self.pushes for e in (q.t_s, q.t_s + q.duration_s))})
         self._next = 0
 
     def piece_end(self, t_s: float, t_end_s: float) -> float:
@@ -88,7 +88,7 @@ class Timeline:
         stop = t_end_s
         if self._next < len(self.payload) and self.payload[self._next].t_s < stop:
             stop = self.payload[self._next].t_s
-        for edge in self._edges:
+        for edge in self.edges:
             if t_s < edge < stop:
                 return edge
         return stop

@@ -33,27 +33,78 @@ calls, 10 s), the largest error over all 10,000 samples against a run with 10 µ
 Fourth order: each halving divides the error by about 17. The largest errors come right after a
 voltage jump (the v error is 5e-5 of the jump, in the first 1 ms); one encoder pulse is 1.0e-02 rad
 of motor angle, 170 times the 1 ms figure, and the model's own simplifications (no inductance)
-matter more, so 1 ms is kept. Speed (same command): step(0.001) at the default 1 ms substep
-takes 3-4 µs in plain Python floats. numpy is not used: one evaluation of the 2x2 dynamics
-M̄⁻¹(gain B̄ u − damping B̄ X v) with numpy arrays alone takes about 4 µs, and RK4 needs four.
+matter more, so 1 ms is kept.
+
+Where it runs: rk4() below is the model's one Python implementation, written against an Ops so
+the batch engine (experiments/batch.py) runs it on N robots at once. One robot's plant keeps its
+state in C (plant_csrc/analytic.c, build/plant_analytic.so): the emulator steps it at each of the
+~28 chunks of MCU time in a control period, and step(0.001) took 3-4 µs in Python floats against
+about 0.3 µs in C, called from the emulator's chunk loop without Python in between. The C
+integration evaluates every expression in rk4's order without fused multiply-adds, so both give
+the same bits; tests/test_plant_analytic_c.py checks that against rk4 on random runs. numpy is not
+used for one robot: one evaluation of the 2x2 dynamics M̄⁻¹(gain B̄ u − damping B̄ X v) with numpy
+arrays alone takes about 4 µs, and RK4 needs four.
 """
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import math
 from collections.abc import Iterable, Sequence
 
+from model.config_file import REPO_ROOT
 from model.elementwise import SCALAR
 from model.robot import RobotParams
 from model.scenario import Disturbance, InitialPose, PayloadEvent, Push, Scenario
 
-from .plant import Timeline, check_step, substeps
+from .plant import Timeline, check_step
+
+LIBRARY = REPO_ROOT / "build" / "plant_analytic.so"
+ABI_VERSION = 1  # plant_csrc/analytic.h AP_ABI_VERSION
 
 DEFAULT_MAX_SUBSTEP_S = 1e-3
 # The default substep is at most this fraction of the translational time constant.
 SUBSTEP_PER_TIME_CONSTANT = 0.36
 # Classical RK4 is unstable for h/τ above about 2.785 on a decaying mode; refuse to get near.
 _MAX_STABLE_RATIO = 2.5
+
+_double_p = ctypes.POINTER(ctypes.c_double)
+_DOUBLES = """t_s x_m y_m th_rad s_m v_m_s w_rad_s mass_kg th0_rad force_per_V torque_per_V damp_v damp_w
+    inertia_kgm2 com_offset_m com_offset_sq_m2 dist_amp dist_freq_rad_s max_substep_s gear_ratio
+    wheel_radius_m half_axle_m"""
+_ARRAYS = "payload_t_s payload_kg push_t_s push_duration_s push_force_N push_torque_Nm edges_t_s"
+
+
+class _State(ctypes.Structure):
+    """ap_plant_t (plant_csrc/analytic.h)."""
+
+    _fields_ = [
+        *((name, ctypes.c_double) for name in _DOUBLES.split()),
+        *((name, _double_p) for name in _ARRAYS.split()),
+        *((name, ctypes.c_uint32) for name in ["n_payload", "next_payload", "n_pushes", "n_edges"]),
+    ]
+
+
+@functools.cache
+def _library() -> ctypes.CDLL:
+    """build/plant_analytic.so, loaded once a process (it keeps no state of its own)."""
+    if not LIBRARY.is_file():
+        raise FileNotFoundError(f"{LIBRARY} is missing: build it with `make firmware`")
+    lib = ctypes.CDLL(str(LIBRARY))
+    if lib.ap_abi_version() != ABI_VERSION:
+        raise OSError(
+            f"{LIBRARY}: ABI {lib.ap_abi_version()}, this plant needs {ABI_VERSION}: run `make firmware`"
+        )
+    lib.ap_step.argtypes = [ctypes.POINTER(_State), ctypes.c_double, ctypes.c_double, ctypes.c_double]
+    lib.ap_step.restype = None
+    lib.ap_take_due_payload.argtypes = [ctypes.POINTER(_State)]
+    lib.ap_take_due_payload.restype = None
+    return lib
+
+
+def _doubles(values: Sequence[float]) -> ctypes.Array:
+    return (ctypes.c_double * max(1, len(values)))(*values)
 
 
 class AnalyticPlant:
@@ -71,18 +122,11 @@ class AnalyticPlant:
     ) -> None:
         self.robot = robot
         pose = initial_pose.as_tuple() if isinstance(initial_pose, InitialPose) else tuple(initial_pose)
-        self._x, self._y, self._th = (float(c) for c in pose)
-        self._th0 = self._th
-        self._s = self._v = self._w = 0.0
-        self._t = 0.0
-        self._mass = robot.mass_kg
-        self._timeline = Timeline(payload, pushes)
+        timeline = Timeline(payload, pushes)
         dist = disturbance or Disturbance()
-        self._dist_amp = dist.amplitude
-        self._dist_freq = dist.frequency_rad_s
 
         masses = [robot.mass_kg]
-        for event in self._timeline.payload:
+        for event in timeline.payload:
             masses.append(masses[-1] + event.added_mass_kg)
         if min(masses) <= 0.0:
             raise ValueError(f"payload events make the mass {min(masses)!r} kg; it must stay positive")
@@ -100,14 +144,46 @@ class AnalyticPlant:
             )
         self.max_substep_s = max_substep_s
 
+        self._lib = _library()
+        # the timeline's arrays, kept alive as long as the C state points into them
+        self._arrays = arrays = {
+            "payload_t_s": _doubles([e.t_s for e in timeline.payload]),
+            "payload_kg": _doubles([e.added_mass_kg for e in timeline.payload]),
+            "push_t_s": _doubles([q.t_s for q in timeline.pushes]),
+            "push_duration_s": _doubles([q.duration_s for q in timeline.pushes]),
+            "push_force_N": _doubles([q.force_N for q in timeline.pushes]),
+            "push_torque_Nm": _doubles([q.torque_Nm for q in timeline.pushes]),
+            "edges_t_s": _doubles(timeline.edges),
+        }
         r, big_r = robot.wheel_radius_m, robot.half_axle_m
-        # Force per volt of (u_r + u_l), torque per volt of (u_r − u_l), and the back-EMF
-        # damping of v and ω, all before dividing by m or I − m d².
-        self._force_per_V = robot.torque_gain / r
-        self._torque_per_V = robot.torque_gain * big_r / r
-        self._damp_v = 2.0 * robot.damping / r**2
-        self._damp_w = 2.0 * robot.damping * big_r**2 / r**2
-        self._apply_due_events()
+        x, y, th = (float(c) for c in pose)
+        self._c = _State(
+            x_m=x,
+            y_m=y,
+            th_rad=th,
+            th0_rad=th,
+            mass_kg=robot.mass_kg,
+            # Force per volt of (u_r + u_l), torque per volt of (u_r − u_l), and the back-EMF
+            # damping of v and ω, all before dividing by m or I − m d².
+            force_per_V=robot.torque_gain / r,
+            torque_per_V=robot.torque_gain * big_r / r,
+            damp_v=2.0 * robot.damping / r**2,
+            damp_w=2.0 * robot.damping * big_r**2 / r**2,
+            inertia_kgm2=robot.inertia_kgm2,
+            com_offset_m=robot.com_offset_m,
+            com_offset_sq_m2=robot.com_offset_m**2,
+            dist_amp=dist.amplitude,
+            dist_freq_rad_s=dist.frequency_rad_s,
+            max_substep_s=max_substep_s,
+            gear_ratio=robot.gear_ratio,
+            wheel_radius_m=r,
+            half_axle_m=big_r,
+            n_payload=len(timeline.payload),
+            n_pushes=len(timeline.pushes),
+            n_edges=len(timeline.edges),
+            **{name: ctypes.cast(array, _double_p) for name, array in arrays.items()},
+        )
+        self._lib.ap_take_due_payload(self._c)  # events at t = 0
 
     @classmethod
     def from_scenario(cls, robot: RobotParams, scenario: Scenario, **options: float | None) -> AnalyticPlant:
@@ -126,71 +202,49 @@ class AnalyticPlant:
     @property
     def t_s(self) -> float:
         """Plant time in seconds, 0 at construction."""
-        return self._t
+        return self._c.t_s
 
     @property
     def mass_kg(self) -> float:
         """The robot's mass now, payload included."""
-        return self._mass
+        return self._c.mass_kg
 
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
         check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
-        t_end = self._t + dt_s
-        while True:  # piece by piece (Timeline.pieces() without a generator: this is the hot path)
-            stop = self._timeline.piece_end(self._t, t_end)
-            span = stop - self._t
-            if span > 0.0:
-                n = substeps(span, self.max_substep_s)
-                self._integrate(span / n, n, u_r_V, u_l_V, self._timeline.push(self._t + 0.5 * span))
-            self._t = stop
-            self._apply_due_events()
-            if stop >= t_end:
-                return
+        self._lib.ap_step(self._c, dt_s, u_r_V, u_l_V)
+
+    def native_step(self) -> tuple[int, int]:
+        """(ap_machine_step, this plant's C state): the emulator's chunk loop steps the plant
+        without coming back to Python (sim_mcu.machine)."""
+        return ctypes.cast(self._lib.ap_machine_step, ctypes.c_void_p).value, ctypes.addressof(self._c)
 
     def motor_angles_rad(self) -> tuple[float, float]:
         """Cumulative motor-shaft angles (right, left): N × wheel angle, rising when moving forward."""
-        return motor_angles_rad(self.robot, self._s, self._th, self._th0)
+        c = self._c
+        return motor_angles_rad(self.robot, c.s_m, c.th_rad, c.th0_rad)
 
     def wheel_angles_rad(self) -> tuple[float, float]:
         """Cumulative wheel angles (right, left) since t = 0."""
+        c = self._c
         r, big_r = self.robot.wheel_radius_m, self.robot.half_axle_m
-        turn = big_r * (self._th - self._th0)
-        return ((self._s + turn) / r, (self._s - turn) / r)
+        turn = big_r * (c.th_rad - c.th0_rad)
+        return ((c.s_m + turn) / r, (c.s_m - turn) / r)
 
     def pose(self) -> tuple[float, float, float]:
         """(x_m, y_m, theta_rad) of C (= the axle midpoint P for d = 0); theta is not wrapped."""
-        return (self._x, self._y, self._th)
+        c = self._c
+        return (c.x_m, c.y_m, c.th_rad)
 
     def velocity(self) -> tuple[float, float]:
         """(v_m_s, omega_rad_s) of the axle midpoint."""
-        return (self._v, self._w)
+        c = self._c
+        return (c.v_m_s, c.w_rad_s)
 
     def state(self) -> tuple[float, ...]:
         """(t, x, y, θ, s, v, ω, m): everything that evolves, for tests and logs."""
-        return (self._t, self._x, self._y, self._th, self._s, self._v, self._w, self._mass)
-
-    # --- internals -------------------------------------------------------------------------------
-
-    def _apply_due_events(self) -> None:
-        self._mass += self._timeline.take_payload(self._t)
-
-    def _integrate(self, h: float, n: int, u_r: float, u_l: float, push: tuple[float, float]) -> None:
-        """n RK4 substeps of length h from self._t; voltages, mass and pushes constant (no event inside)."""
-        m = self._mass
-        j = self.robot.inertia_kgm2 - m * self.robot.com_offset_m**2
-        coefficients = (
-            (self._force_per_V * (u_r + u_l) + push[0]) / m,
-            (self._torque_per_V * (u_r - u_l) + push[1]) / j,
-            self._damp_v / m,
-            self._damp_w / j,
-            self._dist_amp / m,
-            self._dist_amp / j,
-        )
-        state = (self._x, self._y, self._th, self._s, self._v, self._w)
-        disturbed = bool(coefficients[4] or coefficients[5])
-        state = rk4(state, coefficients, self.robot.com_offset_m, self._dist_freq, self._t, h, n, disturbed)
-        self._x, self._y, self._th, self._s, self._v, self._w = state
+        c = self._c
+        return (c.t_s, c.x_m, c.y_m, c.th_rad, c.s_m, c.v_m_s, c.w_rad_s, c.mass_kg)
 
 
 def time_constants_s(robot: RobotParams, mass_kg, inertia_kgm2):

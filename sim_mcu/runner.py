@@ -24,7 +24,7 @@ from protocol import FLAG_STREAM, Decoder, Info, Pwm, Sample, Stop
 
 from .faults import FaultModel
 from .machine import Machine
-from .mcu import EV_TX_BYTE, TCY_HZ
+from .mcu import TCY_HZ
 from .pty_link import PtyLink
 
 CHUNK_CYCLES = TCY_HZ // 1000  # the plant is stepped at least every 1 ms of virtual time
@@ -141,10 +141,9 @@ class Runner:
                 if self._waiting_since is None:
                     # Between an answer and the next SAMPLE the host has nothing to say: run a
                     # few chunks before looking at the pty again.
-                    for _ in range(LOCKSTEP_BURST):
-                        self._advance()
-                        if self._waiting_since is not None:
-                            break
+                    left = LOCKSTEP_BURST
+                    while left and self._waiting_since is None:
+                        left -= self._advance(left)
                     anchor = time.monotonic() - self.machine.t_s
                     continue
                 if now - self._waiting_since <= ANSWER_TIMEOUT_S and self.link.listening():
@@ -162,7 +161,7 @@ class Runner:
                 anchor = now - vt
             # Lockstep keeps whole 1 ms chunks while it follows the wall clock too: where a chunk
             # ends can shift the super-loop's phase, so the pinned runs depend on the chunk size.
-            self._advance(CHUNK_CYCLES if self.lockstep else REALTIME_CHUNK_CYCLES)
+            self._advance(1, CHUNK_CYCLES if self.lockstep else REALTIME_CHUNK_CYCLES)
         wall = time.monotonic() - wall0
         return Summary(
             virtual_s=self._virtual_before_s + self.machine.t_s,
@@ -190,15 +189,18 @@ class Runner:
             taken = self.machine.mcu.host_send(self._backlog)
             self._backlog = self._backlog[taken:]
 
-    def _advance(self, max_cycles: int = CHUNK_CYCLES) -> None:
-        if not self.machine.advance(max_cycles) & EV_TX_BYTE:
-            return  # bytes reach the host side only with this event
+    def _advance(self, chunks: int, chunk_cycles: int = CHUNK_CYCLES) -> int:
+        """Run up to `chunks` chunks (fewer if a frame from the MCU ends one) and pass on what
+        the MCU sent; returns the chunks run."""
+        ran, sent = self.machine.run(chunks, chunk_cycles)
+        if not sent:
+            return ran
         # What the MCU sent is looked at a frame at a time: nothing can happen before a frame's
         # delimiter, and decoding a byte at a time cost as much as running the chunk.
-        self._sent += self.machine.mcu.host_recv()
+        self._sent += sent
         end = self._sent.rfind(0)
         if end < 0:
-            return
+            return ran
         out, self._sent = self._sent[: end + 1], self._sent[end + 1 :]
         sample_out = False
         for _, msg in self._from_mcu.feed(out):
@@ -223,3 +225,4 @@ class Runner:
         if end >= 0:
             self.link.write(self._outbox[: end + 1])
             self._outbox = self._outbox[end + 1 :]
+        return ran

@@ -253,13 +253,3 @@ def test_push_moves_the_robot_and_acts_exactly_over_its_span():
     assert during.velocity()[0] == pytest.approx(
         50.0 * ROBOT.wheel_radius_m**2 / (2 * ROBOT.damping), rel=1e-3
     )
-
-
-def test_a_1_ms_step_takes_the_same_substeps_late_in_a_run_as_early():
-    plant = AnalyticPlant(ROBOT)
-    plant._t = 100.0  # t_end − t is then 1 ms + 4.8e-15 s
-    calls = []
-    original = plant._integrate
-    plant._integrate = lambda h, n, *rest: (calls.append(n), original(h, n, *rest))
-    plant.step(0.001, 5.0, 5.0)
-    assert calls == [1]

@@ -32,10 +32,11 @@ class FakeMachine:
     def t_s(self) -> float:
         return self.cycles / TCY_HZ
 
-    def advance(self, max_cycles: int) -> int:
-        self.cycles += max_cycles
-        self.ahead_s.append(self.t_s - (self.clock[0] - self.wall0))
-        return 0
+    def run(self, chunks: int, chunk_cycles: int) -> tuple[int, bytes]:
+        for _ in range(chunks):
+            self.cycles += chunk_cycles
+            self.ahead_s.append(self.t_s - (self.clock[0] - self.wall0))
+        return chunks, b""
 
 
 class FakeLink:

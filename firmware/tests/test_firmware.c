@@ -5,10 +5,12 @@
  * Build and run: `make build/test_firmware && build/test_firmware`. Each test runs on a fresh
  * emu_reset(); the last line printed is `N passed, M failed`, and the exit status is non-zero
  * when any test failed. */
+#include <math.h>
 #include <stdarg.h>
 #include <stdbool.h>
 #include <stdint.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
@@ -1105,31 +1107,128 @@ static void test_encoders_right_and_left_are_independent(void)
     CHECK(l0 == (uint16_t)(l1 - 77u), "count_l %u, want %u", l0, (uint16_t)(l1 - 77u));
 }
 
-/* emu_step, the emulator's one call a chunk: both encoders, then emu_run, then the events. */
-static void test_step_moves_both_encoders_then_runs_and_hands_over_the_events(void)
+/* A plant for emu_machine_run: both shafts turn at a fixed rate; it can fail or diverge on cue. */
+typedef struct {
+    double rate_rad_s;
+    double angle_rad;
+    double dt_total_s;
+    uint32_t calls;
+    uint32_t fail_at;     /* return nonzero at this call (0: never) */
+    uint32_t nan_at;      /* give a NaN angle at this call (0: never) */
+} stub_plant_t;
+
+static int stub_plant_step(void *plant, double dt_s, double u_r_V, double u_l_V, double *angles_rad)
 {
+    stub_plant_t *p = plant;
+    (void)u_r_V;
+    (void)u_l_V;
+    p->calls++;
+    p->dt_total_s += dt_s;
+    p->angle_rad += p->rate_rad_s * dt_s;
+    angles_rad[0] = p->calls == p->nan_at ? NAN : p->angle_rad;
+    angles_rad[1] = -p->angle_rad;
+    return p->calls == p->fail_at;
+}
+
+#define QUARTERS_PER_RAD (4.0 * 600.0 / (2.0 * 3.14159265358979323846))
+
+static emu_machine_t stub_machine(stub_plant_t *plant)
+{
+    emu_machine_t m;
+    memset(&m, 0, sizeof m);
+    m.plant_step = stub_plant_step;
+    m.plant = plant;
+    m.quarters_per_rad = QUARTERS_PER_RAD;
+    m.cycles = emu_cycles();
+    return m;
+}
+
+static void test_machine_runs_no_plant_before_the_scenario_clock_starts(void)
+{
+    stub_plant_t plant = {.rate_rad_s = 10.0};
+    emu_machine_t m = stub_machine(&plant);
+    uint8_t out[256];
+    uint32_t out_len = 0, ran;
+
+    ran = emu_machine_run(&m, 5u, (uint32_t)ms(1.0), out, (uint32_t)sizeof out, &out_len);
+    CHECK(ran == 5u, "ran %u of 5 chunks with nothing to send", ran);
+    CHECK(plant.calls == 0u, "plant stepped %u times with the motors off and the clock stopped", plant.calls);
+    CHECK(m.cycles == emu_cycles(), "machine time %llu, MCU %llu", (unsigned long long)m.cycles,
+          (unsigned long long)emu_cycles());
+    CHECK(out_len == 0u && !m.failed, "out_len %u failed %u", out_len, m.failed);
+}
+
+static void test_machine_steps_the_plant_over_each_chunk_and_hands_its_shafts_to_the_encoders(void)
+{
+    stub_plant_t plant = {.rate_rad_s = 20.0};
+    emu_machine_t m = stub_machine(&plant);
+    uint8_t out[512];
+    uint32_t out_len = 0, ran = 0, frames = 0, i;
+    uint64_t c0;
     uint16_t r0, l0, r1, l1;
-    uint32_t seen = 0;
-    int chunks = 0;
 
     REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
     REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
-    shaft[0] += 4 * 200;
-    shaft[1] -= 4 * 50;
-    while (!(seen & EMU_EV_TX_BYTE) && chunks < 40) {
-        uint64_t before = emu_cycles();
-        uint64_t done = emu_step((uint32_t)ms(1.0), shaft[0], shaft[1]);
-        CHECK((done & 0xFFFFFFFFu) == emu_cycles() - before, "cycles %llu returned, %llu run",
-              (unsigned long long)(done & 0xFFFFFFFFu), (unsigned long long)(emu_cycles() - before));
-        CHECK(emu_take_events() == 0u, "events left behind by emu_step");
-        seen |= (uint32_t)(done >> 32);
-        pump();
-        chunks++;
+    m.cycles = c0 = emu_cycles();
+    m.started = 1u;
+    while (m.cycles - c0 < ms(40.0)) { /* a chunk ends early at each byte sent */
+        ran += emu_machine_run(&m, 8u, (uint32_t)ms(1.0), out, (uint32_t)sizeof out, &out_len);
     }
-    CHECK(seen & EMU_EV_TX_BYTE, "no byte sent in %d chunks of 1 ms", chunks);
+    CHECK(plant.calls == ran, "plant stepped %u times in %u chunks", plant.calls, ran);
+    CHECK(fabs(plant.dt_total_s - (double)(m.cycles - c0) / EMU_TCY_HZ) < 1e-12, "plant ran %.9f s, MCU %.9f s",
+          plant.dt_total_s, (double)(m.cycles - c0) / EMU_TCY_HZ);
+    CHECK(m.cycles == emu_cycles(), "machine time %llu, MCU %llu", (unsigned long long)m.cycles,
+          (unsigned long long)emu_cycles());
+    CHECK(m.quarters[0] == (int64_t)floor(plant.angle_rad * QUARTERS_PER_RAD), "right %lld quarters for %.6f rad",
+          (long long)m.quarters[0], plant.angle_rad);
+    CHECK(m.quarters[1] == (int64_t)floor(-plant.angle_rad * QUARTERS_PER_RAD), "left %lld quarters for %.6f rad",
+          (long long)m.quarters[1], -plant.angle_rad);
+    for (i = 0; i < out_len; i++) {
+        frames += out[i] == 0u;
+    }
+    CHECK(frames >= 3u, "%u frames in %u bytes sent in 40 ms of streaming every 10 ms", frames, out_len);
+    /* the encoders have the quarters the plant's shafts gave in the last chunk */
     REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
-    CHECK(r1 == (uint16_t)(r0 + 200u), "count_r %u, want %u", r1, (uint16_t)(r0 + 200u));
-    CHECK(l1 == (uint16_t)(l0 - 50u), "count_l %u, want %u", l1, (uint16_t)(l0 - 50u));
+    CHECK(abs((int16_t)(uint16_t)(r1 - r0) - (int)(m.quarters[0] / 4)) <= 1, "count_r moved %d, shaft %lld quarters",
+          (int16_t)(uint16_t)(r1 - r0), (long long)m.quarters[0]);
+    CHECK(abs((int16_t)(uint16_t)(l1 - l0) - (int)(m.quarters[1] / 4)) <= 1, "count_l moved %d, shaft %lld quarters",
+          (int16_t)(uint16_t)(l1 - l0), (long long)m.quarters[1]);
+}
+
+static void test_machine_stops_after_the_chunk_that_ends_a_frame(void)
+{
+    stub_plant_t plant = {.rate_rad_s = 0.0};
+    emu_machine_t m = stub_machine(&plant);
+    uint8_t out[512];
+    uint32_t out_len = 0, ran, zeros = 0, i;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
+    run_ms(2.0);
+    m.cycles = emu_cycles();
+    ran = emu_machine_run(&m, 40u, (uint32_t)ms(1.0), out, (uint32_t)sizeof out, &out_len);
+    for (i = 0; i < out_len; i++) {
+        zeros += out[i] == 0u;
+    }
+    CHECK(ran < 40u, "ran all 40 chunks while streaming every 10 ms");
+    CHECK(zeros == 1u && out[out_len - 1u] == 0u, "%u delimiters in %u bytes, the last byte 0x%02x", zeros, out_len,
+          out_len ? out[out_len - 1u] : 0u);
+}
+
+static void test_machine_stops_at_a_failed_or_diverged_plant_step(void)
+{
+    stub_plant_t failing = {.rate_rad_s = 1.0, .fail_at = 3};
+    stub_plant_t diverging = {.rate_rad_s = 1.0, .nan_at = 2};
+    emu_machine_t m = stub_machine(&failing);
+    uint8_t out[64];
+    uint32_t out_len = 0, ran;
+
+    m.started = 1u;
+    ran = emu_machine_run(&m, 10u, (uint32_t)ms(1.0), out, (uint32_t)sizeof out, &out_len);
+    CHECK(ran == 3u && m.failed == EMU_MACHINE_PLANT_FAILED, "ran %u, failed %u", ran, m.failed);
+    m = stub_machine(&diverging);
+    m.started = 1u;
+    ran = emu_machine_run(&m, 10u, (uint32_t)ms(1.0), out, (uint32_t)sizeof out, &out_len);
+    CHECK(ran == 2u && m.failed == EMU_MACHINE_ANGLE_INVALID, "ran %u, failed %u", ran, m.failed);
 }
 
 static void test_sample_reports_counts_latched_at_its_tick(void)
@@ -1849,7 +1948,10 @@ static const test_t tests[] = {
     TEST(test_encoder_forward_raises_and_reverse_lowers_counts),
     TEST(test_encoder_counts_wrap_modulo_65536),
     TEST(test_encoders_right_and_left_are_independent),
-    TEST(test_step_moves_both_encoders_then_runs_and_hands_over_the_events),
+    TEST(test_machine_runs_no_plant_before_the_scenario_clock_starts),
+    TEST(test_machine_steps_the_plant_over_each_chunk_and_hands_its_shafts_to_the_encoders),
+    TEST(test_machine_stops_after_the_chunk_that_ends_a_frame),
+    TEST(test_machine_stops_at_a_failed_or_diverged_plant_step),
     TEST(test_sample_reports_counts_latched_at_its_tick),
     TEST(test_interrupt_load_stays_within_5_percent_in_the_control_loop),
     TEST(test_watchdog_stops_motors_after_six_periods),

@@ -302,15 +302,6 @@ uint32_t emu_take_events(void)
     return ev;
 }
 
-uint64_t emu_step(uint32_t max_cycles, int64_t right_quarters, int64_t left_quarters)
-{
-    uint64_t cycles;
-    emu_set_encoder(0u, right_quarters);
-    emu_set_encoder(1u, left_quarters);
-    cycles = emu_run(max_cycles);
-    return cycles | ((uint64_t)emu_take_events() << 32);
-}
-
 void emu_get_counters(emu_counters_t *out)
 {
     *out = emu_count;

@@ -8,7 +8,7 @@
 
 /* sim_mcu/mcu.py restates the constants and signatures below for ctypes: bump the ABI
  * version whenever one of them changes, and the emulator refuses images of another version. */
-#define EMU_ABI_VERSION 3
+#define EMU_ABI_VERSION 4
 #define EMU_EEPROM_SIZE 256u
 #define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
 
@@ -54,10 +54,31 @@ uint64_t emu_cycles(void);
  * returns the cycles run. */
 uint32_t emu_run(uint32_t max_cycles);
 uint32_t emu_take_events(void);
-/* One call per chunk of the emulator's main loop: both encoders to these shaft positions
- * (as emu_set_encoder), then emu_run(max_cycles), then emu_take_events(); returns the cycles
- * run in the low 32 bits and the events in the high 32. */
-uint64_t emu_step(uint32_t max_cycles, int64_t right_quarters, int64_t left_quarters);
+/* The emulator's machine (sim_mcu/machine.py): the MCU runs a chunk, then the plant is stepped
+ * over the cycles it ran with the motor voltages that were in force, and its shaft angles go
+ * to the encoders, quantized to quarter pulses, before the next chunk. A plant step returns
+ * 0, or nonzero to stop the machine (a Python plant's exception). */
+typedef int (*emu_plant_fn)(void *plant, double dt_s, double u_r_V, double u_l_V, double *angles_rad);
+
+typedef struct {
+    emu_plant_fn plant_step;
+    void *plant;
+    double quarters_per_rad;
+    int64_t quarters[2];      /* right, left: given to the MCU with its next chunk */
+    uint64_t cycles;          /* the MCU's virtual time, as emu_cycles() */
+    uint32_t started;         /* the scenario clock runs: the plant is stepped */
+    uint32_t failed;          /* why the last run stopped early, if it did: */
+} emu_machine_t;
+#define EMU_MACHINE_PLANT_FAILED 1u  /* a plant step returned nonzero */
+#define EMU_MACHINE_ANGLE_INVALID 2u /* a shaft angle was not finite, or beyond int64_t quarters */
+
+/* Runs up to `chunks` chunks of at most chunk_cycles each (a chunk ends early at an event), and
+ * returns how many ran. Stops after the chunk in which a frame's delimiter (0x00) left the
+ * USART, when `out` is full, or when the plant fails. The bytes the MCU sent are appended to
+ * out[*out_len..cap). The scenario clock starts with the first chunk a motor is driven in.
+ * The caller clears `failed`. */
+uint32_t emu_machine_run(emu_machine_t *m, uint32_t chunks, uint32_t chunk_cycles, uint8_t *out, uint32_t cap,
+                         uint32_t *out_len);
 /* The cost model in force; emu_reset() keeps it. */
 void emu_set_costs(const emu_costs_t *costs);
 void emu_get_costs(emu_costs_t *out);
