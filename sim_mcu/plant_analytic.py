@@ -39,7 +39,8 @@ Where it runs: rk4() below is the model's one Python implementation, written aga
 the batch engine (experiments/batch.py) runs it on N robots at once. One robot's plant keeps its
 state in C (plant_csrc/analytic.c, build/plant_analytic.so): the emulator steps it at each of the
 ~28 chunks of MCU time in a control period, and step(0.001) took 3-4 µs in Python floats against
-about 0.3 µs in C, called from the emulator's chunk loop without Python in between. The C
+0.10-0.15 µs in C (with the disturbance on; a C loop of 10⁶ steps at -O2), called from the
+emulator's chunk loop without Python in between. The C
 integration evaluates every expression in rk4's order without fused multiply-adds, so both give
 the same bits; tests/test_plant_analytic_c.py checks that against rk4 on random runs. numpy is not
 used for one robot: one evaluation of the 2x2 dynamics M̄⁻¹(gain B̄ u − damping B̄ X v) with numpy
