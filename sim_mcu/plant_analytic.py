@@ -29,7 +29,7 @@ event at t = 5.0005 s inside a step, random voltages in ±12 V per wheel held fo
 calls, 10 s), the largest error over all 10,000 samples against a run with 10 µs substeps:
     substep 1 ms:    position 2.2e-08 m, θ 4.0e-12 rad, v 8.0e-06 m/s, motor angles 6.3e-05 rad
     substep 0.5 ms:  position 1.2e-09 m, θ 3.1e-13 rad, v 4.3e-07 m/s, motor angles 3.4e-06 rad
-    substep 0.25 ms: position 7.0e-11 m, θ 6.9e-14 rad, v 2.5e-08 m/s, motor angles 2.0e-07 rad
+    substep 0.25 ms: position 7.0e-11 m, θ 6.7e-14 rad, v 2.5e-08 m/s, motor angles 2.0e-07 rad
 Fourth order: each halving divides the error by about 17. The largest errors come right after a
 voltage jump (the v error is 5e-5 of the jump, in the first 1 ms); one encoder pulse is 1.0e-02 rad
 of motor angle, 170 times the 1 ms figure, and the model's own simplifications (no inductance)
