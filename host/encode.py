@@ -15,6 +15,8 @@ from host.control.odometry import Pose
 from .channels import REFERENCE_FRAME, ROBOT_FRAME, WORLD
 
 NS_PER_S = 1_000_000_000
+# Made once: json.dumps builds a new encoder on every call that is given an option.
+_STRICT_JSON = json.JSONEncoder(allow_nan=False)
 
 
 def ns(t_s: float) -> int:
@@ -30,13 +32,14 @@ def json_bytes(message: dict[str, object]) -> bytes:
     """Strict JSON; a NaN or infinity, which strict JSON has no word for, is written as Python
     writes it (NaN, Infinity), so nothing is lost and Python's reader still takes it back."""
     try:
-        return json.dumps(message, allow_nan=False).encode()
+        return _STRICT_JSON.encode(message).encode()
     except ValueError:
         return json.dumps(message).encode()
 
 
 def wire(data: bytes) -> bytes:
-    return json_bytes({"data": base64.b64encode(data).decode("ascii")})
+    """json_bytes({"data": base64 of data}), written out: base64 has nothing JSON escapes."""
+    return b'{"data": "' + base64.b64encode(data) + b'"}'
 
 
 def wire_data(message: dict[str, str]) -> bytes:

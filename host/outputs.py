@@ -25,15 +25,22 @@ class RunLog:
         self._blanks = ("",) * len(self.fields)  # a field missing from a row is an empty cell
         self._file: IO[str] = path.open("w", newline="", encoding="utf-8")
         self._csv = csv.writer(self._file, lineterminator="\n")
+        self._lines: dict[tuple[type, ...], str] = {}  # _line_format of each row's value types
         self._csv.writerow(self.fields)
         self._file.flush()
         self._flushed_at = time.monotonic()
         self.rows = 0
 
     def write(self, row: dict[str, object]) -> None:
-        self._csv.writerow(
-            [f"{v:.9g}" if isinstance(v, float) else v for v in map(row.get, self.fields, self._blanks)]
-        )
+        values = tuple(map(row.get, self.fields, self._blanks))
+        kinds = tuple(map(type, values))
+        line = self._lines.get(kinds)
+        if line is None:
+            line = self._lines[kinds] = _line_format(kinds)
+        if line:
+            self._file.write(line % values)
+        else:
+            self._csv.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in values])
         self.rows += 1
         if time.monotonic() - self._flushed_at >= FLUSH_EVERY_S:
             self.flush()
@@ -44,6 +51,17 @@ class RunLog:
 
     def close(self) -> None:
         self._file.close()
+
+
+def _line_format(kinds: tuple[type, ...]) -> str:
+    """A %-format that writes a row of values of these types as the csv writer does (a float with
+    9 significant digits, an int as it is; neither is ever quoted), in one call instead of one
+    per value; "" when a value is of another type (a missing field's "", a bool, a subclass),
+    which the csv writer then writes."""
+    cells = {float: "%.9g", int: "%d"}
+    if not all(kind in cells for kind in kinds):
+        return ""
+    return ",".join(cells[kind] for kind in kinds) + "\n"
 
 
 def _clean(value: object) -> object:

@@ -68,6 +68,8 @@ class Recorder:
         self._link_stats = link_stats
         self._to_host = p.Decoder("host")  # the same decoding as the link's, on the same bytes
         self._to_mcu = p.Decoder("mcu")
+        # Each decoder's errors, lost frames and counters when it last showed damage.
+        self._seen = {d: (0, 0, vars(d.stats).copy()) for d in (self._to_host, self._to_mcu)}
         self._frame_topics = {cls: FRAMES + layout.name for cls, layout in p.LAYOUTS.items()}
         self._t_ns = 0
         self._trail: list[scene.XY] = []
@@ -84,14 +86,24 @@ class Recorder:
         for chunk in self._tapped.take():
             topic, decoder = (WIRE_TO_MCU, self._to_mcu) if chunk.to_mcu else (WIRE_TO_HOST, self._to_host)
             self._send(topic, encode.wire(chunk.data), self._t_ns, chunk.wall_ns)
-            before = vars(decoder.stats).copy()
             for seq, msg in decoder.feed(chunk.data):
                 self._send(self._frame_topics[type(msg)], encode.frame(seq, msg), self._t_ns, chunk.wall_ns)
-            damage = receive_damage(before, vars(decoder.stats))
+            damage = self._damage(decoder)
             if damage:
                 direction = "host -> MCU" if chunk.to_mcu else "MCU -> host"
                 text = f"{direction}: {damage}"
                 self._send(EVENTS, encode.log(self._t_ns, LogLevel.Warning, text), self._t_ns, chunk.wall_ns)
+
+    def _damage(self, decoder: p.Decoder) -> str:
+        """What went wrong in decoder since it last showed damage ("" for nothing). Two sums
+        tell whether anything did, instead of copying and comparing every counter per chunk."""
+        stats = decoder.stats
+        errors, lost, before = self._seen[decoder]
+        if stats.errors == errors and stats.lost_frames == lost:
+            return ""
+        after = vars(stats).copy()
+        self._seen[decoder] = (stats.errors, stats.lost_frames, after)
+        return receive_damage(before, after)
 
     def on_row(self, row: dict[str, float]) -> None:
         """One SAMPLE answered: its wire bytes, its frames, the row, the poses, the scene."""

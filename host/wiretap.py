@@ -8,8 +8,7 @@ and passes it on), or the replay's port of recorded chunks.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 from protocol.link import RobotLink
 
@@ -27,9 +26,9 @@ class Port(Protocol):
     def close(self) -> None: ...
 
 
-@dataclass(frozen=True)
-class Chunk:
-    """One read or write of the port."""
+class Chunk(NamedTuple):
+    """One read or write of the port (a tuple: two are made every period, and a frozen
+    dataclass takes three times as long to make)."""
 
     wall_ns: int  # time.time_ns() when it was read or written
     to_mcu: bool

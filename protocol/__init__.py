@@ -1,6 +1,6 @@
 """Protocol v1 between the PC host and the robot's microcontroller (see SPEC.md)."""
 
-from .codec import MAX_PAYLOAD, Decoder, DecoderStats, Rejected, crc16, encode
+from .codec import MAX_PAYLOAD, Decoder, DecoderStats, Rejected, crc16, encode, frame_length
 from .messages import (
     BY_CODE,
     BY_NAME,
@@ -63,4 +63,5 @@ __all__ = [
     "Stop",
     "crc16",
     "encode",
+    "frame_length",
 ]

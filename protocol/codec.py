@@ -23,6 +23,12 @@ MAX_ENCODED = MAX_PAYLOAD + 1
 Receiver = Literal["mcu", "host"]
 
 
+def frame_length(cls: type[Message]) -> int:
+    """The wire bytes of every frame of this type, the delimiter included: its payload has a fixed
+    size (code, seq, body, CRC), and COBS adds exactly one byte to a payload under 254 bytes."""
+    return 2 + LAYOUTS[cls].body.size + 2 + 1 + 1
+
+
 def crc16(data: bytes) -> int:
     """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final XOR)."""
     return binascii.crc_hqx(data, 0xFFFF)
@@ -102,23 +108,37 @@ class Decoder:
         self.stats = DecoderStats()
         self.rejected: list[Rejected] = []
 
+    @property
+    def partial_bytes(self) -> int:
+        """Bytes of the frame in progress held so far (none just after a delimiter)."""
+        return len(self._buf)
+
     def feed(self, chunk: bytes) -> list[tuple[int, Message]]:
         self.rejected = []
         out = []
-        for byte in chunk:
-            if byte != 0:
-                if len(self._buf) < MAX_ENCODED + 1:
-                    self._buf.append(byte)
-                else:
-                    self._overflow = True
-                continue
+        # Frame by frame, not byte by byte: bytes.find runs in C, and a frame is only looked at
+        # once its delimiter has come.
+        start = 0
+        while (end := chunk.find(0, start)) >= 0:
+            self._hold(chunk[start:end])
             if self._buf:
                 frame = self._finish(bytes(self._buf), self._overflow)
                 if frame is not None:
                     out.append(frame)
             self._buf.clear()
             self._overflow = False
+            start = end + 1
+        self._hold(chunk[start:])
         return out
+
+    def _hold(self, piece: bytes) -> None:
+        """Keep the bytes of the frame in progress, up to one more than a frame can have; any
+        beyond make it an overflow."""
+        room = MAX_ENCODED + 1 - len(self._buf)
+        if len(piece) > room:
+            self._overflow = True
+            piece = piece[:room]
+        self._buf += piece
 
     def _finish(self, encoded: bytes, overflow: bool) -> tuple[int, Message] | None:
         try:

@@ -8,6 +8,7 @@ dead link, a refused setting) raises LinkError with the port and the cause in it
 
 from __future__ import annotations
 
+import functools
 import os
 import stat
 import time
@@ -107,9 +108,10 @@ class RobotLink:
 
     # --- receiving ----------------------------------------------------------------------------
 
-    def _read(self) -> None:
+    def _read(self, at_least: int = 1) -> None:
+        """Read what is waiting, or wait (up to the port's timeout) for at_least bytes."""
         try:
-            data = self._port.read(max(1, self._port.in_waiting))
+            data = self._port.read(max(at_least, self._port.in_waiting))
         except (serial.SerialException, OSError) as exc:
             raise _port_error(self.port_name, "read failed", exc) from None
         if self.received is not None:
@@ -120,20 +122,28 @@ class RobotLink:
             self._pending.append(frame)
         del self._pending[:-MAX_PENDING]
 
+    def _missing_bytes(self, kinds: tuple[type, ...]) -> int:
+        """How many more bytes must come before a frame of these kinds can be complete: a read
+        that waits for them all is one pyserial call (one select, one read) instead of one per
+        piece of the frame, and never waits past the end of the frame awaited. Whatever the
+        bytes held so far are (the frame's start, or another frame's), at least the shortest
+        frame of these kinds less what is held must still come."""
+        return max(1, _shortest_frame(kinds) - self.decoder.partial_bytes)
+
     def receive(self, kind: type | tuple[type, ...], timeout_s: float) -> tuple[int, p.Message]:
         """The oldest received frame of this kind; frames of other kinds stay queued."""
         end = time.monotonic() + timeout_s
+        kinds = kind if isinstance(kind, tuple) else (kind,)
         while True:
             frame = self._take(kind)
             if frame is not None:
                 return frame
             if time.monotonic() > end:
-                kinds = kind if isinstance(kind, tuple) else (kind,)
                 raise LinkTimeout(
                     f"{self.port_name}: no {' or '.join(k.__name__ for k in kinds)} within {timeout_s:g} s "
                     "(is the robot powered, and the baud rate right?)"
                 )
-            self._read()
+            self._read(self._missing_bytes(kinds))
 
     def poll(self, kind: type | tuple[type, ...]) -> tuple[int, p.Message] | None:
         """The oldest frame of this kind received so far, or None; does not wait."""
@@ -202,6 +212,12 @@ class RobotLink:
 
     def stats(self) -> p.Stats:
         return self.request(p.GetStats(), p.Stats)
+
+
+@functools.cache
+def _shortest_frame(kinds: tuple[type, ...]) -> int:
+    """Wire bytes of the shortest frame of a message type that is one of kinds (1 for none)."""
+    return min((p.frame_length(cls) for cls in p.LAYOUTS if issubclass(cls, kinds)), default=1)
 
 
 def count_delta(before: int, after: int) -> int:

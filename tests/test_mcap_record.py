@@ -24,7 +24,7 @@ from test_host_run import host_run, wait_rows
 from host.control.gains import load_settings
 from host.control.registry import make_controller
 from host.layout import LAYOUT_FILE, layout_json
-from host.mcap_sink import spill_chunk_indexes
+from host.mcap_sink import FastMessages, spill_chunk_indexes
 from host.outputs import read_log
 from host.recording import PARSE_ERRORS
 from host.session import ControlSession
@@ -249,17 +249,20 @@ def test_replay_with_another_controller_writes_its_log_beside_the_recording(circ
     assert len(rows) == SAMPLES_140_S and "xi_r" in rows[0] and "U1" not in rows[0]
 
 
-def _chunked_file(spill: bool) -> tuple[bytes, int]:
-    """An MCAP file of 200 chunks, written by mcap's Writer as it is or with its chunk indexes
-    spilled to a temporary file; (its bytes, the length of the writer's index list)."""
+def _chunked_file(spill: bool, fast: bool = False, chunk_size: int = 1 << 20) -> tuple[bytes, int]:
+    """An MCAP file of 200 chunks or more, written by mcap's Writer as it is or with its chunk
+    indexes spilled to a temporary file, its messages added by the Writer or by FastMessages;
+    (its bytes, the length of the writer's index list)."""
     out = io.BytesIO()
-    writer = Writer(out, compression=CompressionType.ZSTD)
+    writer = Writer(out, compression=CompressionType.ZSTD, chunk_size=chunk_size)
     spilled = spill_chunk_indexes(writer) if spill else None
+    add_message = FastMessages(writer).add if fast else writer.add_message
     writer.start(profile="", library="test")
     schema = writer.register_schema("s", "jsonschema", b"{}")
     channels = [writer.register_channel(f"/c{i}", "json", schema) for i in range(5)]
     for k in range(1000):
-        writer.add_message(channels[k % 5], k * 1000, b'{"k": %d}' % k, k * 1000, k)
+        t_ns = (k * 7919) % 1000 * 1000  # out of order, so that the start and end times matter
+        add_message(channels[k % 5], t_ns, b'{"k": %d}' % k, k * 1000, k)
         if k % 5 == 4:
             writer.flush()
     held = len(spilled) if spilled is not None else len(writer._Writer__chunk_indices)
@@ -277,3 +280,11 @@ def test_spilled_chunk_indexes_give_the_same_file_byte_for_byte():
     reader = make_reader(io.BytesIO(spilled))
     assert len(reader.get_summary().chunk_indexes) == 200
     assert sum(1 for _ in reader.iter_messages()) == 1000
+
+
+@pytest.mark.parametrize("chunk_size", [1 << 20, 100])  # 100 B: chunks also closed by their size
+def test_fast_messages_give_the_same_file_byte_for_byte(chunk_size):
+    plain, _ = _chunked_file(spill=True, chunk_size=chunk_size)
+    fast, _ = _chunked_file(spill=True, fast=True, chunk_size=chunk_size)
+    assert fast == plain
+    assert sum(1 for _ in make_reader(io.BytesIO(fast)).iter_messages()) == 1000

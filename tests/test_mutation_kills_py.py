@@ -334,6 +334,35 @@ def test_a_request_does_not_take_an_older_unread_answer(link):
     assert link.hello() == INFO
 
 
+class _Sizes(_Counting):
+    """A port wrapper that notes the size of every read asked of it."""
+
+    def __init__(self, port) -> None:
+        super().__init__(port)
+        self.asked: list[int] = []
+
+    def read(self, size: int = 1) -> bytes:
+        self.asked.append(size)
+        return super().read(size)
+
+
+def test_a_read_asks_at_once_for_every_byte_the_shortest_frame_awaited_still_lacks(link):
+    frame = encode(p.Sample(1, 2, 3, 4, 5), 9)
+    link.poll(p.Sample)  # the flush byte
+    link.send_raw(frame[:5])
+    assert link.poll(p.Sample) is None  # the decoder holds 5 bytes of the SAMPLE
+    sizes = link.wrap_port(_Sizes)
+    with pytest.raises(LinkTimeout):
+        link.receive(p.Sample, 0.001)  # one read of up to 5 ms: nothing more comes
+    with pytest.raises(LinkTimeout):
+        link.receive((p.Info, p.Nack), 0.001)  # a NACK is the shortest of the two
+    assert sizes.asked == [len(frame) - 5, len(encode(p.Nack(1, 1), 0)) - 5]
+    link.send_raw(frame[5:])
+    assert link.receive(p.Sample, 1.0) == (9, p.Sample(1, 2, 3, 4, 5))
+    assert sizes.asked[2:] == [len(frame) - 5]  # the rest, in one read
+    assert link.poll(object) is None and sizes.asked[3:] == [1]  # a poll waits for a byte only
+
+
 def test_a_nack_to_a_request_raises_with_its_reason(link):
     _device_says(link, p.Nack(0x02, p.NACK_BAD_VALUE))
     with pytest.raises(LinkRefused) as caught:
