@@ -475,7 +475,16 @@ def build(base: Base, file: str, out: Path) -> None:
 
     for name in programs(file):
         source, sources = PROGRAMS[name]
-        _cc([*TEST_FLAGS, "-o", str(out / name), str(base.obj(source, "test")), *objects("test", sources)])
+        _cc(
+            [
+                *TEST_FLAGS,
+                "-o",
+                str(out / name),
+                str(base.obj(source, "test")),
+                *objects("test", sources),
+                "-lm",
+            ]
+        )
     _cc(
         [
             *IMAGE_FLAGS,
