@@ -756,3 +756,25 @@ def test_mlp_for_three_robots_with_a_dt_each_follows_each_robots_scalar_run():
         for i, cmd in enumerate(want):
             assert (got.u_r_V[i], got.u_l_V[i]) == pytest.approx((cmd.u_r_V, cmd.u_l_V), rel=1e-9)
             assert got.extras["W_norm"][i] == pytest.approx(cmd.extras["W_norm"], rel=1e-9, abs=1e-15)
+
+
+def test_frame_length_is_the_wire_length_of_every_message_type():
+    """frame_length is what RobotLink waits for: every frame of a type is that long on the wire."""
+    for cls, layout in p.LAYOUTS.items():
+        fields = layout.body.unpack(bytes([0x5A]) * layout.body.size) if layout.body.size else ()
+        assert p.frame_length(cls) == len(p.encode(cls(*fields), 7)), cls.__name__
+
+
+def test_a_candidate_fed_in_pieces_is_held_up_to_one_byte_more_than_a_frame_can_have():
+    from protocol.codec import MAX_ENCODED
+
+    decoder = p.Decoder("mcu")
+    decoder.feed(b"\x01" * 20)
+    assert decoder.partial_bytes == 20
+    decoder.feed(b"\x01" * (MAX_ENCODED + 1 - 20))  # exactly fills what is held
+    assert decoder.partial_bytes == MAX_ENCODED + 1
+    decoder.feed(b"\x01" * 20)
+    assert decoder.partial_bytes == MAX_ENCODED + 1
+    assert decoder.feed(b"\x00" + p.encode(p.Stop(), 3)) == [(3, p.Stop())]
+    assert decoder.stats.framing_errors == 1
+    assert decoder.partial_bytes == 0
