@@ -134,3 +134,34 @@ def test_a_diverged_plant_stops_the_emulator_with_a_clear_error():
     plant._c.s_m = math.nan
     with pytest.raises(ValueError, match="motor angles are not finite"):
         machine.run(4, 5000)
+
+
+def test_a_python_plants_error_comes_out_of_the_chunk_loop_and_the_loop_goes_on():
+    """A Python plant is stepped through a ctypes callback; what it raises is raised again by
+    Machine.run, and the next run steps it again."""
+    from sim_mcu.flash import flashed_image
+    from sim_mcu.machine import Machine
+    from sim_mcu.mcu import Mcu
+
+    class Flaky:
+        t_s = 0.0
+        calls = 0
+
+        def step(self, dt_s, u_r_V, u_l_V):
+            self.calls += 1
+            if self.calls == 3:
+                raise KeyError("third step")
+
+        def motor_angles_rad(self):
+            return (0.0, 0.0)
+
+    mcu = Mcu(flashed_image())
+    mcu.reset()
+    plant = Flaky()
+    machine = Machine(mcu, plant, ROBOT)
+    machine.start_scenario()
+    with pytest.raises(KeyError, match="third step"):
+        machine.run(10, 5000)
+    assert plant.calls == 3
+    assert machine.run(4, 5000)[0] == 4
+    assert plant.calls == 7

@@ -16,8 +16,12 @@ uint32_t emu_machine_run(emu_machine_t *m, uint32_t chunks, uint32_t chunk_cycle
                          uint32_t *out_len)
 {
     uint32_t done;
+    if (*out_len > cap) {
+        *out_len = cap; /* nothing is written past out[cap - 1] */
+    }
     for (done = 0; done < chunks;) {
-        /* The drive changes only at an EMU_EV_DRIVE event, which ends a chunk. */
+        /* Read before each chunk: a change of duty or direction raises EMU_EV_DRIVE, which
+         * ends the chunk, so the plant sees each voltage from the moment it is latched. */
         const double u_r = emu_motor_voltage(0u), u_l = emu_motor_voltage(1u);
         uint32_t cycles, events, delimiter = 0u;
 

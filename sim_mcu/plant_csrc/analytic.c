@@ -48,10 +48,13 @@ static void push_totals(const ap_plant_t *p, double t_s, double *force_N, double
     }
 }
 
-/* sim_mcu.plant.substeps */
+/* sim_mcu.plant.substeps; a step of 2^32 substeps (50 days at 1 ms) or more is cut to that */
 static uint32_t substeps(double span_s, double max_substep_s)
 {
     double n = ceil(span_s / max_substep_s - 1e-6);
+    if (!(n < 4294967295.0)) {
+        return UINT32_MAX;
+    }
     return n < 1.0 ? 1u : (uint32_t)n;
 }
 

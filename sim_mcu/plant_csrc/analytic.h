@@ -34,7 +34,7 @@ typedef struct {
 int ap_abi_version(void);
 /* Advance by dt_s with the motor voltages held, piece by piece between the timeline's events. */
 void ap_step(ap_plant_t *p, double dt_s, double u_r_V, double u_l_V);
-/* Mass added by the payload events due at t_s that were not taken yet. */
+/* Adds to mass_kg the payload events due at t_s that were not taken yet. */
 void ap_take_due_payload(ap_plant_t *p);
 /* Cumulative motor-shaft angles (right, left): N × wheel angle. */
 void ap_motor_angles(const ap_plant_t *p, double *angles_rad);
