@@ -15,8 +15,6 @@ from pathlib import Path
 ABI_VERSION = 4
 TCY_HZ = 5_000_000  # 20 MHz crystal / 4
 EEPROM_SIZE = 256
-EV_TX_BYTE = 0x01
-EV_DRIVE = 0x02
 RIGHT, LEFT = 0, 1
 # The firmware's full duty (firmware/hal.h HAL_PWM_MAX, sent in INFO), for the in-process runs.
 PWM_MAX = 1000
@@ -65,8 +63,6 @@ _SIGNATURES = {
     "emu_eeprom_load": ([ctypes.c_char_p], None),
     "emu_eeprom_save": ([ctypes.c_char_p], None),
     "emu_cycles": ([], ctypes.c_uint64),
-    "emu_run": ([ctypes.c_uint32], ctypes.c_uint32),
-    "emu_take_events": ([], ctypes.c_uint32),
     "emu_machine_run": (
         [
             ctypes.POINTER(MachineState),
@@ -79,12 +75,9 @@ _SIGNATURES = {
         ctypes.c_uint32,
     ),
     "emu_host_send": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
-    "emu_host_recv": ([ctypes.c_char_p, ctypes.c_uint32], ctypes.c_uint32),
-    "emu_wire_pending": ([], ctypes.c_uint32),
     "emu_set_host_baud": ([ctypes.c_uint32], None),
     "emu_mcu_baud": ([], ctypes.c_double),
     "emu_set_encoder": ([ctypes.c_uint32, ctypes.c_int64], None),
-    "emu_motor_voltage": ([ctypes.c_uint32], ctypes.c_double),
     "emu_set_supply": ([ctypes.c_double], None),
     "emu_get_counters": ([ctypes.POINTER(_Counters)], None),
 }
@@ -129,13 +122,6 @@ class Mcu:
         """Virtual time since reset, in instruction cycles of 200 ns."""
         return self._lib.emu_cycles()
 
-    def run(self, max_cycles: int) -> int:
-        """Run for max_cycles or until an event (see take_events); returns the cycles run."""
-        return self._lib.emu_run(max_cycles)
-
-    def take_events(self) -> int:
-        return self._lib.emu_take_events()
-
     def run_machine(self, state: MachineState, chunks: int, chunk_cycles: int) -> tuple[int, bytes]:
         """Up to `chunks` chunks of the MCU with its plant (emu_machine_run); returns the chunks
         run and the bytes the MCU sent, which end with a frame's delimiter if one was sent."""
@@ -147,15 +133,6 @@ class Mcu:
         """Queue bytes on the wire towards the MCU; returns how many fitted."""
         return self._lib.emu_host_send(data, len(data))
 
-    def host_recv(self) -> bytes:
-        """Bytes that have completely left the MCU's USART since the last call."""
-        n = self._lib.emu_host_recv(self._rx, len(self._rx))
-        return self._rx.raw[:n]
-
-    @property
-    def wire_pending(self) -> int:
-        return self._lib.emu_wire_pending()
-
     def set_host_baud(self, baud: int) -> None:
         self._lib.emu_set_host_baud(baud)
 
@@ -166,9 +143,6 @@ class Mcu:
     def set_encoder(self, motor: int, quarters: int) -> None:
         """Shaft position of a motor's encoder in quarter pulses (edges of A and B)."""
         self._lib.emu_set_encoder(motor, quarters)
-
-    def motor_voltage(self, motor: int) -> float:
-        return self._lib.emu_motor_voltage(motor)
 
     def set_supply(self, volts: float) -> None:
         self._lib.emu_set_supply(volts)
