@@ -67,6 +67,7 @@ CASES = {
 SHA256 = {
     "backlash, inertia, friction": "16519d8639bfd894b83f545af64f247b25be9e6b777ff7f4123244254a995a32",
     "backlash, massless wheels": "bc55782f93ed3f5a03a8d22c89bfcf14baa40e64d44b24f3474774c6a9b71b78",
+    "frictionless floor": "4cf19ae98f52a666717e8db3a90d8e639c19b0a462e5032a3b3128682757cd7a",
     "dead zone and saturation": "077eb56632206da163137f41f270f4258b97c307c5adc592bd726e46730ea121",
     "default": "f8b0fc9b2c0d3812dba152b687808e63373bc759aee61bc5cd87bd6e5229d817",
     "ideal": "99b996e715ea930f5f9283bbcf5aa7af9772750a853a4f30b3f449e6e8ef90c2",
