@@ -4,8 +4,8 @@ Virtual time belongs to the MCU (its instruction-cycle counter); the plant is st
 exactly the interval the MCU just ran, with the motor voltages that were in force, and its
 shaft angles go back to the encoder models, quantized to quarter pulses, before the MCU runs
 again. That loop runs in the image (emu_machine_run, csrc/machine.c), many chunks a call: a
-plant with a C step (the analytic one) is called from there directly, any other through a
-ctypes callback.
+plant with a C step (both of ours: native_step() gives it, take_native_error() what failed it)
+is called from there directly, any other through a ctypes callback.
 
 The scenario clock (the plant's time: disturbance, payload events) starts at the first SAMPLE
 the MCU sends, or at the first moment a motor is driven if that comes first. Until then the
@@ -67,8 +67,8 @@ class Machine:
         failed, self._state.failed = self._state.failed, 0
         if failed:
             error, self._error = self._error, None
-            if failed == MACHINE_PLANT_FAILED and error is not None:
-                raise error
+            if failed == MACHINE_PLANT_FAILED:  # a C step's error is kept by its plant
+                raise error if error is not None else self.plant.take_native_error()
             raise ValueError(f"the plant's motor angles are not finite at t = {self.plant.t_s:.6f} s")
         return ran, sent
 

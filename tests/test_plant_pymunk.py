@@ -469,8 +469,10 @@ def test_the_hazards_scenario_wets_the_path_and_blocks_it_for_a_while():
     sc = load_scenario("circle_hazards")
     plant = PymunkPlant.from_scenario(ROBOT, sc)
     assert [p.mu for p in plant._patches if p.from_s == 20.0] == [0.1]
-    assert [(b, s in plant._space.shapes) for b, s in plant.handles.timed] == [(sc.obstacles[0], False)]
+    assert [(b, s in plant.handles.space.shapes) for b, s in plant.handles.timed] == [
+        (sc.obstacles[0], False)
+    ]
     plant.step(50.5, 0.0, 0.0)
-    assert all(s in plant._space.shapes for _, s in plant.handles.timed)
+    assert all(s in plant.handles.space.shapes for _, s in plant.handles.timed)
     plant.step(40.0, 0.0, 0.0)
-    assert not any(s in plant._space.shapes for _, s in plant.handles.timed)
+    assert not any(s in plant.handles.space.shapes for _, s in plant.handles.timed)

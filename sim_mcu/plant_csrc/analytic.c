@@ -2,6 +2,7 @@
 #include <math.h>
 
 #include "analytic.h"
+#include "substeps.h"
 
 int ap_abi_version(void)
 {
@@ -46,16 +47,6 @@ static void push_totals(const ap_plant_t *p, double t_s, double *force_N, double
             *torque_Nm += p->push_torque_Nm[i];
         }
     }
-}
-
-/* sim_mcu.plant.substeps; a step of 2^32 substeps (50 days at 1 ms) or more is cut to that */
-static uint32_t substeps(double span_s, double max_substep_s)
-{
-    double n = ceil(span_s / max_substep_s - 1e-6);
-    if (!(n < 4294967295.0)) {
-        return UINT32_MAX;
-    }
-    return n < 1.0 ? 1u : (uint32_t)n;
 }
 
 /* n RK4 substeps of length h from p->t_s, with v' = av − kv v − dv sin(wf t) and its ω twin. */
@@ -151,7 +142,7 @@ void ap_step(ap_plant_t *p, double dt_s, double u_r_V, double u_l_V)
         const double stop = piece_end(p, p->t_s, t_end);
         const double span = stop - p->t_s;
         if (span > 0.0) {
-            const uint32_t n = substeps(span, p->max_substep_s);
+            const uint32_t n = plant_substeps(span, p->max_substep_s);
             double push_N = 0.0, push_Nm = 0.0;
             if (p->n_pushes != 0u) {
                 push_totals(p, p->t_s + 0.5 * span, &push_N, &push_Nm);

@@ -4,8 +4,8 @@ The paper's experiment (Section 6) ran on a robot with gear backlash, wheel slip
 zone and saturation and a caster that distorts turns; the analytic plant (plant_analytic.py) has
 none of them, this one has all, each switchable in config/pymunk.toml (values and the reasons for
 them are there). One module per job: config (the file and its checks), space (the pymunk world),
-contact (tyres, caster, the chassis at the contacts), drive (the drive trains), linear (the
-contact solve) and plant (PymunkPlant, the substep).
+native (the C substep's library and state, plant_csrc/pymunk.c: tyres, caster, drive trains and
+the contact solve) and plant (PymunkPlant: constants, events, read-outs).
 """
 
 from .config import DEFAULT_CONFIG, NON_IDEALITIES, PymunkConfig, load_pymunk_config

@@ -1,4 +1,4 @@
-"""The pymunk space: the chassis body and outline, the walls and obstacles, and the floor under a point.
+"""The pymunk space: the chassis body and outline, the walls and obstacles.
 
 A top view, no gravity in the plane. One dynamic body, the chassis: mass m and moment I
 (config/robot.toml; I taken about the centre of mass), origin at the axle midpoint P, body x along
@@ -15,13 +15,10 @@ from typing import Any, NamedTuple
 
 import pymunk
 
-# chipmunk's C functions, which pymunk's Body properties wrap: the substep reads and writes the
-# chassis and steps the space through them directly (a Python wrapper call each saved, 2000
-# substeps a second). These are pymunk internals, valid for the version requirements.lock pins
-# (7.3.1); tests/test_plant_pymunk.py would fail on one that moved them.
+# chipmunk's C functions, which pymunk's Body properties wrap (pymunk internals, as in native.py)
 from pymunk._chipmunk_cffi import lib as _cp
 
-from model.scenario import Box, FloorPatch
+from model.scenario import Box
 
 from .config import PymunkConfig
 
@@ -34,7 +31,7 @@ class RobotSpace(NamedTuple):
     outline: pymunk.Poly  # the chassis collision shape
     walls: tuple[pymunk.Shape, ...]  # every static shape, in the space or not
     timed: tuple[tuple[Box, pymunk.Shape], ...]  # boxes there only for a while
-    # chipmunk's cpSpace* and cpBody* of space and chassis, for the substep: pymunk's Space.step
+    # chipmunk's cpSpace* and cpBody* of space and chassis, for the C substep: pymunk's Space.step
     # adds only the bookkeeping for callbacks and for adding or removing during a step, which
     # this space never has
     cp_space: Any
@@ -137,29 +134,3 @@ def chassis_motion(handles: RobotSpace) -> tuple[float, float, float, float, flo
     v_world = _cp.cpBodyGetVelocity(body)
     vx, vy = v_world.x, v_world.y
     return c, s, c * vx + s * vy, -s * vx + c * vy, _cp.cpBodyGetAngularVelocity(body)
-
-
-def chassis_position(handles: RobotSpace) -> tuple[float, float]:
-    """(x_m, y_m) of the chassis origin P in the world."""
-    pos = _cp.cpBodyGetPosition(handles.cp_chassis)
-    return pos.x, pos.y
-
-
-def load_and_step(
-    handles: RobotSpace, c: float, s: float, fx_N: float, fy_N: float, torque_Nm: float, h_s: float
-) -> None:
-    """Apply a force (body axes, at the centre of gravity) and a torque to the chassis, whose
-    heading has cosine c and sine s, and step the space by h_s (semi-implicit Euler, wall contacts)."""
-    body = handles.cp_chassis
-    _cp.cpBodySetForce(body, (c * fx_N - s * fy_N, s * fx_N + c * fy_N))
-    _cp.cpBodySetTorque(body, torque_Nm)
-    _cp.cpSpaceStep(handles.cp_space, h_s)
-
-
-def mu_under(x_m: float, y_m: float, floor_mu: float, patches: tuple[FloorPatch, ...]) -> float:
-    """Floor friction at the world point (x_m, y_m): the last of the patches containing it, else floor_mu."""
-    mu = floor_mu
-    for patch in patches:
-        if patch.contains(x_m, y_m):
-            mu = patch.mu
-    return mu
