@@ -185,7 +185,7 @@ class _Team:
             return self._step_block(0, m, lost)
         outs = []
         for i, (_, _, block) in enumerate(self.blocks):
-            part = Measurement(*(_sliced(getattr(m, f.name), block, self.n) for f in fields(m)))
+            part = Measurement(*(_sliced(value, block, self.n) for value in m))
             outs.append(self._step_block(i, part, None if lost is None else lost[block]))
         return np.concatenate([o[0] for o in outs]), np.concatenate([o[1] for o in outs])
 

@@ -7,7 +7,7 @@ tracking metrics. The serial loop (host/run.py) and the in-process simulation
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from host.control.actuator import duty_voltage, to_duty
 from host.control.interface import Command, Controller, Measurement
@@ -72,8 +72,7 @@ class Metrics:
         }
 
 
-@dataclass(frozen=True)
-class Step:
+class Step(NamedTuple):
     duty_r: int
     duty_l: int
     u_r_V: float  # the mean voltage the duty gives
