@@ -26,6 +26,9 @@ def test_its_hypot_is_pythons_to_the_bit():
     for _ in range(100_000):
         scale = 10.0 ** rng.uniform(-12, 12)
         pairs.append((rng.uniform(-1, 1) * scale, rng.uniform(-1, 1) * scale * 10.0 ** rng.uniform(-8, 8)))
+    for _ in range(20_000):  # below 2^-1024 CPython 3.11 takes another path, which a robot at rest meets
+        scale = 2.0 ** rng.uniform(-1075, -1000)
+        pairs.append((rng.uniform(-1, 1) * scale, rng.uniform(-1, 1) * scale * 2.0 ** rng.uniform(-30, 3)))
     mismatched = [
         (x, y)
         for x, y in pairs
@@ -70,6 +73,21 @@ def test_an_error_between_pieces_is_raised_by_step_and_the_plant_stays_where_it_
     with pytest.raises(ValueError, match="moment of inertia non-positive"):
         plant.step(0.02, 6.0, 6.0)
     assert plant.t_s == pytest.approx(0.05)  # stopped at the event
+
+
+def test_a_payload_that_would_tip_the_robot_over_is_an_error_at_its_time():
+    # the centre of gravity m0·x0/m moves past the caster's contact (0.17 m) when m < 2.1 kg
+    plant = PymunkPlant(ROBOT, load_pymunk_config(), payload=[PayloadEvent(0.05, 2.0 - ROBOT.mass_kg)])
+    with pytest.raises(ValueError, match="centre of gravity 0.18 m ahead of the axle, beyond the caster"):
+        plant.step(0.1, 6.0, 6.0)
+
+
+def test_a_state_gone_to_nan_is_an_error_not_a_silent_nan():
+    plant = PymunkPlant(ROBOT, load_pymunk_config())
+    plant.step(0.01, 6.0, 6.0)
+    plant._c.w[0] = math.nan
+    with pytest.raises(ValueError, match=r"state is not finite at t = 0\.020000 s"):
+        plant.step(0.01, 6.0, 6.0)
 
 
 def test_an_error_between_pieces_comes_out_of_the_emulators_chunk_loop():

@@ -37,7 +37,6 @@
  * steps the chassis (semi-implicit Euler, the velocity update the solve predicted) and resolves
  * wall contacts. Everything is implicit, so the stiff parts (tyres up to 1e7 N·s/m, the drive's
  * 2.8 ms time constant, a bare wheel in the dead band) are unconditionally stable. */
-#include <float.h>
 #include <math.h>
 
 #include "pymunk.h"
@@ -61,7 +60,8 @@ uint32_t pp_struct_size(void)
 /* --- CPython's math.hypot for two coordinates -------------------------------------------------
  * Python's hypot is not C's: it scales by a power of two, squares and sums without loss (an exact
  * product by fma, an exact sum by two-sum), takes the root and corrects it once. Reproduced step
- * for step so that the forces are the floats the Python substep computed. */
+ * for step, as CPython 3.11 (the version requirements.lock's environment runs) computes it, so
+ * that the forces are the floats the Python substep computed. */
 
 static double pp_norm(double a, double b, double max)
 {
@@ -69,13 +69,22 @@ static double pp_norm(double a, double b, double max)
     double scale, csum = 1.0, frac1 = 0.0, frac2 = 0.0, h, x, hi, lo, sum;
     double v[2];
     int i;
-    frexp(max, &max_e);
-    if (max_e < -1023) {
-        return DBL_MIN * pp_norm(a / DBL_MIN, b / DBL_MIN, max / DBL_MIN);
-    }
-    scale = ldexp(1.0, -max_e);
     v[0] = a;
     v[1] = b;
+    frexp(max, &max_e);
+    if (max_e < -1023) {
+        /* max below 2^-1024, where 2^-max_e would overflow: 3.11 divides by max instead */
+        double frac = 0.0, old;
+        for (i = 0; i < 2; i++) {
+            x = v[i] / max;
+            x = x * x;
+            old = csum;
+            csum += x;
+            frac += (old - csum) + x;
+        }
+        return max * sqrt(csum - 1.0 + frac);
+    }
+    scale = ldexp(1.0, -max_e);
     for (i = 0; i < 2; i++) {
         x = v[i] * scale;
         hi = x * x;
@@ -607,12 +616,12 @@ static void substep(pp_plant_t *p, double h, double t_mid)
 
 /* --- steps ---------------------------------------------------------------------------------- */
 
-void pp_integrate(pp_plant_t *p, double start_s, double stop_s)
+int pp_integrate(pp_plant_t *p, double start_s, double stop_s)
 {
     double span = stop_s - start_s, h;
     uint32_t n, i;
     if (span <= 0.0) {
-        return;
+        return 0;
     }
     n = plant_substeps(span, p->max_substep_s);
     h = span / (double)n;
@@ -622,6 +631,8 @@ void pp_integrate(pp_plant_t *p, double start_s, double stop_s)
     for (i = 0; i < n; i++) {
         substep(p, h, start_s + ((double)i + 0.5) * h);
     }
+    /* a singular solve or an absurd parameter gives inf or NaN, which spreads to all of these */
+    return isfinite(p->w[0] + p->w[1] + p->wm[0] + p->wm[1] + p->beta_rad) ? 0 : PP_DIVERGED;
 }
 
 int pp_step(pp_plant_t *p, double dt_s, double u_r_V, double u_l_V)
@@ -636,9 +647,9 @@ int pp_step(pp_plant_t *p, double dt_s, double u_r_V, double u_l_V)
     }
     t_end = p->t_s + dt_s;
     if (t_end < p->next_change_s) { /* nothing starts, ends or happens within (t, t_end] */
-        pp_integrate(p, p->t_s, t_end);
+        int failed = pp_integrate(p, p->t_s, t_end);
         p->t_s = t_end;
-        return 0;
+        return failed;
     }
     return p->step_in_pieces(dt_s);
 }

@@ -12,7 +12,10 @@
 
 #include <stdint.h>
 
-#define PP_ABI_VERSION 1
+#define PP_ABI_VERSION 2
+/* What pp_step and pp_integrate return: 0, PP_FAILED (step_in_pieces raised) or PP_DIVERGED. */
+#define PP_FAILED 1
+#define PP_DIVERGED 2
 /* Doubles per active floor patch in pp_plant_t.patches: min x, min y, max x, max y, mu. */
 #define PP_PATCH_DOUBLES 5
 
@@ -30,7 +33,7 @@ typedef struct {
     void (*body_set_force)(void *body, pp_vect_t force_N);
     void (*body_set_torque)(void *body, double torque_Nm);
     void (*space_step)(void *space, double dt_s);
-    /* Python's step for a dt that meets an event (PymunkPlant._step_in_pieces): 0, or failed */
+    /* Python's step for a dt that meets an event (PymunkPlant._step_in_pieces): 0 or PP_FAILED */
     int (*step_in_pieces)(double dt_s);
 
     /* constants */
@@ -63,7 +66,7 @@ uint32_t pp_struct_size(void);
 /* Advance by dt_s with the voltages held: in C up to the next change, else by step_in_pieces. */
 int pp_step(pp_plant_t *p, double dt_s, double u_r_V, double u_l_V);
 /* Integrate one piece of a step, from start_s to stop_s, in equal substeps (no event inside). */
-void pp_integrate(pp_plant_t *p, double start_s, double stop_s);
+int pp_integrate(pp_plant_t *p, double start_s, double stop_s);
 /* pp_step, then the motor-shaft angles: the emulator's plant call (emu_plant_fn). */
 int pp_machine_step(void *plant, double dt_s, double u_r_V, double u_l_V, double *angles_rad);
 /* CPython's math.hypot of two numbers, to the bit (exported for its test). */

@@ -18,7 +18,7 @@ from pymunk._chipmunk_cffi import lib as _cp
 from model.config_file import REPO_ROOT
 
 LIBRARY = REPO_ROOT / "build" / "plant_pymunk.so"
-ABI_VERSION = 1  # plant_csrc/pymunk.h PP_ABI_VERSION
+ABI_VERSION = 2  # plant_csrc/pymunk.h PP_ABI_VERSION
 PATCH_DOUBLES = 5  # PP_PATCH_DOUBLES: min x, min y, max x, max y, mu
 
 # pp_plant_t's function pointers, in order, and the chipmunk function each one is
@@ -38,7 +38,8 @@ _CONSTANTS = """wheel_radius_m half_axle_m gear_ratio c_long c_lat caster_pivot_
 _double2 = ctypes.c_double * 2
 _int2 = ctypes.c_int32 * 2
 
-# Python's step for a dt that meets an event: 0, or 1 when it raised (the plant keeps the error)
+# Python's step for a dt that meets an event: 0, or 1 (PP_FAILED) when it raised (the plant keeps
+# the error)
 STEP_IN_PIECES = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double)
 
 
@@ -92,7 +93,7 @@ def library() -> ctypes.CDLL:
     lib.pp_step.argtypes = [state_p, ctypes.c_double, ctypes.c_double, ctypes.c_double]
     lib.pp_step.restype = ctypes.c_int
     lib.pp_integrate.argtypes = [state_p, ctypes.c_double, ctypes.c_double]
-    lib.pp_integrate.restype = None
+    lib.pp_integrate.restype = ctypes.c_int
     lib.pp_hypot.argtypes = [ctypes.c_double, ctypes.c_double]
     lib.pp_hypot.restype = ctypes.c_double
     lib.pp_solve5.argtypes = [ctypes.POINTER((ctypes.c_double * 6) * 5), ctypes.POINTER(ctypes.c_double * 5)]

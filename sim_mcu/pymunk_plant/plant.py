@@ -91,8 +91,8 @@ class PymunkPlant:
         self.robot = robot
         self.config = cfg = config if config is not None else load_pymunk_config()
         self.params = p = effective_params(robot, cfg)
-        self.floor_mu = cfg.floor.default_mu if floor_mu is None else float(floor_mu)
-        if not (math.isfinite(self.floor_mu) and self.floor_mu >= 0.0):
+        mu = cfg.floor.default_mu if floor_mu is None else float(floor_mu)
+        if not (math.isfinite(mu) and mu >= 0.0):
             raise ValueError(f"floor_mu must be a non-negative number, got {floor_mu!r}")
         self._patches = tuple(patch for patch in (*cfg.floor.patches, *patches) if patch.enabled)
         obstacles = tuple(obstacles)
@@ -136,7 +136,7 @@ class PymunkPlant:
             dist_amp=dist.amplitude,
             dist_freq_rad_s=dist.frequency_rad_s,
             max_substep_s=substep,
-            floor_mu=self.floor_mu,
+            floor_mu=mu,
             beta_rad=cfg.caster.initial_angle_rad,  # the caster wheel's angle to the body x axis
             tyre_slips=p.tyre_slips,
         )
@@ -213,6 +213,11 @@ class PymunkPlant:
         """The longest substep, s."""
         return self._c.max_substep_s
 
+    @property
+    def floor_mu(self) -> float:
+        """The floor's friction coefficient off the patches."""
+        return self._c.floor_mu
+
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events,
         at the starts and ends of pushes and where patches and obstacles come and go."""
@@ -226,9 +231,16 @@ class PymunkPlant:
         return ctypes.cast(self._lib.pp_machine_step, ctypes.c_void_p).value, ctypes.addressof(self._c)
 
     def take_native_error(self) -> BaseException:
-        """The exception that failed the last C step (raised in _step_in_pieces), now cleared."""
+        """What failed the last C step, now cleared: the exception _step_in_pieces raised, or
+        the state having become inf or NaN."""
         error, self._error = self._error, None
-        return error if error is not None else RuntimeError("the pymunk plant's step failed")
+        return error if error is not None else self._diverged()
+
+    def _diverged(self) -> ValueError:
+        return ValueError(
+            f"the pymunk plant's state is not finite at t = {self._c.t_s:.6f} s (a contact solve "
+            "with no solution, or a parameter far out of range)"
+        )
 
     def motor_angles_rad(self) -> tuple[float, float]:
         """Cumulative motor-shaft angles (right, left), the encoder side of the gear and its backlash."""
@@ -285,7 +297,8 @@ class PymunkPlant:
                     # inside or out for the whole piece
                     h = (stop - start) / substeps(stop - start, c.max_substep_s)
                     self._hold(start + 0.5 * h)
-                    self._lib.pp_integrate(c, start, stop)
+                    if self._lib.pp_integrate(c, start, stop):
+                        raise self._diverged()
                 c.t_s = stop
                 self._apply_due_events()
                 sync_obstacles(self.handles, stop)
@@ -305,8 +318,8 @@ class PymunkPlant:
         self._patch_array = (ctypes.c_double * max(1, len(values)))(*values)  # kept alive here
         c.patches = ctypes.cast(self._patch_array, ctypes.POINTER(ctypes.c_double))
         c.n_patches = len(active)
-        c.limit_wheel_N = self.floor_mu * c.load_wheel_N if self.params.tyre_slips else math.inf
-        c.limit_caster_N = self.floor_mu * c.load_caster_N if c.caster_loaded else math.inf
+        c.limit_wheel_N = c.floor_mu * c.load_wheel_N if self.params.tyre_slips else math.inf
+        c.limit_caster_N = c.floor_mu * c.load_caster_N if c.caster_loaded else math.inf
 
     def _hold_until_next_change(self) -> None:
         """What holds from now until the next change, for the steps pp_step takes alone."""
@@ -339,4 +352,9 @@ class PymunkPlant:
         c.xg_m, c.inv_m, c.inv_i = com_x, 1.0 / mass, 1.0 / moment
         c.h_s = 0.0  # the mobility changed: recomputed at the next substep
         c.load_caster_N, c.load_wheel_N = normal_loads(mass, com_x, p.caster_pivot_m - p.caster_trail_m)
+        if c.load_wheel_N < 0.0:
+            raise ValueError(
+                f"payload events put the centre of gravity {com_x:.4g} m ahead of the axle, beyond the "
+                "caster's contact point: the robot would tip over onto it"
+            )
         c.caster_loaded = p.caster and c.load_caster_N > 0.0
