@@ -16,6 +16,8 @@ from host.control.interface import Command, Measurement
 from host.control.registry import make_controller
 from model.robot import load_robot
 from model.scenario import load_scenario
+from sim_mcu.mcu import TCY_HZ
+from sim_mcu.runner import REALTIME_CHUNK_CYCLES, precise_timers
 
 
 class _Recorder:
@@ -146,4 +148,31 @@ def sweep_tasks_per_s(kind: str, workers: int, tasks: int, seconds: float) -> di
         "elapsed_s": elapsed,
         "tasks": tasks,
         "failed": len(outcome.failed),
+    }
+
+
+REALTIME_CHUNK_S = REALTIME_CHUNK_CYCLES / TCY_HZ
+
+
+def timer_lateness(seconds: float, slack_s: float, sleep_s: float = REALTIME_CHUNK_S) -> dict[str, float]:
+    """How late this machine wakes a process from a timed wait: `seconds` of sleeps of sleep_s
+    (the realtime emulator's chunk), with the emulator's timer slack. Returns the median, p99 and
+    largest lateness in ms and how many wake-ups came more than slack_s late."""
+    precise_timers()
+    late = []
+    t = time.monotonic()
+    end = t + seconds
+    while t < end:
+        due = t + sleep_s
+        time.sleep(sleep_s)
+        t = time.monotonic()
+        late.append(t - due)
+    late.sort()
+    return {
+        "wakeups": len(late),
+        "p50_ms": 1e3 * late[len(late) // 2],
+        "p99_ms": 1e3 * late[int(0.99 * len(late))],
+        "max_ms": 1e3 * late[-1],
+        "slack_ms": 1e3 * slack_s,
+        "over_slack": sum(x > slack_s for x in late),
     }
