@@ -60,6 +60,7 @@ from model.robot import RobotParams
 from model.scenario import Disturbance, InitialPose, PayloadEvent, Push, Scenario
 
 from .plant import Timeline, check_step
+from .plant_library import doubles, load
 
 LIBRARY = REPO_ROOT / "build" / "plant_analytic.so"
 ABI_VERSION = 1  # plant_csrc/analytic.h AP_ABI_VERSION
@@ -90,22 +91,12 @@ class _State(ctypes.Structure):
 @functools.cache
 def _library() -> ctypes.CDLL:
     """build/plant_analytic.so, loaded once a process (it keeps no state of its own)."""
-    if not LIBRARY.is_file():
-        raise FileNotFoundError(f"{LIBRARY} is missing: build it with `make firmware`")
-    lib = ctypes.CDLL(str(LIBRARY))
-    if lib.ap_abi_version() != ABI_VERSION:
-        raise OSError(
-            f"{LIBRARY}: ABI {lib.ap_abi_version()}, this plant needs {ABI_VERSION}: run `make firmware`"
-        )
+    lib = load(LIBRARY, "ap_abi_version", ABI_VERSION)
     lib.ap_step.argtypes = [ctypes.POINTER(_State), ctypes.c_double, ctypes.c_double, ctypes.c_double]
     lib.ap_step.restype = None
     lib.ap_take_due_payload.argtypes = [ctypes.POINTER(_State)]
     lib.ap_take_due_payload.restype = None
     return lib
-
-
-def _doubles(values: Sequence[float]) -> ctypes.Array:
-    return (ctypes.c_double * max(1, len(values)))(*values)
 
 
 class AnalyticPlant:
@@ -148,13 +139,13 @@ class AnalyticPlant:
         self._lib = _library()
         # the timeline's arrays, kept alive as long as the C state points into them
         self._arrays = arrays = {
-            "payload_t_s": _doubles([e.t_s for e in timeline.payload]),
-            "payload_kg": _doubles([e.added_mass_kg for e in timeline.payload]),
-            "push_t_s": _doubles([q.t_s for q in timeline.pushes]),
-            "push_duration_s": _doubles([q.duration_s for q in timeline.pushes]),
-            "push_force_N": _doubles([q.force_N for q in timeline.pushes]),
-            "push_torque_Nm": _doubles([q.torque_Nm for q in timeline.pushes]),
-            "edges_t_s": _doubles(timeline.edges),
+            "payload_t_s": doubles([e.t_s for e in timeline.payload]),
+            "payload_kg": doubles([e.added_mass_kg for e in timeline.payload]),
+            "push_t_s": doubles([q.t_s for q in timeline.pushes]),
+            "push_duration_s": doubles([q.duration_s for q in timeline.pushes]),
+            "push_force_N": doubles([q.force_N for q in timeline.pushes]),
+            "push_torque_Nm": doubles([q.torque_Nm for q in timeline.pushes]),
+            "edges_t_s": doubles(timeline.edges),
         }
         r, big_r = robot.wheel_radius_m, robot.half_axle_m
         x, y, th = (float(c) for c in pose)

@@ -49,13 +49,24 @@ static void push_totals(const ap_plant_t *p, double t_s, double *force_N, double
     }
 }
 
-/* n RK4 substeps of length h from p->t_s, with v' = av − kv v − dv sin(wf t) and its ω twin. */
+/* The model's rates at speed v, turn rate w and heading th, with sd the disturbance's sine there:
+ * x', y', v', ω' into out. k as rk4's; d the offset of C ahead of the axle. */
+static inline void rates(const double k[6], double d, double v, double w, double th, double sd, double out[4])
+{
+    const double c = cos(th), sn = sin(th);
+    out[0] = v * c - d * w * sn;
+    out[1] = v * sn + d * w * c;
+    out[2] = k[0] - k[2] * v - k[4] * sd;
+    out[3] = k[1] - k[3] * w - k[5] * sd;
+}
+
+/* n RK4 substeps of length h from p->t_s, with v' = av − kv v − dv sin(wf t) and its ω twin;
+ * k = (av, aw, kv, kw, dv, dw). */
 static void rk4(ap_plant_t *p, double h, uint32_t n, const double k[6])
 {
-    const double av = k[0], aw = k[1], kv = k[2], kw = k[3], dv = k[4], dw = k[5];
     const double d = p->com_offset_m, wf = p->dist_freq_rad_s, t0 = p->t_s;
     const double hh = 0.5 * h, h6 = h / 6.0;
-    const int disturbed = dv != 0.0 || dw != 0.0;
+    const int disturbed = k[4] != 0.0 || k[5] != 0.0;
     double x = p->x_m, y = p->y_m, th = p->th_rad, s = p->s_m, v = p->v_m_s, w = p->w_rad_s;
     double s0 = 0.0, s1 = 0.0, s2 = 0.0;
     uint32_t i;
@@ -64,53 +75,30 @@ static void rk4(ap_plant_t *p, double h, uint32_t n, const double k[6])
         s2 = sin(wf * t0);
     }
     for (i = 0; i < n; i++) {
-        double t = t0 + (double)i * h;
-        double c, sn, x1, y1, v1, w1, vb, wb, x2, y2, v2, w2, vc, wc, x3, y3, v3, w3, vd, wd, x4, y4, v4, w4;
+        const double t = t0 + (double)i * h;
+        double r1[4], r2[4], r3[4], r4[4], vb, wb, vc, wc, vd, wd;
         if (disturbed) { /* a substep starts where the previous one ended */
             s0 = s2;
             s1 = sin(wf * (t + hh));
             s2 = sin(wf * (t + h));
         }
-        c = cos(th);
-        sn = sin(th);
-        x1 = v * c - d * w * sn;
-        y1 = v * sn + d * w * c;
-        v1 = av - kv * v - dv * s0;
-        w1 = aw - kw * w - dw * s0;
+        rates(k, d, v, w, th, s0, r1);
+        vb = v + hh * r1[2];
+        wb = w + hh * r1[3];
+        rates(k, d, vb, wb, th + hh * w, s1, r2);
+        vc = v + hh * r2[2];
+        wc = w + hh * r2[3];
+        rates(k, d, vc, wc, th + hh * wb, s1, r3);
+        vd = v + h * r3[2];
+        wd = w + h * r3[3];
+        rates(k, d, vd, wd, th + h * wc, s2, r4);
 
-        vb = v + hh * v1;
-        wb = w + hh * w1;
-        c = cos(th + hh * w);
-        sn = sin(th + hh * w);
-        x2 = vb * c - d * wb * sn;
-        y2 = vb * sn + d * wb * c;
-        v2 = av - kv * vb - dv * s1;
-        w2 = aw - kw * wb - dw * s1;
-
-        vc = v + hh * v2;
-        wc = w + hh * w2;
-        c = cos(th + hh * wb);
-        sn = sin(th + hh * wb);
-        x3 = vc * c - d * wc * sn;
-        y3 = vc * sn + d * wc * c;
-        v3 = av - kv * vc - dv * s1;
-        w3 = aw - kw * wc - dw * s1;
-
-        vd = v + h * v3;
-        wd = w + h * w3;
-        c = cos(th + h * wc);
-        sn = sin(th + h * wc);
-        x4 = vd * c - d * wd * sn;
-        y4 = vd * sn + d * wd * c;
-        v4 = av - kv * vd - dv * s2;
-        w4 = aw - kw * wd - dw * s2;
-
-        x += h6 * (x1 + 2.0 * (x2 + x3) + x4);
-        y += h6 * (y1 + 2.0 * (y2 + y3) + y4);
+        x += h6 * (r1[0] + 2.0 * (r2[0] + r3[0]) + r4[0]);
+        y += h6 * (r1[1] + 2.0 * (r2[1] + r3[1]) + r4[1]);
         th += h6 * (w + 2.0 * (wb + wc) + wd);
         s += h6 * (v + 2.0 * (vb + vc) + vd);
-        v += h6 * (v1 + 2.0 * (v2 + v3) + v4);
-        w += h6 * (w1 + 2.0 * (w2 + w3) + w4);
+        v += h6 * (r1[2] + 2.0 * (r2[2] + r3[2]) + r4[2]);
+        w += h6 * (r1[3] + 2.0 * (r2[3] + r3[3]) + r4[3]);
     }
     p->x_m = x;
     p->y_m = y;

@@ -17,9 +17,10 @@ from pymunk._chipmunk_cffi import lib as _cp
 
 from model.config_file import REPO_ROOT
 
+from ..plant_library import load
+
 LIBRARY = REPO_ROOT / "build" / "plant_pymunk.so"
 ABI_VERSION = 2  # plant_csrc/pymunk.h PP_ABI_VERSION
-PATCH_DOUBLES = 5  # PP_PATCH_DOUBLES: min x, min y, max x, max y, mu
 
 # pp_plant_t's function pointers, in order, and the chipmunk function each one is
 CHIPMUNK = (
@@ -82,12 +83,11 @@ class PlantState(ctypes.Structure):
 @functools.cache
 def library() -> ctypes.CDLL:
     """build/plant_pymunk.so, loaded once a process (it keeps no state of its own)."""
-    if not LIBRARY.is_file():
-        raise FileNotFoundError(f"{LIBRARY} is missing: build it with `make firmware`")
-    lib = ctypes.CDLL(str(LIBRARY))
-    if lib.pp_abi_version() != ABI_VERSION or lib.pp_struct_size() != ctypes.sizeof(PlantState):
+    lib = load(LIBRARY, "pp_abi_version", ABI_VERSION)
+    if lib.pp_struct_size() != ctypes.sizeof(PlantState):
         raise OSError(
-            f"{LIBRARY} does not match this plant (ABI {lib.pp_abi_version()}): run `make firmware`"
+            f"{LIBRARY}: its state is {lib.pp_struct_size()} bytes, this plant's "
+            f"{ctypes.sizeof(PlantState)}: run `make firmware`"
         )
     state_p = ctypes.POINTER(PlantState)
     lib.pp_step.argtypes = [state_p, ctypes.c_double, ctypes.c_double, ctypes.c_double]

@@ -44,8 +44,9 @@ from model.robot import RobotParams
 from model.scenario import Box, Disturbance, FloorPatch, InitialPose, PayloadEvent, Push, Scenario
 
 from ..plant import Timeline, check_step, substeps
+from ..plant_library import doubles
 from .config import MAX_SUBSTEP_LIMIT_S, EffectiveParams, PymunkConfig, effective_params, load_pymunk_config
-from .native import PATCH_DOUBLES, STEP_IN_PIECES, PlantState, library, wire_chipmunk
+from .native import STEP_IN_PIECES, PlantState, library, wire_chipmunk
 from .space import (
     build_robot_space,
     chassis_in_wall,
@@ -144,7 +145,6 @@ class PymunkPlant:
         c.engaged[0] = c.engaged[1] = p.backlash_rad == 0.0
         # a wheel turns freely with no inertia (gear open, no wheel inertia): F_long = 0
         c.massless[0] = c.massless[1] = p.backlash_rad != 0.0 and p.wheel_kgm2 == 0.0
-        self._patch_array = (ctypes.c_double * PATCH_DOUBLES)()
         self._error: BaseException | None = None
         self._pieces_callback = STEP_IN_PIECES(self._step_in_pieces)  # kept alive with the plant
         c.step_in_pieces = ctypes.cast(self._pieces_callback, ctypes.c_void_p).value
@@ -314,8 +314,8 @@ class PymunkPlant:
         c = self._c
         c.push_f_N, c.push_t_Nm = self._timeline.push(t_s)
         active = [patch for patch in self._patches if patch.active(c.t_s)]
-        values = [v for patch in active for v in (*patch.min_m, *patch.max_m, patch.mu)]
-        self._patch_array = (ctypes.c_double * max(1, len(values)))(*values)  # kept alive here
+        # PP_PATCH_DOUBLES each, kept alive here while C points into them
+        self._patch_array = doubles([v for patch in active for v in (*patch.min_m, *patch.max_m, patch.mu)])
         c.patches = ctypes.cast(self._patch_array, ctypes.POINTER(ctypes.c_double))
         c.n_patches = len(active)
         c.limit_wheel_N = c.floor_mu * c.load_wheel_N if self.params.tyre_slips else math.inf
