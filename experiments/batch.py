@@ -133,6 +133,8 @@ def _final(name: str, ctrl) -> dict[str, np.ndarray]:
     """The controller's state at the end, per robot (as kept: a lost last SAMPLE changed nothing)."""
     if name in ("proposed", "proposed-ec"):
         return dict(zip(("U1", "U2", "U3"), ctrl.weights, strict=True))
+    if name == "proposed-actuator":
+        return dict(zip(("U1", "U2", "U3", "c_v", "c_w"), (*ctrl.weights, *ctrl.emf), strict=True))
     if name == "mlp":
         return {"W_norm": np.linalg.norm(ctrl.W, axis=(1, 2)), "V_norm": np.linalg.norm(ctrl.V, axis=(1, 2))}
     if name == "pi":

@@ -10,6 +10,7 @@ from host.control.baselines import ComputedTorqueGains, PiGains
 from host.control.kinematic import KinematicGains
 from host.control.mlp import INPUTS, MlpGains
 from host.control.neuron import NeuronGains
+from host.control.neuron_actuator import VC_RATES, ActuatorNeuronGains
 from model.config_file import REPO_ROOT, TomlTable, display_path, read_toml
 
 DEFAULT_SETTINGS = REPO_ROOT / "config" / "controller.toml"
@@ -33,6 +34,7 @@ class Settings:
     mlp: MlpGains = MlpGains()
     pi: PiGains = PiGains()
     computed_torque: ComputedTorqueGains = ComputedTorqueGains()
+    proposed_actuator: ActuatorNeuronGains = ActuatorNeuronGains()
     source: str = ""
 
 
@@ -71,9 +73,26 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
     pi = PiGains(kp=pi_t.number("kp", nonnegative=True), ki=pi_t.number("ki", nonnegative=True))
     ct_t = top.table("computed_torque")
     computed_torque = ComputedTorqueGains(kd=_pair(ct_t, "kd"))
-    for table in (loop_t, kin_t, prop_t, mlp_t, pi_t, ct_t, top):
+    act_t = top.table("proposed_actuator")
+    emf_range = _pair(act_t, "emf_range")
+    if not 0.0 < emf_range[0] <= 1.0 <= emf_range[1]:
+        raise act_t.error("emf_range", f"must be [low, high] with 0 < low <= 1 <= high, got {list(emf_range)}")
+    vc_rate = act_t.string("vc_rate", choices=VC_RATES)
+    proposed_actuator = ActuatorNeuronGains(
+        gamma=act_t.numbers("gamma", 3, nonnegative=True),
+        kappa=act_t.number("kappa", nonnegative=True),
+        gamma_emf=act_t.number("gamma_emf", nonnegative=True),
+        speed_scale=_positive_numbers(act_t, "speed_scale", 2),
+        emf_range=emf_range,
+        kv_V=act_t.number("kv_V", nonnegative=True),
+        delta=act_t.number("delta", positive=True),
+        a=act_t.number("a", positive=True),
+        k=act_t.number("k", positive=True),
+        vc_rate=vc_rate,
+    )
+    for table in (loop_t, kin_t, prop_t, mlp_t, pi_t, ct_t, act_t, top):
         table.finish()
-    return Settings(loop, kinematic, proposed, mlp, pi, computed_torque, top.file)
+    return Settings(loop, kinematic, proposed, mlp, pi, computed_torque, proposed_actuator, top.file)
 
 
 def _pair(table: TomlTable, key: str) -> tuple[float, float]:

@@ -1,5 +1,5 @@
 """Every controller the host can run, by name: the paper's controller with either filter input,
-its MLP baseline and the two practical baselines, built from the settings' gains."""
+its extension that learns the actuator too, its MLP baseline and the two practical baselines, built from the settings' gains."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ from host.control.gains import Settings
 from host.control.interface import Controller
 from host.control.mlp import MLPController
 from host.control.neuron import NeuronController
+from host.control.neuron_actuator import ActuatorNeuronController
 from model.robot import RobotParams
 
-CONTROLLERS = ("proposed", "proposed-ec", "mlp", "pi", "computed-torque")
+CONTROLLERS = ("proposed", "proposed-ec", "proposed-actuator", "mlp", "pi", "computed-torque")
 
 
 def make_controller(
@@ -25,6 +26,8 @@ def make_controller(
         return NeuronController(robot, kin, settings.proposed, filter_input="vc")
     if name == "proposed-ec":
         return NeuronController(robot, kin, settings.proposed, filter_input="ec")
+    if name == "proposed-actuator":
+        return ActuatorNeuronController(robot, kin, settings.proposed_actuator)
     if name == "mlp":
         return MLPController(robot, kin, settings.mlp)
     if name == "pi":
