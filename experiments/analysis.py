@@ -33,6 +33,8 @@ def velocity_error_rms(rows: list[dict[str, float]]) -> list[float]:
 
 def controller_units(name: str, settings: Settings) -> tuple[int, str]:
     """(adapted weights, activation units) as Table 1 counts them."""
+    if name == "proposed-actuator":
+        return 5, "2 tanh"
     if name.startswith("proposed"):
         return 3, "2 tanh"
     if name == "mlp":
@@ -61,6 +63,8 @@ def table1_row(name: str, result: SimResult, settings: Settings) -> dict:
         row["rel_diff_I_y"] = rel_diff(row["I_y"], paper["I_y"])
     if name == "proposed":
         row["final_weights"] = [result.rows[-1][k] for k in ("U1", "U2", "U3")]
+    if name == "proposed-actuator":
+        row["final_weights"] = [result.rows[-1][k] for k in ("U1", "U2", "U3", "c_v", "c_w")]
     if name == "mlp":
         row["max_weight_norms"] = {
             k: max(r[k] for r in result.rows) for k in result.rows[0] if k.endswith("_norm")

@@ -103,7 +103,11 @@ MAPS: dict[str, tuple[str, tuple[float, ...], str, tuple[float, ...]]] = {
     ),
 }
 
-ABLATIONS = ("proposed-no-gamma", "proposed-no-kv", "proposed-kinematic-only")
+PAPER_ABLATIONS = ("proposed-no-gamma", "proposed-no-kv", "proposed-kinematic-only")
+# proposed-actuator without learning ĉ (γc = 0: the paper's law with a neuron on ec, the smaller
+# change) and without its neuron (kv_V = 0: learning alone)
+ACTUATOR_ABLATIONS = ("proposed-actuator-no-emf", "proposed-actuator-no-neuron")
+ABLATIONS = (*PAPER_ABLATIONS, *ACTUATOR_ABLATIONS)
 ATLAS_CONTROLLERS = (*CONTROLLERS, *ABLATIONS)
 
 # "At its best": each controller tuned at each of these points over the same budget, a 3 × 3
@@ -117,6 +121,7 @@ TUNING_FACTORS = (1.0 / 3.0, 1.0, 3.0)
 TUNED_GAINS = {  # controller: (settings field, gain names)
     "proposed": ("proposed", ("kv", "gamma")),
     "proposed-ec": ("proposed", ("kv", "gamma")),
+    "proposed-actuator": ("proposed_actuator", ("kv_V", "gamma_emf")),
     "mlp": ("mlp", ("f", "kd")),
     "pi": ("pi", ("kp", "ki")),
     "computed-torque": ("computed_torque", ("kd_v", "kd_w")),
@@ -133,6 +138,8 @@ METRICS = (
     "weights_norm",
     "I_x_odometry",
     "I_y_odometry",
+    "c_v",
+    "c_w",
 )
 
 Point = tuple[tuple[str, float], ...]  # the axis values that differ from nominal, sorted
@@ -156,6 +163,11 @@ def base_controller(name: str, settings: Settings) -> tuple[str, Settings]:
         return "proposed", replace(settings, proposed=replace(g, kv=0.0))
     if name == "proposed-kinematic-only":
         return "proposed", replace(settings, proposed=replace(g, kv=0.0, gamma=(0.0, 0.0, 0.0)))
+    act = settings.proposed_actuator
+    if name == "proposed-actuator-no-emf":
+        return "proposed-actuator", replace(settings, proposed_actuator=replace(act, gamma_emf=0.0))
+    if name == "proposed-actuator-no-neuron":
+        return "proposed-actuator", replace(settings, proposed_actuator=replace(act, kv_V=0.0))
     return name, settings
 
 
@@ -226,7 +238,7 @@ def run_points(
     )
     columns = (
         res.index_x, res.index_y, res.max_error_m, res.effort_V, res.saturated, res.diverged, res.weights_norm,
-        res.odometry_index_x, res.odometry_index_y,
+        res.odometry_index_x, res.odometry_index_y, res.emf_weights[0], res.emf_weights[1],
     )  # fmt: skip
     rows = [dict(zip(METRICS, (_number(c[i]) for c in columns), strict=True)) for i in range(n)]
     k = len(points)

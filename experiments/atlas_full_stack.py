@@ -1,5 +1,6 @@
 """The atlas's full-stack subset: points of the motor-model, gear-ratio, payload and
-sampling-period axes rerun through the firmware in the emulator and the host over the pty.
+sampling-period axes rerun through the firmware in the emulator and the host over the pty, for
+the paper's controller and for proposed-actuator.
 
 A point changes what it changes through the same files a user would edit: the host's robot file
 (what the controller believes), the emulator's robot file (the true robot) and the host's
@@ -39,6 +40,7 @@ POINTS = (
 )
 QUICK_POINTS = (("motor_model_error", 0.5), ("sampling_period", 0.064))
 PLANTS = ("pymunk", "analytic")
+CONTROLLERS = ("proposed", "proposed-actuator")  # the paper's, and the one that learns the actuator
 
 
 def with_values(text: str, values: dict[str, float | int]) -> str:

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from experiments.analysis import PAPER_TABLE1  # noqa: E402
-from experiments.atlas import ABLATIONS, AXES  # noqa: E402
+from experiments.atlas import ABLATIONS, AXES, PAPER_ABLATIONS  # noqa: E402
 from model.robot import load_robot  # noqa: E402
 
 LOG_AXES = {"gear_ratio", "encoder_resolution", "sampling_period"}
@@ -148,7 +148,7 @@ def _section_adaptive(results: dict) -> list[str]:
     anywhere = False
     for axis in results["axes"]:
         cells = []
-        for ablation in ABLATIONS:
+        for ablation in PAPER_ABLATIONS:
             rel, value, key = _largest_gain(results, axis, "proposed", ablation)
             if math.isfinite(rel):
                 cells.append(f"{rel:+.1%} ({key} at {value:g})")
@@ -209,6 +209,59 @@ def _why(robot, damping_v: float) -> list[str]:
     ]
 
 
+ACTUATOR = "proposed-actuator"
+
+
+def _breaking_cell(entry: dict, controller: str) -> str:
+    """A controller's breaking points on an axis as "low / high", "–" where there is none."""
+    bp = entry[controller]["breaking_point"]
+    return " / ".join("–" if x is None else f"{x:g}" for x in (bp["low"], bp["high"]))
+
+
+def _section_actuator(results: dict) -> list[str]:
+    """proposed-actuator against the paper's controller and PI on every axis."""
+    if ACTUATOR not in _controllers(results):
+        return []
+    order = ("proposed", "pi", ACTUATOR, "proposed-actuator-no-emf", "proposed-actuator-no-neuron")
+    order = tuple(c for c in order if c in _controllers(results))
+    lines = [
+        "## What learning the actuator buys",
+        "",
+        "`proposed-actuator` (docs/proposed_actuator.md) is the paper's structure with the back-EMF",
+        "feed-forward given a learned, dimensionless weight per channel, ĉ (ĉ(0) = 1, the datasheet),",
+        "and the paper's neuron driven by the velocity error ec in volts. Dividing the plant (23) by",
+        "the true over the believed input gain keeps it linear in the unknown parameters, so the same",
+        "Lyapunov function as the paper's, with ĉ's error added, gives a gradient law that cancels the",
+        "cross term; ĉ's rate is normalised by the believed damping and the reference speeds, so one",
+        "value serves every gear ratio, and a projection onto [0.25, 4] keeps it bounded without",
+        "biasing it. The model is exact at ĉ = (N Kb)/(N Kb)⁰, i.e. 1/s when the datasheet's KT and Kb",
+        "are s times the true ones. Proved for the continuous-time law (bounded errors and weights,",
+        "convergence without disturbance); the sampling, the one-period-late ec, saturation and the",
+        "pymunk plant's non-idealities are measured here, not proved.",
+        "",
+        "Breaking points (low / high, – none); then the largest relative index difference of",
+        f"{ACTUATOR} against PI and against the paper's controller along the axis (over I_x and I_y;",
+        "negative: better), and ĉv at the axis's two ends. no-emf: γc = 0 (the paper's law with a",
+        "neuron on ec, the smaller change); no-neuron: kv_V = 0 (learning alone).",
+        "",
+        "| axis | "
+        + " | ".join(c.replace("proposed-actuator-", "") for c in order)
+        + " | vs pi | vs proposed | ĉv at the ends |",
+        "|---|" + "---|" * (len(order) + 3),
+    ]
+    for axis, entry in results["axes"].items():
+        cells = [_breaking_cell(entry, c) for c in order]
+        for other in ("pi", "proposed"):
+            rel, value, key = _largest_gain(results, axis, other, ACTUATOR)
+            cells.append(f"{rel:+.1%} ({key} at {value:g})" if math.isfinite(rel) else "n/a")
+        c_v = entry[ACTUATOR].get("c_v", [None])
+        ends = [(entry["values"][i], c_v[i]) for i in (0, -1)]
+        cells.append(", ".join(f"{_f(c, 3)} at {v:g}" for v, c in ends))
+        lines.append(f"| {axis} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
+
+
 def _section_breaking(results: dict) -> list[str]:
     controllers = _controllers(results)
     lines = [
@@ -221,10 +274,7 @@ def _section_breaking(results: dict) -> list[str]:
         "|---|" + "---|" * len(controllers),
     ]
     for axis, entry in results["axes"].items():
-        cells = []
-        for c in controllers:
-            bp = entry[c]["breaking_point"]
-            cells.append(" / ".join("–" if x is None else f"{x:g}" for x in (bp["low"], bp["high"])))
+        cells = [_breaking_cell(entry, c) for c in controllers]
         lines.append(f"| {axis} (nominal {entry['nominal']:g}) | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
@@ -236,8 +286,9 @@ def _section_best(results: dict) -> list[str]:
         "## At its best",
         "",
         f"Each controller tuned at each point with the same budget: 9 runs, a 3 × 3 grid of factors ({factors})",
-        "on two gains of its dynamic level (proposed: kv and Γ; MLP: f and Kd; PI: kp and ki; computed",
-        "torque: kd_v and kd_w); the kinematic gains stay the paper's; the best by I_x + I_y.",
+        "on two gains of its dynamic level (proposed: kv and Γ; proposed-actuator: kv_V and γc; MLP: f and",
+        "Kd; PI: kp and ki; computed torque: kd_v and kd_w); the kinematic gains stay the paper's; the best",
+        "by I_x + I_y.",
         "",
         "| point | controller | factors | I_x tuned | I_y tuned | I_x paper gains | I_y paper gains |",
         "|---|---|---|---|---|---|---|",
@@ -256,18 +307,18 @@ def _section_full_stack(results: dict) -> list[str]:
     lines = [
         "## The full stack against the batch engine",
         "",
-        "The proposed controller at each point, firmware in the emulator and host over the pty",
+        "The paper's controller and proposed-actuator at each point, firmware in the emulator and host over the pty",
         "(lockstep), beside the batch engine at the same point. Both on the odometry pose (the host",
         "knows no other); difference = full stack / batch − 1.",
         "",
-        "| axis | value | plant | I_x stack | I_x batch | diff | I_y stack | I_y batch | diff |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| controller | axis | value | plant | I_x stack | I_x batch | diff | I_y stack | I_y batch | diff |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     large = []
     for row in results["full_stack"]:
         dx, dy = row["difference_x"], row["difference_y"]
         lines.append(
-            f"| {row['axis']} | {row['value']:g} | {row['plant']} | {_f(row['I_x'])} | {_f(row['batch_I_x'])} | "
+            f"| {row['controller']} | {row['axis']} | {row['value']:g} | {row['plant']} | {_f(row['I_x'])} | {_f(row['batch_I_x'])} | "
             f"{'n/a' if dx is None else f'{dx:+.1%}'} | {_f(row['I_y'])} | {_f(row['batch_I_y'])} | "
             f"{'n/a' if dy is None else f'{dy:+.1%}'} |"
         )
@@ -279,7 +330,9 @@ def _section_full_stack(results: dict) -> list[str]:
     else:
         lines += [f"Differences above {FULL_STACK_THRESHOLD:.0%}:", ""]
         for row in large:
-            lines.append(f"- {row['axis']} = {row['value']:g} on the {row['plant']} plant: {_explain(row)}")
+            lines.append(
+                f"- {row['controller']}, {row['axis']} = {row['value']:g} on the {row['plant']} plant: {_explain(row)}"
+            )
     return [*lines, ""]
 
 
@@ -315,8 +368,8 @@ def write_report(results: dict, elapsed_s: float) -> str:
         "",
         f"Made by `make atlas` (`python -m experiments atlas`){' with --quick' if setup['quick'] else ''} "
         f"in {elapsed_s:.0f} s. The paper's circle with its disturbance and +1.5 kg at 60 s,",
-        f"{setup['duration_s']:g} s, every controller with the paper's gains (as in `make paper`), one axis",
-        "changed at a time from the nominal robot; indices I(·) on the true pose. What each axis value",
+        f"{setup['duration_s']:g} s, every controller with the gains of config/controller.toml (as in `make paper`),",
+        "one axis changed at a time from the nominal robot; indices I(·) on the true pose. What each axis value",
         "means is in `experiments/atlas.py`. Figures: `axis_<name>.png` (nominal marked, the paper's",
         "Table 1 point as a red star) and `map_<name>.png`.",
         "",
@@ -324,6 +377,7 @@ def write_report(results: dict, elapsed_s: float) -> str:
     sections = (
         _section_nominal,
         _section_adaptive,
+        _section_actuator,
         _section_breaking,
         _section_best,
         _section_full_stack,

@@ -36,7 +36,12 @@ def run_atlas(
     axes, maps, passes = atlas.plan(quick)
     tuning = atlas.tuning_passes(load_settings())
     points = atlas_full_stack.QUICK_POINTS if quick else atlas_full_stack.POINTS
-    stack_jobs = [(a, v, plant, duration or 140.0) for a, v in points for plant in atlas_full_stack.PLANTS]
+    stack_jobs = [
+        (a, v, plant, controller, duration or 140.0)
+        for controller in atlas_full_stack.CONTROLLERS
+        for a, v in points
+        for plant in atlas_full_stack.PLANTS
+    ]
     every = [*passes, *(p for _, p in tuning)]
     tasks = [
         Task(atlas.pass_task, atlas.pass_params(p, duration, task_seed(ATLAS_SEED, i)))
@@ -45,10 +50,10 @@ def run_atlas(
     tasks += [
         Task(
             atlas_full_stack.stack_task,
-            {"axis": a, "value": v, "plant": plant, "duration_s": d}
+            {"axis": a, "value": v, "plant": plant, "duration_s": d, "controller": c}
             | ({"keep_logs": True} if keep_logs else {}),
         )
-        for a, v, plant, d in stack_jobs
+        for a, v, plant, c, d in stack_jobs
     ]
     started = time.perf_counter()
     outcome = run_sweep(
@@ -87,17 +92,17 @@ def _full_stack_rows(results: dict, jobs: list, outcomes: list) -> list[dict]:
     """Each full-stack run beside the batch engine at the same point, both on the odometry (the
     host knows no other pose), with their relative difference."""
     rows = []
-    for (axis, value, plant, _), got in zip(jobs, outcomes, strict=True):
+    for (axis, value, plant, controller, _), got in zip(jobs, outcomes, strict=True):
         entry = results["axes"][axis]
         i = entry["values"].index(value) if value in entry["values"] else None
-        batch = entry["proposed"]
+        batch = entry[controller]
         bx = batch["I_x_odometry"][i] if i is not None else None
         by = batch["I_y_odometry"][i] if i is not None else None
         rows.append(
             {
                 "axis": axis,
                 "value": value,
-                "controller": "proposed",
+                "controller": controller,
                 "plant": plant,
                 "I_x": got["I_x"],
                 "I_y": got["I_y"],

@@ -117,6 +117,7 @@ class BatchResult:
     odometry_index_x: np.ndarray | None = None  # I(xr − x) on the odometry pose, as the host sees it
     odometry_index_y: np.ndarray | None = None
     velocity_end: np.ndarray | None = None  # (v_m_s, ω_rad_s) of each robot at the end, shape (2, N)
+    emf_weights: np.ndarray | None = None  # (ĉv, ĉω) of proposed-actuator at the end, (2, N); NaN for others
 
     @property
     def robot_steps_per_s(self) -> float:
@@ -200,9 +201,12 @@ class _Team:
                 setattr(ctrl, key, _hold(lost, value, getattr(ctrl, key)))
         return np.broadcast_to(cmd.u_r_V, (self.block,)), np.broadcast_to(cmd.u_l_V, (self.block,))
 
-    def final(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """The controllers' state at the end (the keys all blocks have) and the weight norm."""
+    def final(self) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """The controllers' state at the end (the keys all blocks have), the weight norm ‖Û‖ or
+        ‖W‖, and proposed-actuator's back-EMF weights ĉ (NaN for the other controllers)."""
         finals = [_final(name, ctrl) for name, ctrl, _ in self.blocks]
+        none = np.full(self.block, np.nan)
+        emf = np.concatenate([np.stack([f.get("c_v", none), f.get("c_w", none)]) for f in finals], axis=1)
         norms = []
         for f in finals:
             if "U1" in f:
@@ -212,7 +216,8 @@ class _Team:
             else:
                 norms.append(np.full(self.block, np.nan))
         common = set.intersection(*(set(f) for f in finals))
-        return {k: np.concatenate([f[k] for f in finals]) for k in sorted(common)}, np.concatenate(norms)
+        common_final = {k: np.concatenate([f[k] for f in finals]) for k in sorted(common)}
+        return common_final, np.concatenate(norms), emf
 
 
 def _references(reference, scales: np.ndarray):
@@ -412,7 +417,7 @@ def run_batch(
                 i = j
     elapsed = time.perf_counter() - start
     samples = steps + 1
-    final, norm = team.final()
+    final, norm, emf = team.final()
     return BatchResult(
         np.sqrt(sx / samples),
         np.sqrt(sy / samples),
@@ -428,6 +433,7 @@ def run_batch(
         np.sqrt(ox / samples),
         np.sqrt(oy / samples),
         np.stack([v, w]),
+        emf,
     )
 
 

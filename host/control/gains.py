@@ -76,7 +76,9 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
     act_t = top.table("proposed_actuator")
     emf_range = _pair(act_t, "emf_range")
     if not 0.0 < emf_range[0] <= 1.0 <= emf_range[1]:
-        raise act_t.error("emf_range", f"must be [low, high] with 0 < low <= 1 <= high, got {list(emf_range)}")
+        raise act_t.error(
+            "emf_range", f"must be [low, high] with 0 < low <= 1 <= high, got {list(emf_range)}"
+        )
     vc_rate = act_t.string("vc_rate", choices=VC_RATES)
     proposed_actuator = ActuatorNeuronGains(
         gamma=act_t.numbers("gamma", 3, nonnegative=True),

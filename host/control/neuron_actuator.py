@@ -123,7 +123,9 @@ class ActuatorNeuronController(GainsController):
 
         self._vc_prev, self._dvc_prev = vc, dvc
         values = (u1, u2, u3, *self.emf, *self.psi, *ec)
-        return Command(u_r + n_v + n_w, u_l + n_v - n_w, e, vc, dict(zip(self.log_fields, values, strict=True)))
+        return Command(
+            u_r + n_v + n_w, u_l + n_v - n_w, e, vc, dict(zip(self.log_fields, values, strict=True))
+        )
 
     def _learn(self, ec, dt_s) -> None:
         """(41) for Û and (41e) for ĉ, with the regressor of the interval ec belongs to."""
