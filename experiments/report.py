@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from experiments.analysis import CORNER_WINDOW_S
+from experiments.analysis import CORNER_WINDOW_S, rel_diff
 from model.robot import RobotParams
 
 
@@ -48,21 +48,27 @@ def _header(r: dict) -> list[str]:
 
 def _table1(r: dict, mass_kg: float) -> list[str]:
     p, m = r["table1"]["proposed"], r["table1"]["mlp"]
+    a = r["baselines"].get("proposed-actuator")
+    extra = a is not None
     lines = [
         f"## Table 1: the paper's circle ({_describe(r['circle_setup'], mass_kg)})",
         "",
         "In-process, analytic plant (23), 16 ms sampling, encoder quantization, duties of ±1000 steps;",
         "indices on the true pose.",
         "",
-        "| | proposed (ours) | proposed (paper) | MLP (ours) | MLP (paper) |",
-        "|---|---|---|---|---|",
-        f"| adapted weights | {p['weights']} | 3 | {m['weights']} | 46 |",
-        f"| activation units | {p['units']} | 2 tanh | {m['units']} | 5 sigmoid |",
+        "| | proposed (ours) | proposed (paper) | MLP (ours) | MLP (paper) |"
+        + (" proposed-actuator (ours) |" if extra else ""),
+        "|---|---|---|---|---|" + ("---|" if extra else ""),
+        f"| adapted weights | {p['weights']} | 3 | {m['weights']} | 46 |"
+        + (f" {a['weights']} |" if extra else ""),
+        f"| activation units | {p['units']} | 2 tanh | {m['units']} | 5 sigmoid |"
+        + (f" {a['units']} |" if extra else ""),
     ]
     for key, label in (("I_x", "I(xr − x)"), ("I_y", "I(yr − y)")):
         lines.append(
             f"| {label} | {p[key]:.4f} ({_pct(p['rel_diff_' + key])}) | {p['paper'][key]} | "
             f"{m[key]:.4f} ({_pct(m['rel_diff_' + key])}) | {m['paper'][key]} |"
+            + (f" {a[key]:.4f} ({_pct(rel_diff(a[key], p['paper'][key]))}) |" if extra else "")
         )
     worse = m["I_x"] > p["I_x"] and m["I_y"] > p["I_y"]
     return lines + [

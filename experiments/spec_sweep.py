@@ -54,7 +54,9 @@ def load_spec(path: Path) -> SweepSpec:
         c in atlas.ABLATIONS or c in ("mlp", "computed-torque") for c in controllers
     ):
         raise top.error(
-            "controllers", "on the full stack: proposed, proposed-ec or pi (the others need a velocity)"
+            "controllers",
+            "on the full stack: proposed, proposed-ec, proposed-actuator or pi "
+            "(the others need a velocity or are ablations)",
         )
     table = top.table("axes")
     axes = {}
