@@ -15,7 +15,7 @@ from experiments.analysis import square_corners
 from experiments.figures import RUN_FIGURES, SWEEP_PNG
 from experiments.simulate import simulate
 from host.control.gains import load_settings
-from host.control.registry import make_controller
+from host.control.registry import CONTROLLERS, make_controller
 from model.robot import load_robot
 from model.scenario import load_scenario
 
@@ -71,7 +71,11 @@ def test_paper_command_writes_the_report_and_results(quick_paper):
         for key in ("I_x", "I_y", "weights"):
             assert isinstance(results["table1"][who][key], int | float)
     assert results["table1"]["proposed"]["weights"] == 3
-    assert set(results["sweep"]["controllers"]) == {"proposed", "proposed-ec", "mlp", "pi", "computed-torque"}
+    assert set(results["sweep"]["controllers"]) == set(CONTROLLERS)
+    assert (
+        "proposed-actuator" in results["baselines"]
+        and "proposed-actuator (ours)" in (out / "report.md").read_text()
+    )
     report = (out / "report.md").read_text()
     assert "## Table 1" in report and "## Robustness sweep" in report
     for png in ("fig5_circle_proposed.png", "fig6_square.png", "fig9_experiment.png", "sweep.png"):
