@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from simhost import REPO
 
-from experiments import atlas
+from experiments import atlas, atlas_full_stack
 from experiments.atlas_run import run_atlas
 from experiments.runner import Task, run_sweep
 
@@ -99,10 +99,13 @@ def test_an_external_cluster_gives_the_local_results(cluster, tmp_path):
     local = run_atlas(tmp_path / "local", quick=True, duration_s=2.0, workers=2)
     assert remote == local
     assert (tmp_path / "remote/results.json").read_bytes() == (tmp_path / "local/results.json").read_bytes()
-    assert len(remote["full_stack"]) == 4 and all(r["I_x"] is not None for r in remote["full_stack"])
+    runs = (
+        len(atlas_full_stack.QUICK_POINTS) * len(atlas_full_stack.PLANTS) * len(atlas_full_stack.CONTROLLERS)
+    )
+    assert len(remote["full_stack"]) == runs == 8 and all(r["I_x"] is not None for r in remote["full_stack"])
     assert remote["failed_tasks"] == []
     kept = sorted(logs.glob("*/log.csv"))  # asked for: the full-stack logs came back, one per run
-    assert len(kept) == 4 and all(f.read_text().startswith("tick,") for f in kept)
+    assert len(kept) == runs and all(f.read_text().startswith("tick,") for f in kept)
 
 
 def _pass_tasks(duration_s: float) -> list[Task]:
