@@ -69,18 +69,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         if args.command == "atlas":
-            from .atlas_run import main as atlas_main
+            from experiments.atlas_run import main as atlas_main
 
             return atlas_main(args.out, args.quick, args.scheduler, args.workers, args.resume, args.keep_logs)
         if args.command == "sweep":
-            from .spec_sweep import main as sweep_main
+            from experiments.spec_sweep import main as sweep_main
 
             return sweep_main(args.spec, args.out, args.scheduler, args.workers, args.resume, args.keep_logs)
         if args.command == "figures":
-            from .figures import main as figures_main
+            from experiments.figures import main as figures_main
 
             return figures_main(args.folder)
-        from .paper import main as paper_main
+        from experiments.paper import main as paper_main
 
         return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler)
     except KeyboardInterrupt:

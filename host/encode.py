@@ -10,9 +10,8 @@ import math
 from foxglove import messages as fm
 
 import protocol as p
+from host.channels import REFERENCE_FRAME, ROBOT_FRAME, WORLD
 from host.control.odometry import Pose
-
-from .channels import REFERENCE_FRAME, ROBOT_FRAME, WORLD
 
 NS_PER_S = 1_000_000_000
 # Made once: json.dumps builds a new encoder on every call that is given an option.

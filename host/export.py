@@ -9,9 +9,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .channels import CONTROLLER
-from .outputs import RunLog
-from .recording import RecordingError, read_recording
+from host.channels import CONTROLLER
+from host.outputs import RunLog
+from host.recording import RecordingError, read_recording
 
 EXIT_OK, EXIT_USAGE = 0, 2
 

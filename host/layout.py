@@ -13,9 +13,8 @@ from pathlib import Path
 
 import foxglove.layouts as fl
 
+from host.channels import CONTROLLER, EVENTS, LINK, SCENE, TF, WORLD
 from model.config_file import REPO_ROOT
-
-from .channels import CONTROLLER, EVENTS, LINK, SCENE, TF, WORLD
 
 LAYOUT_FILE = REPO_ROOT / "config" / "foxglove-layout.json"
 

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import foxglove
 
-from .channels import ChannelSpec
+from host.channels import ChannelSpec
 
 DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
 DEFAULT_ADDRESS = f"{DEFAULT_HOST}:{DEFAULT_PORT}"

@@ -25,7 +25,7 @@ from mcap.opcode import Opcode
 from mcap.records import ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, Writer
 
-from .channels import ChannelSpec
+from host.channels import ChannelSpec
 
 FLUSH_EVERY_S = 0.5
 _FLUSH_NS = round(FLUSH_EVERY_S * 1e9)

@@ -17,11 +17,8 @@ from typing import Protocol
 from foxglove.messages import LogLevel
 
 import protocol as p
-from model.config_file import REPO_ROOT
-from protocol.link import RobotLink
-
-from . import encode, scene
-from .channels import (
+from host import encode, scene
+from host.channels import (
     CONTROLLER,
     EVENTS,
     FRAMES,
@@ -37,9 +34,11 @@ from .channels import (
     WIRE_TO_HOST,
     WIRE_TO_MCU,
 )
-from .mcap_sink import McapSink
-from .run import LoopStats
-from .wiretap import TappedPort
+from host.mcap_sink import McapSink
+from host.run import LoopStats
+from host.wiretap import TappedPort
+from model.config_file import REPO_ROOT
+from protocol.link import RobotLink
 
 LINK_EVERY_S = 0.5  # run time between two /link messages
 

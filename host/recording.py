@@ -19,8 +19,8 @@ from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 
-from .channels import CONTROLLER, RUN_FORMAT, RUN_METADATA
-from .encode import NS_PER_S, wire_data
+from host.channels import CONTROLLER, RUN_FORMAT, RUN_METADATA
+from host.encode import NS_PER_S, wire_data
 
 MAGIC = b"\x89MCAP0\r\n"
 RECORD_LIMIT_BYTES = 1 << 28  # no record of ours comes near; a damaged length must not fill memory

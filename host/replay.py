@@ -22,14 +22,13 @@ from pathlib import Path
 import serial
 
 import protocol as p
+from host.channels import CONFIG_FILES, CONTROLLER, WIRE_TO_HOST, WIRE_TO_MCU
+from host.outputs import RunLog
+from host.recording import Recording, RecordingError, read_recording
+from host.run import ControlLoop, LinkDead, hello, log_columns
+from host.run_command import Setup, load_setup, start_session
 from model.config_file import ConfigError, display_path
 from protocol.link import LinkError, RobotLink
-
-from .channels import CONFIG_FILES, CONTROLLER, WIRE_TO_HOST, WIRE_TO_MCU
-from .outputs import RunLog
-from .recording import Recording, RecordingError, read_recording
-from .run import ControlLoop, LinkDead, hello, log_columns
-from .run_command import Setup, load_setup, start_session
 
 EXIT_OK, EXIT_DIFFERENT, EXIT_USAGE = 0, 1, 2
 END_OF_RECORDING = "end of the recording"

@@ -19,11 +19,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import protocol as p
+from host.channels import WIRE_TO_HOST, WIRE_TO_MCU
+from host.encode import NS_PER_S
+from host.recording import RecordingError, read_recording
 from protocol.link import LinkError, RobotLink, count_delta
-
-from .channels import WIRE_TO_HOST, WIRE_TO_MCU
-from .encode import NS_PER_S
-from .recording import RecordingError, read_recording
 
 EXIT_OK, EXIT_DIFFERENT, EXIT_USAGE = 0, 1, 2
 SETTLE_S = 0.5  # after the last chunk, the device's last answers are awaited this long

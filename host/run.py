@@ -22,10 +22,9 @@ from typing import TypeVar
 import protocol as p
 from host.control.gains import LoopSettings
 from host.control.interface import Controller
+from host.session import ControlSession, session_fields
+from host.timings import Timings
 from protocol.link import LinkError, LinkRefused, LinkTimeout, RobotLink, tick_delta
-
-from .session import ControlSession, session_fields
-from .timings import Timings
 
 LINK_DEAD_S = 0.5  # no SAMPLE for this long: the link is dead
 # No SAMPLE for this long: ask HELLO whether the MCU rebooted. Not shorter: the probe's INFO

@@ -23,21 +23,16 @@ from pathlib import Path
 from foxglove.messages import LogLevel
 
 import protocol as p
+from host.channels import CONFIG_FILES, run_channels
 from host.control.gains import Settings, load_settings
 from host.control.interface import Controller
 from host.control.registry import make_controller
-from model.config_file import REPO_ROOT, ConfigError, display_path
-from model.robot import RobotParams, load_robot
-from model.scenario import Scenario, load_scenario
-from protocol.link import LinkError, LinkTimeout, RobotLink
-
-from .channels import CONFIG_FILES, run_channels
-from .live import LiveError, LiveSink
-from .mcap_sink import McapSink
-from .outputs import RunLog, plot_run, read_log, write_json
-from .progress import Progress
-from .record import Recorder, Sink, finish_file, link_stats, source_file, start_file
-from .run import (
+from host.live import LiveError, LiveSink
+from host.mcap_sink import McapSink
+from host.outputs import RunLog, plot_run, read_log, write_json
+from host.progress import Progress
+from host.record import Recorder, Sink, finish_file, link_stats, source_file, start_file
+from host.run import (
     ASK_ATTEMPTS,
     CONFIG_TIMEOUT_S,
     ControlLoop,
@@ -47,9 +42,13 @@ from .run import (
     hello,
     log_columns,
 )
-from .scene import reference_path
-from .session import ControlSession
-from .wiretap import TappedPort, tap
+from host.scene import reference_path
+from host.session import ControlSession
+from host.wiretap import TappedPort, tap
+from model.config_file import REPO_ROOT, ConfigError, display_path
+from model.robot import RobotParams, load_robot
+from model.scenario import Scenario, load_scenario
+from protocol.link import LinkError, LinkTimeout, RobotLink
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 

@@ -9,11 +9,10 @@ from collections.abc import Sequence
 
 from foxglove import messages as fm
 
+from host.channels import REFERENCE_FRAME, ROBOT_FRAME, WORLD
+from host.encode import timestamp
 from model.scenario import Reference
 from model.trajectory import reference_at
-
-from .channels import REFERENCE_FRAME, ROBOT_FRAME, WORLD
-from .encode import timestamp
 
 TRAIL_EVERY_S = 0.5  # run time covered by one piece of the trail
 STATIC_EVERY_S = 5.0  # the path and the body are sent again this often, for a live view joining late

@@ -14,7 +14,7 @@ import fcntl
 import os
 from pathlib import Path
 
-from .mcu import EEPROM_SIZE
+from sim_mcu.mcu import EEPROM_SIZE
 
 
 class EepromError(Exception):

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import serial
 
-from .pty_link import LinkError, PtyLink
+from sim_mcu.pty_link import LinkError, PtyLink
 
 TO_MCU, TO_HOST = "to-mcu", "to-host"
 

@@ -22,8 +22,7 @@ import tempfile
 from pathlib import Path
 
 from model.config_file import REPO_ROOT
-
-from .mcu import ABI_VERSION, REQUIRED_SYMBOLS
+from sim_mcu.mcu import ABI_VERSION, REQUIRED_SYMBOLS
 
 DEFAULT_SLOT = REPO_ROOT / "build" / "flash"
 IMAGE_NAME = "firmware.img"

@@ -19,9 +19,8 @@ import ctypes
 import math
 
 from model.robot import RobotParams
-
-from .mcu import LEFT, MACHINE_PLANT_FAILED, PLANT_STEP, RIGHT, TCY_HZ, MachineState, Mcu
-from .plant import Plant
+from sim_mcu.mcu import LEFT, MACHINE_PLANT_FAILED, PLANT_STEP, RIGHT, TCY_HZ, MachineState, Mcu
+from sim_mcu.plant import Plant
 
 
 class Machine:

@@ -57,11 +57,11 @@ def make_plant(kind: str, robot: RobotParams, scenario: Scenario, **options: obj
     Raises ValueError listing the known kinds when kind is not one of them.
     """
     if kind == "analytic":
-        from .plant_analytic import AnalyticPlant
+        from sim_mcu.plant_analytic import AnalyticPlant
 
         return AnalyticPlant.from_scenario(robot, scenario, **options)  # type: ignore[arg-type]
     if kind == "pymunk":
-        from .pymunk_plant import PymunkPlant
+        from sim_mcu.pymunk_plant import PymunkPlant
 
         return PymunkPlant.from_scenario(robot, scenario, **options)  # type: ignore[arg-type]
     raise ValueError(f"unknown plant kind {kind!r}; known kinds: {', '.join(PLANT_KINDS)}")

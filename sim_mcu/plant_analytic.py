@@ -58,9 +58,8 @@ from model.config_file import REPO_ROOT
 from model.elementwise import SCALAR
 from model.robot import RobotParams
 from model.scenario import Disturbance, InitialPose, PayloadEvent, Push, Scenario
-
-from .plant import Timeline, check_step
-from .plant_library import doubles, load
+from sim_mcu.plant import Timeline, check_step
+from sim_mcu.plant_library import doubles, load
 
 LIBRARY = REPO_ROOT / "build" / "plant_analytic.so"
 ABI_VERSION = 1  # plant_csrc/analytic.h AP_ABI_VERSION

@@ -21,11 +21,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from protocol import FLAG_STREAM, Decoder, Info, Pwm, Sample, Stop
-
-from .faults import FaultModel
-from .machine import Machine
-from .mcu import TCY_HZ
-from .pty_link import PtyLink
+from sim_mcu.faults import FaultModel
+from sim_mcu.machine import Machine
+from sim_mcu.mcu import TCY_HZ
+from sim_mcu.pty_link import PtyLink
 
 CHUNK_CYCLES = TCY_HZ // 1000  # the plant is stepped at least every 1 ms of virtual time
 # The realtime clock runs the MCU ahead of the wall clock by up to a chunk: a frame can reach the

@@ -25,8 +25,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .pty_link import PtyLink
-from .with_host import die_with_parent
+from sim_mcu.pty_link import PtyLink
+from sim_mcu.with_host import die_with_parent
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_IMAGE = REPO / "build" / "mcs51" / "firmware.ihx"

@@ -19,10 +19,9 @@ import sys
 from pathlib import Path
 
 from model.cli import OneLineParser, UsageError
-
-from .pty_link import LinkError, PtyLink
-from .s51 import DEFAULT_IMAGE, DEFAULT_XTAL_HZ, Bridge, UcsimError
-from .ucsim_cycles import measure
+from sim_mcu.pty_link import LinkError, PtyLink
+from sim_mcu.s51 import DEFAULT_IMAGE, DEFAULT_XTAL_HZ, Bridge, UcsimError
+from sim_mcu.ucsim_cycles import measure
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -26,8 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import protocol as p
-
-from .s51 import CLOCKS_PER_CYCLE, S51, UcsimError, map_symbols
+from sim_mcu.s51 import CLOCKS_PER_CYCLE, S51, UcsimError, map_symbols
 
 TCY_PIC_S = 200e-9  # PIC16F877 at 20 MHz: one instruction cycle is 4 clock periods
 PIC_TCY_PER_INSTRUCTION = 1.3  # 1 Tcy each, 2 for a taken branch, call, return or goto (~30 %)

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from . import errors, handshake, streaming, watchdog
-from .harness import Device
+from protocol.conformance import errors, handshake, streaming, watchdog
+from protocol.conformance.harness import Device
 
 # In the order they run: the cheap handshake first (nothing else runs if HELLO fails), the
 # reset last, since it throws away what the device counted.

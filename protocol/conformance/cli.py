@@ -11,10 +11,9 @@ import contextlib
 import sys
 from typing import TextIO
 
+from protocol.conformance import CHECKS, NAMES
+from protocol.conformance.harness import CheckFailed, Device, Skipped, reset_hook
 from protocol.link import DEFAULT_BAUD, LinkError, LinkPortError
-
-from . import CHECKS, NAMES
-from .harness import CheckFailed, Device, Skipped, reset_hook
 
 
 def run_checks(dev: Device, names: list[str], out: TextIO = sys.stdout) -> tuple[int, int, int]:

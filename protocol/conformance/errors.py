@@ -5,9 +5,16 @@ from __future__ import annotations
 from cobs import cobs
 
 import protocol as p
-
-from .harness import GRACE_S, CheckFailed, Device, describe, expect, raw_frame, stats_delta
-from .stream import Stream
+from protocol.conformance.harness import (
+    GRACE_S,
+    CheckFailed,
+    Device,
+    describe,
+    expect,
+    raw_frame,
+    stats_delta,
+)
+from protocol.conformance.stream import Stream
 
 
 def _error_check(

@@ -6,8 +6,15 @@ import time
 from dataclasses import asdict
 
 import protocol as p
-
-from .harness import BOOT_SETTINGS, GRACE_S, CheckFailed, Device, Skipped, expect, settings_of
+from protocol.conformance.harness import (
+    BOOT_SETTINGS,
+    GRACE_S,
+    CheckFailed,
+    Device,
+    Skipped,
+    expect,
+    settings_of,
+)
 
 OTHER_SETTINGS = (20, 4, 0)  # valid, not the boot ones: a silent return to those shows
 

@@ -13,9 +13,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import protocol as p
+from protocol.conformance.harness import GRACE_S, CheckFailed, Device, expect
 from protocol.link import LinkTimeout, tick_delta
-
-from .harness import GRACE_S, CheckFailed, Device, expect
 
 SAMPLE_S = 2.5  # a lockstep emulator holds a SAMPLE up to 1 s while it waits for an answer
 

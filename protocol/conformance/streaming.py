@@ -6,10 +6,9 @@ import statistics
 import time
 
 import protocol as p
+from protocol.conformance.harness import CheckFailed, Device, expect, stats_delta
+from protocol.conformance.stream import Stream
 from protocol.link import count_delta, tick_delta
-
-from .harness import CheckFailed, Device, expect, stats_delta
-from .stream import Stream
 
 
 def check_tick_and_seq(dev: Device) -> str:

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import protocol as p
+from protocol.conformance.harness import GRACE_S, CheckFailed, Device, expect, stats_delta
+from protocol.conformance.stream import Stream
 from protocol.link import count_delta, tick_delta
-
-from .harness import GRACE_S, CheckFailed, Device, expect, stats_delta
-from .stream import Stream
 
 
 def check_watchdog(dev: Device) -> str:

@@ -8,7 +8,7 @@ native (the C substep's library and state, plant_csrc/pymunk.c: tyres, caster, d
 the contact solve) and plant (PymunkPlant: constants, events, read-outs).
 """
 
-from .config import DEFAULT_CONFIG, NON_IDEALITIES, PymunkConfig, load_pymunk_config
-from .plant import PymunkPlant
+from sim_mcu.pymunk_plant.config import DEFAULT_CONFIG, NON_IDEALITIES, PymunkConfig, load_pymunk_config
+from sim_mcu.pymunk_plant.plant import PymunkPlant
 
 __all__ = ["DEFAULT_CONFIG", "NON_IDEALITIES", "PymunkConfig", "PymunkPlant", "load_pymunk_config"]

@@ -16,8 +16,7 @@ from pymunk._chipmunk_cffi import ffi as _ffi
 from pymunk._chipmunk_cffi import lib as _cp
 
 from model.config_file import REPO_ROOT
-
-from ..plant_library import load
+from sim_mcu.plant_library import load
 
 LIBRARY = REPO_ROOT / "build" / "plant_pymunk.so"
 ABI_VERSION = 2  # plant_csrc/pymunk.h PP_ABI_VERSION

@@ -42,12 +42,17 @@ from typing import Any
 
 from model.robot import RobotParams
 from model.scenario import Box, Disturbance, FloorPatch, InitialPose, PayloadEvent, Push, Scenario
-
-from ..plant import Timeline, check_step, substeps
-from ..plant_library import doubles
-from .config import MAX_SUBSTEP_LIMIT_S, EffectiveParams, PymunkConfig, effective_params, load_pymunk_config
-from .native import STEP_IN_PIECES, PlantState, library, wire_chipmunk
-from .space import (
+from sim_mcu.plant import Timeline, check_step, substeps
+from sim_mcu.plant_library import doubles
+from sim_mcu.pymunk_plant.config import (
+    MAX_SUBSTEP_LIMIT_S,
+    EffectiveParams,
+    PymunkConfig,
+    effective_params,
+    load_pymunk_config,
+)
+from sim_mcu.pymunk_plant.native import STEP_IN_PIECES, PlantState, library, wire_chipmunk
+from sim_mcu.pymunk_plant.space import (
     build_robot_space,
     chassis_in_wall,
     chassis_motion,

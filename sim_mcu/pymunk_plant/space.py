@@ -19,8 +19,7 @@ import pymunk
 from pymunk._chipmunk_cffi import lib as _cp
 
 from model.scenario import Box
-
-from .config import PymunkConfig
+from sim_mcu.pymunk_plant.config import PymunkConfig
 
 
 class RobotSpace(NamedTuple):
