@@ -26,9 +26,9 @@ EMU_HDR := $(wildcard sim_mcu/csrc/*.h)
 FW_INC  := -Ifirmware -Iprotocol/c -Isim_mcu/csrc
 IMAGE   := $(BUILD)/firmware.img
 SLOT    := $(BUILD)/flash/firmware.img
-# The plants' integration in C (sim_mcu/plant_csrc/: analytic.h, pymunk.h): no fused multiply-adds
-# and no sin/cos pairing into sincos, so they give the bits of the Python reference and of the
-# Python substep they replaced.
+# The plants' integration in C (sim_mcu/plants/csrc/: analytic.h, pymunk.h): no fused multiply-adds
+# and no sin/cos pairing into sincos, so they give the bits of the Python reference (analytic.rk4)
+# and of the pinned trajectories.
 PLANT_LIB := $(BUILD)/plant_analytic.so $(BUILD)/plant_pymunk.so
 PLANT_CFLAGS := -O2 -fPIC -shared -ffp-contract=off -fno-builtin
 # what every run of the emulator or the in-process simulation needs
@@ -97,7 +97,7 @@ $(BUILD)/fuzz_firmware: firmware/tests/fuzz_firmware.c $(FW_SRC) $(FW_HDR) $(EMU
 	@mkdir -p $(BUILD)
 	$(CC) $(CSTD) $(SAN) $(FW_INC) -o $@ firmware/tests/fuzz_firmware.c $(FW_SRC) $(EMU_SRC)
 
-$(BUILD)/plant_%.so: sim_mcu/plant_csrc/%.c sim_mcu/plant_csrc/%.h sim_mcu/plant_csrc/substeps.h
+$(BUILD)/plant_%.so: sim_mcu/plants/csrc/%.c sim_mcu/plants/csrc/%.h sim_mcu/plants/csrc/substeps.h
 	@mkdir -p $(BUILD)
 	$(CC) $(CSTD) $(PLANT_CFLAGS) -o $@ $< -lm
 

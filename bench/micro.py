@@ -16,8 +16,8 @@ from host.control.interface import Command, Measurement
 from host.control.registry import make_controller
 from model.robot import load_robot
 from model.scenario import load_scenario
+from sim_mcu.clocks import REALTIME_CHUNK_CYCLES, precise_timers
 from sim_mcu.mcu import TCY_HZ
-from sim_mcu.runner import REALTIME_CHUNK_CYCLES, precise_timers
 
 
 class _Recorder:
@@ -127,8 +127,9 @@ def sweep_tasks_per_s(kind: str, workers: int, tasks: int, seconds: float) -> di
     "full_stack" (lockstep full-stack runs, analytic plant). The cluster's start-up is counted."""
     import tempfile
 
-    from experiments import atlas, atlas_full_stack
-    from experiments.runner import Task, run_sweep
+    from experiments.atlas import full_stack as atlas_full_stack
+    from experiments.atlas import points as atlas
+    from experiments.dask_runner import Task, run_sweep
 
     if kind == "batch":
         passes = atlas.plan(quick=True)[2]

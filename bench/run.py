@@ -13,7 +13,7 @@ timed just before and just after that figure's section, so that it holds on a no
   5. real time over the pty at 115200 baud: SAMPLE inter-arrival, response latency, late
      commands; the shortest period whose runs have no late command, beside the wire-time limit
   6. vectorised batch simulation (experiments.batch): robot-steps per second for N = 1, 100, 10,000
-  7. the sweep runner on a local Dask cluster (experiments.runner): tasks per second with 1 and
+  7. the sweep runner on a local Dask cluster (experiments.dask_runner): tasks per second with 1 and
      2 workers, for batch passes and for full-stack runs, and the speed-up
   8. recording and the live view (bench/record_cost.py): the response latency in real time without
      recording, recording run.mcap, and recording with a live client subscribed to every channel

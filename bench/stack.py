@@ -15,7 +15,7 @@ from pathlib import Path
 from hostwrap import peak_rss_kb
 
 import protocol as p
-from experiments.atlas_full_stack import with_values
+from experiments.atlas.full_stack import with_values
 
 REPO = Path(__file__).resolve().parent.parent
 HOSTWRAP = Path(__file__).resolve().parent / "hostwrap.py"

@@ -1,7 +1,7 @@
 """python -m experiments COMMAND: the experiments built on the host and the emulator.
 
-paper     the paper's results reproduced, with the baselines (see experiments/paper.py)
-atlas     where each controller breaks, axis by axis (see experiments/atlas.py)
+paper     the paper's results reproduced, with the baselines (see experiments/paper/run.py)
+atlas     where each controller breaks, axis by axis (see experiments/atlas/points.py)
 sweep     a sweep from a TOML spec on the sweep runner (see experiments/spec_sweep.py)
 figures   every figure of a finished `paper` or `atlas` folder redrawn from its files
 """
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         if args.command == "atlas":
-            from experiments.atlas_run import main as atlas_main
+            from experiments.atlas.run import main as atlas_main
 
             return atlas_main(args.out, args.quick, args.scheduler, args.workers, args.resume, args.keep_logs)
         if args.command == "sweep":
@@ -77,10 +77,10 @@ def main(argv: list[str] | None = None) -> int:
 
             return sweep_main(args.spec, args.out, args.scheduler, args.workers, args.resume, args.keep_logs)
         if args.command == "figures":
-            from experiments.figures import main as figures_main
+            from experiments.paper.figures import main as figures_main
 
             return figures_main(args.folder)
-        from experiments.paper import main as paper_main
+        from experiments.paper.run import main as paper_main
 
         return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler)
     except KeyboardInterrupt:

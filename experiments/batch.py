@@ -3,9 +3,9 @@ analytic plant (23), each run on numpy arrays of shape (N,) over N robots.
 
 Nothing here restates a law. Per robot it does what experiments.simulate.simulate() does with
 the analytic plant, with the very same functions, stepped on arrays: the plant's RK4
-(sim_mcu.plant_analytic.rk4, its substep rule: min(1 ms, 0.36 τ)) with the scenario's
+(sim_mcu.plants.analytic.rk4, its substep rule: min(1 ms, 0.36 τ)) with the scenario's
 disturbance and payload events,
-the encoder counts (sim_mcu.plant.encoder_counts, 16-bit wrapped, count_delta across the wrap),
+the encoder counts (sim_mcu.plants.interface.encoder_counts, 16-bit wrapped, count_delta across the wrap),
 odometry (host.control.odometry), the controller every period (the registry's controller, reset
 for N robots), and its demand saturated and quantized to a duty (host.control.actuator), held for
 the period. Each robot has its own mass, inertia, disturbance amplitude, payload and initial pose;
@@ -46,14 +46,14 @@ from model.scenario import Scenario
 from model.trajectory import RefPoint, reference_at
 from protocol.link import count_delta
 from sim_mcu.mcu import PWM_MAX
-from sim_mcu.plant import encoder_counts, substeps
-from sim_mcu.plant_analytic import (
+from sim_mcu.plants.analytic import (
     default_max_substep_s,
     motor_angles_rad,
     rk4,
     shortest_time_constant_s,
     time_constants_s,
 )
+from sim_mcu.plants.interface import encoder_counts, substeps
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ import numpy as np
 
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario
-from sim_mcu.plant_analytic import AnalyticPlant
-from sim_mcu.pymunk_plant import PymunkConfig, PymunkPlant, load_pymunk_config
+from sim_mcu.plants.analytic import AnalyticPlant
+from sim_mcu.plants.pymunk import PymunkConfig, PymunkPlant, load_pymunk_config
 
 
 def circle_voltages(

@@ -1,6 +1,6 @@
 """The host's controller and a plant in one process: no pty, no firmware, same code.
 
-The plant is the emulator's (sim_mcu.plant); the MCU in between is reduced to what the host can
+The plant is the emulator's (sim_mcu.plants.interface); the MCU in between is reduced to what the host can
 observe of it: encoder counts taken at each sample (x1 counting of the motor-shaft encoder,
 wrapping at 16 bits, as the firmware reports them) and duties held for one period. A command
 may take effect command_delay_s after its sample, as over the serial link (the wire time of a
@@ -18,7 +18,8 @@ from host.session import ControlSession, Metrics, Step
 from model.robot import RobotParams
 from model.scenario import Reference, Scenario
 from sim_mcu.mcu import PWM_MAX
-from sim_mcu.plant import Plant, encoder_counts, make_plant
+from sim_mcu.plants.interface import Plant, encoder_counts
+from sim_mcu.plants.registry import make_plant
 
 
 @dataclass

@@ -6,7 +6,7 @@ atlas), the controllers, how many seeds, the sweep's seed and the engine:
 - "batch": the batch engine; a task is one batch pass (every controller at every point of one
   sampling period) for one seed, the seed drawing the lost SAMPLEs;
 - "full_stack": the firmware in the emulator and the host over the pty (lockstep); a task is one
-  run, for the axes that a file can change (experiments.atlas_full_stack).
+  run, for the axes that a file can change (experiments.atlas.full_stack).
 Each task's seed comes from the sweep's seed and the task's index. results.json has one row per
 (axis, value, controller, seed); a listed value equal to the axis's nominal one is the nominal
 point, which the batch engine runs once and reports as axis "nominal".
@@ -20,9 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from experiments import atlas, atlas_full_stack
+from experiments.atlas import full_stack as atlas_full_stack
+from experiments.atlas import points as atlas
+from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
 from experiments.full_stack import FullStackError
-from experiments.runner import SweepError, Task, run_sweep, task_seed
 from host.control.registry import CONTROLLERS
 from model.config_file import ConfigError, TomlTable, display_path, read_toml
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from host.control.gains import DEFAULT_SETTINGS
 from host.control.registry import CONTROLLERS
-from host.live import DEFAULT_ADDRESS, parse_address
+from host.recording.live import DEFAULT_ADDRESS, parse_address
 from model.cli import OneLineParser, UsageError
 from model.robot import DEFAULT_ROBOT
 from model.scenario import available_scenarios
@@ -105,15 +105,15 @@ def main(argv: list[str] | None = None) -> int:
 
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "export":
-        from host.export import export_csv
+        from host.recording.export import export_csv
 
         return export_csv(args.mcap, args.csv)
     if args.command == "replay" and args.to_device:
-        from host.replay_device import to_device
+        from host.recording.replay_device import to_device
 
         return to_device(args.mcap, args.to_device, args.baud)
     if args.command == "replay":
-        from host.replay import ReplayArgs, replay
+        from host.recording.replay import ReplayArgs, replay
 
         return replay(ReplayArgs(args.mcap, args.controller, args.config, args.out))
     from host.run_command import RunArgs, run

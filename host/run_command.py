@@ -1,8 +1,8 @@
 """`python -m host run`: the paper's controller on the robot at the end of a serial port.
 
 Prints a live progress bar, then a summary table; writes log.csv (as it goes), summary.json,
-plot.png and run.mcap (host/record.py; not with --no-record) into the output folder, and with
---live serves the run's channels to Foxglove as it goes (host/live.py). Exit codes: 0 done, 1 the link died or the MCU failed during
+plot.png and run.mcap (host/recording/recorder.py; not with --no-record) into the output folder, and with
+--live serves the run's channels to Foxglove as it goes (host/recording/live.py). Exit codes: 0 done, 1 the link died or the MCU failed during
 the run (everything up to then is saved), 2 bad input or a device that cannot be set up
 (nothing was run), 130 Ctrl-C and 143 SIGTERM or SIGHUP (the motors are stopped and everything is
 saved).
@@ -23,15 +23,17 @@ from pathlib import Path
 from foxglove.messages import LogLevel
 
 import protocol as p
-from host.channels import CONFIG_FILES, run_channels
 from host.control.gains import Settings, load_settings
 from host.control.interface import Controller
 from host.control.registry import make_controller
-from host.live import LiveError, LiveSink
-from host.mcap_sink import McapSink
 from host.outputs import RunLog, plot_run, read_log, write_json
 from host.progress import Progress
-from host.record import Recorder, Sink, finish_file, link_stats, source_file, start_file
+from host.recording.channels import CONFIG_FILES, run_channels
+from host.recording.live import LiveError, LiveSink
+from host.recording.mcap_writer import McapSink
+from host.recording.recorder import Recorder, Sink, finish_file, link_stats, source_file, start_file
+from host.recording.scene import reference_path
+from host.recording.wiretap import TappedPort, tap
 from host.run import (
     ASK_ATTEMPTS,
     CONFIG_TIMEOUT_S,
@@ -42,9 +44,7 @@ from host.run import (
     hello,
     log_columns,
 )
-from host.scene import reference_path
 from host.session import ControlSession
-from host.wiretap import TappedPort, tap
 from model.config_file import REPO_ROOT, ConfigError, display_path
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario

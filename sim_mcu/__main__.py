@@ -17,14 +17,14 @@ from model.cli import OneLineParser, UsageError
 from model.config_file import ConfigError
 from model.robot import load_robot
 from model.scenario import load_scenario
+from sim_mcu.clocks import Runner
 from sim_mcu.eeprom_file import EepromError, EepromFile
 from sim_mcu.faults import TO_HOST, TO_MCU, FaultModel, FaultRates, parse_rates
 from sim_mcu.flash import DEFAULT_SLOT, FlashError, flashed_image
 from sim_mcu.machine import Machine
 from sim_mcu.mcu import Mcu
-from sim_mcu.plant import PLANT_KINDS, make_plant
+from sim_mcu.plants.registry import PLANT_KINDS, make_plant
 from sim_mcu.pty_link import LinkError, PtyLink
-from sim_mcu.runner import Runner
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -20,7 +20,7 @@ import math
 
 from model.robot import RobotParams
 from sim_mcu.mcu import LEFT, MACHINE_PLANT_FAILED, PLANT_STEP, RIGHT, TCY_HZ, MachineState, Mcu
-from sim_mcu.plant import Plant
+from sim_mcu.plants.interface import Plant
 
 
 class Machine:

@@ -11,15 +11,15 @@ from dataclasses import replace
 
 import pytest
 
-from experiments import atlas
-from experiments.atlas_full_stack import with_values
-from experiments.atlas_run import run_atlas
+from experiments.atlas import points as atlas
+from experiments.atlas.full_stack import with_values
+from experiments.atlas.run import run_atlas
 from experiments.simulate import simulate
 from host.control.gains import load_settings
 from host.control.registry import make_controller
 from model.robot import load_robot
 from model.scenario import load_scenario
-from sim_mcu.plant_analytic import AnalyticPlant
+from sim_mcu.plants.analytic import AnalyticPlant
 
 ROBOT = load_robot()
 CIRCLE = load_scenario("circle")

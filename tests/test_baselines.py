@@ -23,7 +23,7 @@ from model.elementwise import ARRAY
 from model.robot import load_robot
 from model.scenario import Disturbance, InitialPose, PayloadEvent, load_scenario
 from model.trajectory import RefPoint
-from sim_mcu.plant_analytic import AnalyticPlant
+from sim_mcu.plants.analytic import AnalyticPlant
 
 ROBOT = load_robot()
 CIRCLE = load_scenario("circle")

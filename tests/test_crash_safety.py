@@ -18,7 +18,7 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from simhost import REPO, Host, Sim
 
-from host.recording import PARSE_ERRORS
+from host.recording.mcap_reader import PARSE_ERRORS
 from protocol.link import LinkError
 from sim_mcu.eeprom_file import EepromFile
 from sim_mcu.mcu import EEPROM_SIZE

@@ -7,7 +7,7 @@ unchanged with the 8052 HAL (firmware/mcs51/), and the codec's test harness code
   and the ring tests of firmware/tests/test_firmware.c);
 - the conformance suite passes against the firmware running on the 8052, its UART on a pty,
   except the checks that need motors and encoders (the board has none);
-- `python -m sim_mcu.ucsim --measure` reports the cycle figures.
+- `python -m sim_mcu.mcs51.ucsim --measure` reports the cycle figures.
 Skipped, saying why, without sdcc or s51 (`.ci/run` installs both).
 """
 
@@ -26,7 +26,7 @@ from test_protocol_c import FRAME_VECTORS, HELLO, STREAM_VECTORS, body_from_fiel
 import protocol as p
 from protocol.conformance import NAMES
 from protocol.messages import LAYOUTS
-from sim_mcu.s51 import run_batch
+from sim_mcu.mcs51.s51 import run_batch
 
 REPO = Path(__file__).resolve().parents[1]
 MCS51 = REPO / "build" / "mcs51"
@@ -175,11 +175,19 @@ def test_the_ring_on_the_8052_behaves_as_natively(built):
 
 
 class Bridge:
-    """`python -m sim_mcu.ucsim --link` on one image, stopped with SIGINT (by PID) on close()."""
+    """`python -m sim_mcu.mcs51.ucsim --link` on one image, stopped with SIGINT (by PID) on close()."""
 
     def __init__(self, tmp: Path, image: str, xtal_mhz: str) -> None:
         self.link = tmp / image.removesuffix(".ihx")
-        cmd = [sys.executable, "-m", "sim_mcu.ucsim", "--link", str(self.link), "--image", str(MCS51 / image)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "sim_mcu.mcs51.ucsim",
+            "--link",
+            str(self.link),
+            "--image",
+            str(MCS51 / image),
+        ]
         self.proc = subprocess.Popen(
             [*cmd, "--xtal-mhz", xtal_mhz],
             cwd=REPO,
@@ -236,7 +244,7 @@ def test_the_samples_come_every_16ms_of_real_time_from_the_8052s_timer(built, tm
 
 def test_the_cycle_report_covers_the_interrupts_and_one_frame_of_each_kind(built):
     res = subprocess.run(
-        [sys.executable, "-m", "sim_mcu.ucsim", "--measure"],
+        [sys.executable, "-m", "sim_mcu.mcs51.ucsim", "--measure"],
         cwd=REPO,
         capture_output=True,
         text=True,

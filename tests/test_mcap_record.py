@@ -23,10 +23,10 @@ from test_host_run import host_run, wait_rows
 
 from host.control.gains import load_settings
 from host.control.registry import make_controller
-from host.layout import LAYOUT_FILE, layout_json
-from host.mcap_sink import FastMessages, spill_chunk_indexes
 from host.outputs import read_log
-from host.recording import PARSE_ERRORS
+from host.recording.layout import LAYOUT_FILE, layout_json
+from host.recording.mcap_reader import PARSE_ERRORS
+from host.recording.mcap_writer import FastMessages, spill_chunk_indexes
 from host.session import ControlSession
 from model.robot import load_robot
 from model.scenario import load_scenario

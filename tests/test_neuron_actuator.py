@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from experiments.atlas_full_stack import point_files
+from experiments.atlas.full_stack import point_files
 from experiments.full_stack import host_on_emulator
 from experiments.simulate import simulate
 from host.control.gains import DEFAULT_SETTINGS, load_settings

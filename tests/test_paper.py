@@ -11,8 +11,8 @@ import sys
 import pytest
 from simhost import REPO
 
-from experiments.analysis import square_corners
-from experiments.figures import RUN_FIGURES, SWEEP_PNG
+from experiments.paper.analysis import square_corners
+from experiments.paper.figures import RUN_FIGURES, SWEEP_PNG
 from experiments.simulate import simulate
 from host.control.gains import load_settings
 from host.control.registry import CONTROLLERS, make_controller

@@ -1,4 +1,4 @@
-"""Behaviour of the analytic plant (sim_mcu/plant_analytic.py): the paper's (9) and (23)."""
+"""Behaviour of the analytic plant (sim_mcu/plants/analytic.py): the paper's (9) and (23)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import pytest
 
 from model.robot import load_robot
 from model.scenario import Disturbance, PayloadEvent, Push, load_scenario
-from sim_mcu.plant import Plant, make_plant
-from sim_mcu.plant_analytic import AnalyticPlant
+from sim_mcu.plants.analytic import AnalyticPlant
+from sim_mcu.plants.interface import Plant
+from sim_mcu.plants.registry import make_plant
 
 ROBOT = load_robot()
 N, KB, R_WHEEL, R_HALF = ROBOT.gear_ratio, ROBOT.kb_V_s_per_rad, ROBOT.wheel_radius_m, ROBOT.half_axle_m

@@ -1,5 +1,5 @@
-"""The analytic plant's C integration (sim_mcu/plant_csrc/analytic.c) gives the bits of the model's
-Python implementation, plant_analytic.rk4, stepped piece by piece along a Timeline as the plant
+"""The analytic plant's C integration (sim_mcu/plants/csrc/analytic.c) gives the bits of the model's
+Python implementation, sim_mcu.plants.analytic.rk4, stepped piece by piece along a Timeline as the plant
 was before it moved to C: the lockstep logs pinned by tests/test_lockstep_hash.py depend on it."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import pytest
 
 from model.robot import load_robot
 from model.scenario import Disturbance, PayloadEvent, Push
-from sim_mcu.plant import Timeline, substeps
-from sim_mcu.plant_analytic import AnalyticPlant, motor_angles_rad, rk4
+from sim_mcu.plants.analytic import AnalyticPlant, motor_angles_rad, rk4
+from sim_mcu.plants.interface import Timeline, substeps
 
 ROBOT = load_robot()
 
@@ -107,7 +107,7 @@ def test_a_1_ms_step_late_in_a_run_takes_one_substep_as_early():
 
 
 def test_a_plant_without_its_library_names_the_file_and_the_command(monkeypatch, tmp_path):
-    from sim_mcu import plant_analytic
+    from sim_mcu.plants import analytic as plant_analytic
 
     plant_analytic._library.cache_clear()
     monkeypatch.setattr(plant_analytic, "LIBRARY", tmp_path / "plant_analytic.so")

@@ -1,4 +1,4 @@
-"""Behaviour of the rigid-body plant (sim_mcu/pymunk_plant/) and of config/pymunk.toml."""
+"""Behaviour of the rigid-body plant (sim_mcu/plants/pymunk/) and of config/pymunk.toml."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from experiments.compare_plants import circle_voltages, compare_with_analytic
 from model.config_file import ConfigError
 from model.robot import load_robot
 from model.scenario import Box, Disturbance, FloorPatch, PayloadEvent, Push, load_scenario
-from sim_mcu.plant import Plant, make_plant
-from sim_mcu.pymunk_plant import PymunkPlant
-from sim_mcu.pymunk_plant.config import (
+from sim_mcu.plants.interface import Plant
+from sim_mcu.plants.pymunk import PymunkPlant
+from sim_mcu.plants.pymunk.config import (
     DEFAULT_CONFIG,
     NON_IDEALITIES,
     FloorSection,
@@ -23,6 +23,7 @@ from sim_mcu.pymunk_plant.config import (
     WallsSection,
     load_pymunk_config,
 )
+from sim_mcu.plants.registry import make_plant
 
 ROBOT = load_robot()
 CONFIG = load_pymunk_config()

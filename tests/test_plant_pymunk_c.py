@@ -1,4 +1,4 @@
-"""The rigid-body plant's C substep (plant_csrc/pymunk.c) beyond its pinned trajectories: its
+"""The rigid-body plant's C substep (sim_mcu/plants/csrc/pymunk.c) beyond its pinned trajectories: its
 math.hypot and its linear solve, a missing library, and errors raised between its pieces."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 from model.robot import load_robot
 from model.scenario import PayloadEvent
-from sim_mcu.pymunk_plant import PymunkPlant, load_pymunk_config, native
+from sim_mcu.plants.pymunk import PymunkPlant, load_pymunk_config, native
 
 ROBOT = load_robot()
 # A payload that leaves 0.01 kg with the centre of mass far ahead: I − m0·x0²·(m0/m − 1) < 0.

@@ -20,7 +20,7 @@ import pytest
 
 from model.robot import load_robot
 from model.scenario import Box, Disturbance, FloorPatch, PayloadEvent, Push
-from sim_mcu.pymunk_plant import PymunkPlant, load_pymunk_config
+from sim_mcu.plants.pymunk import PymunkPlant, load_pymunk_config
 
 ROBOT = load_robot()
 CONFIG = load_pymunk_config()

@@ -10,8 +10,8 @@ import sys
 from simhost import REPO, Sim
 from test_host_run import finish, host_run
 
-from host.channels import WIRE_TO_MCU
-from host.recording import read_recording
+from host.recording.channels import WIRE_TO_MCU
+from host.recording.mcap_reader import read_recording
 
 
 def test_the_recorded_bytes_reach_the_device_and_its_answers_are_compared(tmp_path):

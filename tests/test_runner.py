@@ -1,4 +1,4 @@
-"""The sweep runner (experiments/runner.py) on real Dask: a scheduler and workers started here on
+"""The sweep runner (experiments/dask_runner.py) on real Dask: a scheduler and workers started here on
 127.0.0.1 give the local cluster's results, a lost worker loses nothing, a killed sweep resumes
 computing only what was missing, and a killed sweep leaves no emulator or host behind. Every
 process a test starts is stopped by its PID (its process group)."""
@@ -19,9 +19,10 @@ from pathlib import Path
 import pytest
 from simhost import REPO
 
-from experiments import atlas, atlas_full_stack
-from experiments.atlas_run import run_atlas
-from experiments.runner import Task, run_sweep
+from experiments.atlas import full_stack as atlas_full_stack
+from experiments.atlas import points as atlas
+from experiments.atlas.run import run_atlas
+from experiments.dask_runner import Task, run_sweep
 
 DASK = Path(sys.executable).parent / "dask"
 

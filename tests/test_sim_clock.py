@@ -1,4 +1,4 @@
-"""The emulator's realtime clock (sim_mcu/runner.py) against a wall clock the test moves: the MCU
+"""The emulator's realtime clock (sim_mcu/clocks.py) against a wall clock the test moves: the MCU
 runs ahead of it by at most one short chunk, which bounds how early a frame can reach the host and
 how late the host's bytes can start on the wire."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from sim_mcu import runner
+from sim_mcu import clocks
 from sim_mcu.mcu import TCY_HZ
 
 
@@ -49,7 +49,7 @@ class FakeLink:
         self.clock = clock
         self.oversleep_s = oversleep_s
         self.left = waits
-        self.run: runner.Runner | None = None
+        self.run: clocks.Runner | None = None
 
     def read(self) -> bytes:
         return b""
@@ -65,11 +65,11 @@ class FakeLink:
 @pytest.mark.parametrize("oversleep_s", [0.0, 3e-5, 0.004])
 def test_realtime_runs_the_mcu_at_most_a_short_chunk_ahead_of_the_wall_clock(monkeypatch, oversleep_s):
     clock = [1000.0]
-    monkeypatch.setattr(runner.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(clocks.time, "monotonic", lambda: clock[0])
     machine, link = FakeMachine(clock), FakeLink(clock, oversleep_s, waits=500)
-    link.run = run = runner.Runner(machine, link, "realtime")  # type: ignore[arg-type]
+    link.run = run = clocks.Runner(machine, link, "realtime")  # type: ignore[arg-type]
     summary = run.run()
-    chunk_s = runner.REALTIME_CHUNK_CYCLES / TCY_HZ
+    chunk_s = clocks.REALTIME_CHUNK_CYCLES / TCY_HZ
     assert chunk_s <= 0.00025
     assert max(machine.ahead_s) <= chunk_s + 1e-12
     # and it keeps up, but for the wait the run stopped in

@@ -14,7 +14,7 @@ from protocol.conformance.harness import (
     raw_frame,
     stats_delta,
 )
-from protocol.conformance.stream import Stream
+from protocol.conformance.session import Stream
 
 
 def _error_check(

@@ -7,7 +7,7 @@ import time
 
 import protocol as p
 from protocol.conformance.harness import CheckFailed, Device, expect, stats_delta
-from protocol.conformance.stream import Stream
+from protocol.conformance.session import Stream
 from protocol.link import count_delta, tick_delta
 
 

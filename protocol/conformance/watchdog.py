@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import protocol as p
 from protocol.conformance.harness import GRACE_S, CheckFailed, Device, expect, stats_delta
-from protocol.conformance.stream import Stream
+from protocol.conformance.session import Stream
 from protocol.link import count_delta, tick_delta
 
 

@@ -1,0 +1,2 @@
+"""The robustness atlas (`make atlas`): its axes and points, the run, the full-stack subset and
+the report."""

@@ -1,0 +1,478 @@
+"""The robustness atlas (`make atlas`): where each controller breaks, axis by axis.
+
+Every point is the paper's circle (its disturbance, +1.5 kg at 60 s, 140 s, indices on the true
+pose) with one thing changed from the nominal robot. The batch engine (experiments.batch, the
+one implementation of every law) runs all points: each point is one robot of a fleet, so a whole
+axis runs in one pass, except for the sampling period, which sets the loop itself and so gets a
+pass of its own per value. The full stack (firmware in the emulator, the host over the pty,
+lockstep, pymunk plant) reruns a subset (experiments.atlas.full_stack).
+
+What an axis value means (ours where the issue leaves it open):
+- motor_model_error s: the controllers' KT and Kb are s times the true ones (the plant keeps
+  its own); motor_resistance_error s: their Ra is s times the true one.
+- gear_ratio N: plant and controllers both have gear N (the motor unchanged), which moves the
+  translational time constant m·Ra·r²/(2·N²·KT·Kb) across two decades.
+- payload s: the robot's body mass and inertia are s times the nominal 9 kg and 5 kg·m² (the
+  scenario's +1.5 kg at 60 s stays as it is); no controller is told, computed torque included.
+- coulomb_friction T: a Coulomb torque T (N·m) at each wheel, as the drive voltage it takes
+  away, signed by the wheel's speed at each plant substep; a wheel slower than what friction
+  takes off in one substep (Karnopp's band) stands, and friction cancels its drive up to T (not
+  the disturbance τ̄d, which still acts on a standing robot);
+  dead_zone V: the driver gives 0 V below V and u − sign(u)·V above (as the pymunk plant does).
+- sampling_period T; command_delay: the delay in periods from a sample to its command taking
+  effect; sample_loss p: each SAMPLE lost with probability p (seeded), the host then sends no
+  command (the MCU holds the last one, its watchdog stops the motors after 6 silent periods)
+  and integrates the counts across the gap at the next sample it gets.
+- reference_speed s: the circle run at s times 0.05 m/s on the same radius (ωr scales too).
+- encoder_resolution c: c counts per motor revolution, reported to the host as INFO does.
+
+A run diverged when its position error went over 1 m, a value became NaN, or a wheel ran above
+its no-load speed for more than 1 s. The breaking point on each side of nominal is the first
+value, going outward, where either index exceeds twice its nominal value or the run diverged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from experiments.batch import Conditions, Fleet, run_batch
+from host.control.gains import Settings, load_settings
+from host.control.registry import CONTROLLERS
+from model.robot import RobotParams, load_robot
+from model.scenario import Scenario, load_scenario
+from sim_mcu.plants.analytic import default_max_substep_s, shortest_time_constant_s
+from sim_mcu.plants.interface import substeps
+
+SCENARIO = "circle"
+NOMINAL_PERIOD_S = 0.016
+
+
+@dataclass(frozen=True)
+class Axis:
+    values: tuple[float, ...]
+    nominal: float
+    unit: str
+    label: str
+
+
+AXES: dict[str, Axis] = {
+    "motor_model_error": Axis(
+        (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5), 1.0, "×", "controller's KT, Kb / true"
+    ),
+    "motor_resistance_error": Axis(
+        (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5), 1.0, "×", "controller's Ra / true"
+    ),
+    "gear_ratio": Axis((10.0, 20.0, 50.0, 100.0, 147.0, 200.0, 300.0), 147.0, "", "gear ratio N"),
+    "payload": Axis((0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0), 1.0, "×", "body mass and inertia / nominal"),
+    # stall: the 24 V supply gives 12.9 N·m at a standing wheel
+    "coulomb_friction": Axis(
+        (0.0, 0.2, 0.5, 1.0, 2.0, 4.0, 8.0, 10.0, 12.0, 13.0), 0.0, "N·m", "Coulomb torque per wheel"
+    ),
+    "dead_zone": Axis((0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 20.0, 24.0), 0.0, "V", "driver dead zone"),
+    "sampling_period": Axis((0.004, 0.008, 0.016, 0.024, 0.032, 0.048, 0.064), 0.016, "s", "sampling period"),
+    "command_delay": Axis((0.0, 0.25, 0.5, 1.0, 1.5, 2.0), 0.0, "periods", "command delay"),
+    "sample_loss": Axis((0.0, 0.05, 0.1, 0.2, 0.3), 0.0, "", "fraction of SAMPLEs lost"),
+    "reference_speed": Axis(
+        (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0, 8.0, 10.0), 1.0, "×", "reference speed / 0.05 m/s"
+    ),
+    "encoder_resolution": Axis(
+        (50.0, 100.0, 200.0, 300.0, 600.0, 1200.0, 2400.0),
+        600.0,
+        "counts/rev",
+        "encoder counts per motor revolution",
+    ),
+}
+
+# name: (x axis, x values, y axis, y values)
+MAPS: dict[str, tuple[str, tuple[float, ...], str, tuple[float, ...]]] = {
+    "motor_model_error_x_gear_ratio": (
+        "motor_model_error",
+        (0.5, 0.7, 1.0, 1.3, 1.5),
+        "gear_ratio",
+        (20.0, 50.0, 147.0, 300.0),
+    ),
+    "payload_x_sampling_period": (
+        "payload",
+        (0.5, 1.0, 2.0, 4.0),
+        "sampling_period",
+        (0.008, 0.016, 0.032, 0.064),
+    ),
+}
+
+PAPER_ABLATIONS = ("proposed-no-gamma", "proposed-no-kv", "proposed-kinematic-only")
+# proposed-actuator without learning ĉ (γc = 0: the paper's law with a neuron on ec, the smaller
+# change) and without its neuron (kv_V = 0: learning alone)
+ACTUATOR_ABLATIONS = ("proposed-actuator-no-emf", "proposed-actuator-no-neuron")
+ABLATIONS = (*PAPER_ABLATIONS, *ACTUATOR_ABLATIONS)
+ATLAS_CONTROLLERS = (*CONTROLLERS, *ABLATIONS)
+
+# "At its best": each controller tuned at each of these points over the same budget, a 3 × 3
+# grid of factors on the two gains of its dynamic level (the kinematic gains stay the paper's).
+BEST_POINTS = {
+    "motor_model_error=0.5": ("motor_model_error", 0.5),
+    "payload=4": ("payload", 4.0),
+    "gear_ratio=20": ("gear_ratio", 20.0),
+}
+TUNING_FACTORS = (1.0 / 3.0, 1.0, 3.0)
+TUNED_GAINS = {  # controller: (settings field, gain names)
+    "proposed": ("proposed", ("kv", "gamma")),
+    "proposed-ec": ("proposed", ("kv", "gamma")),
+    "proposed-actuator": ("proposed_actuator", ("kv_V", "gamma_emf")),
+    "mlp": ("mlp", ("f", "kd")),
+    "pi": ("pi", ("kp", "ki")),
+    "computed-torque": ("computed_torque", ("kd_v", "kd_w")),
+}
+
+QUICK_DURATION_S = 10.0
+METRICS = (
+    "I_x",
+    "I_y",
+    "max_error",
+    "effort",
+    "saturated",
+    "diverged",
+    "weights_norm",
+    "I_x_odometry",
+    "I_y_odometry",
+    "c_v",
+    "c_w",
+)
+
+Point = tuple[tuple[str, float], ...]  # the axis values that differ from nominal, sorted
+
+
+def point(**values: float) -> Point:
+    return tuple(sorted((k, float(v)) for k, v in values.items() if float(v) != AXES[k].nominal))
+
+
+def quick_values(axis: Axis) -> tuple[float, ...]:
+    """The two ends and the nominal value."""
+    return tuple(sorted({axis.values[0], axis.nominal, axis.values[-1]}))
+
+
+def base_controller(name: str, settings: Settings) -> tuple[str, Settings]:
+    """The registry's controller and the settings an atlas controller runs with."""
+    g = settings.proposed
+    if name == "proposed-no-gamma":
+        return "proposed", replace(settings, proposed=replace(g, gamma=(0.0, 0.0, 0.0)))
+    if name == "proposed-no-kv":
+        return "proposed", replace(settings, proposed=replace(g, kv=0.0))
+    if name == "proposed-kinematic-only":
+        return "proposed", replace(settings, proposed=replace(g, kv=0.0, gamma=(0.0, 0.0, 0.0)))
+    act = settings.proposed_actuator
+    if name == "proposed-actuator-no-emf":
+        return "proposed-actuator", replace(settings, proposed_actuator=replace(act, gamma_emf=0.0))
+    if name == "proposed-actuator-no-neuron":
+        return "proposed-actuator", replace(settings, proposed_actuator=replace(act, kv_V=0.0))
+    return name, settings
+
+
+# --- one batch pass: a list of points as the robots of one fleet ---------------------------------
+
+
+def _column(points: list[Point], axis: str) -> np.ndarray:
+    return np.array([dict(p).get(axis, AXES[axis].nominal) for p in points])
+
+
+def run_points(
+    controllers: str | list[str],
+    points: list[Point],
+    *,
+    period_s: float = NOMINAL_PERIOD_S,
+    duration_s: float | None = None,
+    settings: Settings | list[Settings] | None = None,
+    robot: RobotParams | None = None,
+    scenario: Scenario | None = None,
+    seed: int = 0,
+) -> list[dict[str, float]] | dict[str, list[dict[str, float]]]:
+    """The metrics of each point: for one controller a list over the points, for several a dict
+    of such lists. Every controller runs every point, all in one batch pass at period_s (a
+    point's sampling_period, if any, must be period_s); settings, one or one per controller."""
+    one = isinstance(controllers, str)
+    names = [controllers] if one else list(controllers)
+    if not isinstance(settings, list):
+        settings = [settings or load_settings()] * len(names)
+    robot = robot or load_robot()
+    scenario = scenario or load_scenario(SCENARIO)
+    runs = [base_controller(c, s) for c, s in zip(names, settings, strict=True)]
+    every = list(points) * len(names)  # controller blocks, each over all points
+    n = len(every)
+    model_error = _column(every, "motor_model_error")
+    payload = _column(every, "payload")
+    true = replace(
+        robot,
+        gear_ratio=_column(every, "gear_ratio"),
+        encoder_cpr=_column(every, "encoder_resolution").astype(np.int64),
+    )
+    believed = replace(
+        true,
+        kt_Nm_per_A=robot.kt_Nm_per_A * model_error,
+        kb_V_s_per_rad=robot.kb_V_s_per_rad * model_error,
+        ra_ohm=robot.ra_ohm * _column(every, "motor_resistance_error"),
+    )
+    nominal = Fleet.nominal(robot, scenario, n)
+    fleet = replace(nominal, mass_kg=robot.mass_kg * payload, inertia_kgm2=robot.inertia_kgm2 * payload)
+    conditions = Conditions(
+        controller_robot=believed,
+        coulomb_Nm=_column(every, "coulomb_friction"),
+        dead_zone_V=_column(every, "dead_zone"),
+        command_delay_s=_column(every, "command_delay") * period_s,
+        sample_loss=_column(every, "sample_loss"),
+        reference_speed_scale=_column(every, "reference_speed"),
+        computed_torque_knows_mass=False,
+        seed=seed,
+    )
+    res = run_batch(
+        [name for name, _ in runs],
+        true,
+        scenario,
+        fleet,
+        settings=[s for _, s in runs],
+        duration_s=duration_s,
+        period_s=period_s,
+        conditions=conditions,
+    )
+    columns = (
+        res.index_x, res.index_y, res.max_error_m, res.effort_V, res.saturated, res.diverged, res.weights_norm,
+        res.odometry_index_x, res.odometry_index_y, res.emf_weights[0], res.emf_weights[1],
+    )  # fmt: skip
+    rows = [dict(zip(METRICS, (_number(c[i]) for c in columns), strict=True)) for i in range(n)]
+    k = len(points)
+    per = {c: rows[b * k : (b + 1) * k] for b, c in enumerate(names)}
+    return per[names[0]] if one else per
+
+
+def plant_substeps(pt: Point, period_s: float, robot: RobotParams, scenario: Scenario) -> int:
+    """How many plant substeps a point needs per period, by the analytic plant's rule over the
+    masses its body takes in the scenario, so that each robot is integrated as the scalar plant
+    would."""
+    d = dict(pt)
+    s = d.get("payload", 1.0)
+    masses = [robot.mass_kg * s]
+    for event in scenario.payload:
+        masses.append(masses[-1] + event.added_mass_kg)
+    geared = replace(robot, gear_ratio=d.get("gear_ratio", robot.gear_ratio))
+    tau = shortest_time_constant_s(geared, masses, robot.inertia_kgm2 * s)
+    return substeps(period_s, default_max_substep_s(tau))
+
+
+def _number(x: Any) -> float | bool | None:
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+# --- breaking points -------------------------------------------------------------------------------
+
+
+def breaking_points(
+    values: list[float],
+    nominal: float,
+    i_x: list,
+    i_y: list,
+    diverged: list[bool],
+    nominal_i: tuple[float, float],
+) -> dict[str, float | None]:
+    """On each side of nominal, the first value going outward where I_x or I_y is over twice
+    nominal_i, or the run diverged (an index of None counts as diverged); None where there is none."""
+
+    if None in nominal_i:  # the nominal run failed: nothing to compare with
+        return {"low": None, "high": None}
+
+    def broken(k: int) -> bool:
+        if diverged[k] or i_x[k] is None or i_y[k] is None:
+            return True
+        return i_x[k] > 2.0 * nominal_i[0] or i_y[k] > 2.0 * nominal_i[1]
+
+    centre = values.index(nominal)
+    low = next((values[k] for k in range(centre - 1, -1, -1) if broken(k)), None)
+    high = next((values[k] for k in range(centre + 1, len(values)) if broken(k)), None)
+    return {"low": low, "high": high}
+
+
+# --- the plan: which batch passes cover which points ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Pass:
+    """One batch run: every controller at every point, at one sampling period."""
+
+    controllers: tuple[str, ...]
+    period_s: float
+    points: tuple[Point, ...]
+    # per controller: ((settings field, gain, per-robot factors), ...), for the tuning
+    overrides: tuple[tuple[tuple[str, str, tuple[float, ...]], ...], ...] = ()
+
+
+def plan(quick: bool) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
+    """The axis values, the maps and the batch passes of the atlas (without the tuning)."""
+    axes = {k: quick_values(a) if quick else a.values for k, a in AXES.items()}
+    maps = {}
+    for name, (xa, xv, ya, yv) in MAPS.items():
+        maps[name] = (xa, (xv[0], xv[-1]) if quick else xv, ya, (yv[0], yv[-1]) if quick else yv)
+    pts = [point()]
+    pts += [point(**{axis: v}) for axis, values in axes.items() for v in values]
+    pts += [point(**{xa: x, ya: y}) for xa, xv, ya, yv in maps.values() for x in xv for y in yv]
+    return axes, maps, passes_for(pts, ATLAS_CONTROLLERS)
+
+
+def passes_for(points: list[Point], controllers: tuple[str, ...]) -> list[Pass]:
+    """The batch passes that run every controller at every point: one per sampling period and
+    plant substep count, so that a robot needing short plant substeps (a high gear ratio, a light
+    body) does not slow the others down."""
+    groups: dict[tuple[float, int], set[Point]] = {}
+    robot, scenario = load_robot(), load_scenario(SCENARIO)
+    for p in points:
+        period = dict(p).get("sampling_period", NOMINAL_PERIOD_S)
+        rest = tuple((k, v) for k, v in p if k != "sampling_period")
+        groups.setdefault((period, plant_substeps(rest, period, robot, scenario)), set()).add(rest)
+    return [Pass(controllers, period, tuple(sorted(pts))) for (period, _), pts in sorted(groups.items())]
+
+
+def tuning_passes(settings: Settings) -> list[tuple[str, Pass]]:
+    """(point name, pass) for "at its best": at each tuning point one pass in which each tuned
+    controller runs its 3 × 3 gain grid, the nine candidates as nine robots."""
+    grid = [(a, b) for a in TUNING_FACTORS for b in TUNING_FACTORS]
+    out = []
+    for label, (axis, value) in BEST_POINTS.items():
+        overrides = tuple(
+            tuple((field, gain, tuple(f[i] for f in grid)) for i, gain in enumerate(gains))
+            for field, gains in TUNED_GAINS.values()
+        )
+        period = value if axis == "sampling_period" else NOMINAL_PERIOD_S
+        pts = tuple(point(**{axis: value}) for _ in grid)
+        out.append((label, Pass(tuple(TUNED_GAINS), period, pts, overrides)))
+    return out
+
+
+def tuned_settings(settings: Settings, override) -> Settings:
+    """settings with each (field, gain, factors) scaled per robot (arrays of factors)."""
+    for field, gain, factors in override:
+        f = np.asarray(factors)
+        section = getattr(settings, field)
+        if gain == "gamma":
+            section = replace(section, gamma=tuple(g * f for g in section.gamma))
+        elif gain in ("kd_v", "kd_w") or (gain == "kd" and field == "mlp"):
+            kd = list(section.kd)
+            for i in (0,) if gain == "kd_v" else (1,) if gain == "kd_w" else (0, 1):
+                kd[i] = kd[i] * f
+            section = replace(section, kd=tuple(kd))
+        else:
+            section = replace(section, **{gain: getattr(section, gain) * f})
+        settings = replace(settings, **{field: section})
+    return settings
+
+
+def run_pass(p: Pass, duration_s: float | None, seed: int = 0) -> dict[str, list[dict[str, float]]]:
+    """A pass's metrics: per controller, a list over the pass's points."""
+    settings = load_settings()
+    per = (
+        [tuned_settings(settings, o) for o in p.overrides] if p.overrides else [settings] * len(p.controllers)
+    )
+    return run_points(
+        list(p.controllers),
+        list(p.points),
+        period_s=p.period_s,
+        duration_s=duration_s,
+        settings=per,
+        seed=seed,
+    )
+
+
+def pass_params(p: Pass, duration_s: float | None, seed: int) -> dict[str, Any]:
+    """A pass as the JSON-able parameters of pass_task, for the sweep runner."""
+    return {
+        "controllers": list(p.controllers),
+        "period_s": p.period_s,
+        "points": [[list(kv) for kv in pt] for pt in p.points],
+        "overrides": [[[f, g, list(fs)] for f, g, fs in o] for o in p.overrides],
+        "duration_s": duration_s,
+        "seed": seed,
+    }
+
+
+def pass_task(
+    controllers, period_s, points, overrides, duration_s, seed
+) -> dict[str, list[dict[str, float]]]:
+    """run_pass from pass_params' parameters: the atlas's task for the sweep runner."""
+    p = Pass(
+        tuple(controllers),
+        float(period_s),
+        tuple(tuple((a, float(v)) for a, v in pt) for pt in points),
+        tuple(tuple((f, g, tuple(fs)) for f, g, fs in o) for o in overrides),
+    )
+    return run_pass(p, duration_s, seed)
+
+
+def empty_metrics() -> dict[str, None]:
+    """A point whose task failed: every metric missing."""
+    return dict.fromkeys(METRICS)
+
+
+# --- assembling results.json -----------------------------------------------------------------------
+
+
+def assemble(axes, maps, passes: list[Pass], outcomes) -> dict:
+    """results.json's nominal, axes and maps from the passes' outcomes."""
+    table: dict[tuple[str, Point, float], dict] = {}
+    for p, per in zip(passes, outcomes, strict=True):
+        for controller, metrics in per.items():
+            for pt, m in zip(p.points, metrics, strict=True):
+                table[(controller, pt, p.period_s)] = m
+
+    def at(controller: str, pt: Point) -> dict:
+        d = dict(pt)
+        period = d.pop("sampling_period", NOMINAL_PERIOD_S)
+        return table[(controller, tuple(sorted(d.items())), period)]
+
+    nominal = {c: {k: at(c, point())[k] for k in ("I_x", "I_y")} for c in ATLAS_CONTROLLERS}
+    result_axes: dict[str, Any] = {}
+    for axis, values in axes.items():
+        entry: dict[str, Any] = {"values": list(values), "nominal": AXES[axis].nominal}
+        for c in ATLAS_CONTROLLERS:
+            rows = [at(c, point(**{axis: v})) for v in values]
+            cols = {k: [r[k] for r in rows] for k in METRICS}
+            cols["breaking_point"] = breaking_points(
+                list(values), AXES[axis].nominal, cols["I_x"], cols["I_y"], cols["diverged"],
+                (nominal[c]["I_x"], nominal[c]["I_y"]),
+            )  # fmt: skip
+            entry[c] = cols
+        result_axes[axis] = entry
+    result_maps: dict[str, Any] = {}
+    for name, (xa, xv, ya, yv) in maps.items():
+        entry = {"x_axis": xa, "y_axis": ya, "x_values": list(xv), "y_values": list(yv)}
+        for c in ATLAS_CONTROLLERS:
+            grid = [[at(c, point(**{xa: x, ya: y})) for x in xv] for y in yv]
+            entry[c] = {k: [[cell[k] for cell in row] for row in grid] for k in ("I_x", "I_y", "diverged")}
+        result_maps[name] = entry
+    return {"nominal": nominal, "axes": result_axes, "maps": result_maps}
+
+
+def assemble_best(tuning: list[tuple[str, Pass]], outcomes) -> dict:
+    """For each tuning point and controller: the candidate with the smallest I_x + I_y, its
+    factors, and the paper's gains (the grid's centre, factors 1 and 1) at that point."""
+    best: dict[str, Any] = {}
+    for (label, p), per in zip(tuning, outcomes, strict=True):
+        for controller, override in zip(p.controllers, p.overrides, strict=True):
+            metrics = per[controller]
+            scores = [
+                math.inf if m["diverged"] or m["I_x"] is None or m["I_y"] is None else m["I_x"] + m["I_y"]
+                for m in metrics
+            ]
+            k = int(np.argmin(scores))
+            paper = metrics[len(metrics) // 2]
+            best.setdefault(label, {})[controller] = {
+                "factors": {gain: factors[k] for _, gain, factors in override},
+                "I_x": metrics[k]["I_x"],
+                "I_y": metrics[k]["I_y"],
+                "diverged": metrics[k]["diverged"],
+                "paper_gains_I_x": paper["I_x"],
+                "paper_gains_I_y": paper["I_y"],
+                "candidates": len(metrics),
+            }
+    return best

@@ -1,0 +1,386 @@
+"""The atlas's figures (a line plot per axis, a heatmap per map) and its report.md, both drawn
+from results.json alone."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from experiments.atlas.points import ABLATIONS, AXES, PAPER_ABLATIONS  # noqa: E402
+from experiments.paper.analysis import PAPER_TABLE1  # noqa: E402
+from model.robot import load_robot  # noqa: E402
+
+LOG_AXES = {"gear_ratio", "encoder_resolution", "sampling_period"}
+BUYS_THRESHOLD = 0.01  # a relative difference in an index below this is "nothing"
+FULL_STACK_THRESHOLD = 0.10  # full-stack vs batch differences above this are explained
+
+
+def _controllers(results: dict) -> list[str]:
+    return list(results["setup"]["controllers"])
+
+
+def _plot_axis(results: dict, axis: str, path: Path) -> None:
+    entry = results["axes"][axis]
+    values = entry["values"]
+    fig, panes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for pane, key, paper in ((panes[0], "I_x", "I_x"), (panes[1], "I_y", "I_y")):
+        for c in _controllers(results):
+            ys = [math.nan if y is None else y for y in entry[c][key]]
+            style = "--" if c in ABLATIONS else "-"
+            pane.plot(values, ys, style, marker=".", label=c)
+            bad = [
+                (x, y)
+                for x, y, d in zip(values, ys, entry[c]["diverged"], strict=True)
+                if d and math.isfinite(y)
+            ]
+            if bad:
+                pane.plot(*zip(*bad, strict=True), "kx", ms=7)
+        pane.axvline(entry["nominal"], color="grey", lw=0.8)
+        pane.plot([entry["nominal"]], [PAPER_TABLE1["proposed"][paper]], "r*", ms=12, label="paper, Table 1")
+        pane.set_xlabel(f"{AXES[axis].label} [{AXES[axis].unit}]" if AXES[axis].unit else AXES[axis].label)
+        pane.set_ylabel(f"{key} [m]")
+        pane.set_yscale("log")
+        if axis in LOG_AXES:
+            pane.set_xscale("log")
+        pane.grid(True, which="both", alpha=0.3)
+    panes[0].legend(fontsize=7)
+    fig.suptitle(f"{axis}: grey line nominal, x diverged")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_map(results: dict, name: str, path: Path) -> None:
+    entry = results["maps"][name]
+    controllers = _controllers(results)
+    cols = 4
+    rows = math.ceil(len(controllers) / cols)
+    fig, panes = plt.subplots(rows, cols, figsize=(3.3 * cols, 2.9 * rows), squeeze=False)
+    grids = [np.array(entry[c]["I_x"], dtype=float) for c in controllers]
+    finite = np.concatenate([g[np.isfinite(g)] for g in grids])
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (1e-3, 1.0)
+    for pane, c, grid in zip(panes.flat, controllers, grids, strict=False):
+        image = pane.imshow(
+            np.log10(grid),
+            origin="lower",
+            aspect="auto",
+            vmin=math.log10(lo),
+            vmax=math.log10(max(hi, lo * 1.01)),
+        )
+        pane.set_xticks(range(len(entry["x_values"])), [f"{v:g}" for v in entry["x_values"]], fontsize=7)
+        pane.set_yticks(range(len(entry["y_values"])), [f"{v:g}" for v in entry["y_values"]], fontsize=7)
+        pane.set_title(c, fontsize=9)
+        for (iy, ix), d in np.ndenumerate(np.array(entry[c]["diverged"])):
+            if d:
+                pane.text(ix, iy, "x", ha="center", va="center", color="w")
+    for pane in list(panes.flat)[len(controllers) :]:
+        pane.axis("off")
+    fig.colorbar(image, ax=panes, label="log10 I_x [m]")
+    fig.suptitle(f"{name}: x = {entry['x_axis']}, y = {entry['y_axis']} (x marks divergence)")
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def draw_figures(results: dict, out: Path) -> list[Path]:
+    """axis_<name>.png for every axis and map_<name>.png for every map, into out."""
+    paths = []
+    for axis in results["axes"]:
+        paths.append(out / f"axis_{axis}.png")
+        _plot_axis(results, axis, paths[-1])
+    for name in results["maps"]:
+        paths.append(out / f"map_{name}.png")
+        _plot_map(results, name, paths[-1])
+    return paths
+
+
+# --- report.md -----------------------------------------------------------------------------------------
+
+
+def _f(x, digits: int = 4) -> str:
+    if x is None:
+        return "n/a"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    return f"{x:.{digits}g}"
+
+
+def _largest_gain(results: dict, axis: str, better: str, worse: str) -> tuple[float, float, str]:
+    """The largest relative index difference worse/better − 1 along an axis (over I_x and I_y)
+    and where it is; NaN where neither ran."""
+    entry = results["axes"][axis]
+    best = (math.nan, math.nan, "")
+    for key in ("I_x", "I_y"):
+        for v, a, b in zip(entry["values"], entry[better][key], entry[worse][key], strict=True):
+            if a is None or b is None or a <= 0.0:
+                continue
+            rel = b / a - 1.0
+            if not abs(rel) <= abs(best[0]):  # also replaces the initial NaN
+                best = (rel, v, key)
+    return best
+
+
+def _section_nominal(results: dict) -> list[str]:
+    lines = ["## Nominal point", "", "| controller | I(xr − x) [m] | I(yr − y) [m] |", "|---|---|---|"]
+    for c, m in results["nominal"].items():
+        lines.append(f"| {c} | {_f(m['I_x'])} | {_f(m['I_y'])} |")
+    paper = PAPER_TABLE1["proposed"]
+    lines += ["", f"The paper's Table 1 for its controller: {paper['I_x']} / {paper['I_y']}.", ""]
+    return lines
+
+
+def _section_adaptive(results: dict) -> list[str]:
+    lines = [
+        "## What the adaptive level buys",
+        "",
+        "The proposed controller against its ablations at every axis value: the largest relative",
+        "index difference along each axis, (ablation / proposed − 1), over I_x and I_y (positive:",
+        "the ablation is worse, the adaptive level helps).",
+        "",
+        "| axis | Γ = 0 | kv = 0 | both (kinematic + back-EMF only) | largest ‖Û‖ at the end (proposed) |",
+        "|---|---|---|---|---|",
+    ]
+    anywhere = False
+    for axis in results["axes"]:
+        cells = []
+        for ablation in PAPER_ABLATIONS:
+            rel, value, key = _largest_gain(results, axis, "proposed", ablation)
+            if math.isfinite(rel):
+                cells.append(f"{rel:+.1%} ({key} at {value:g})")
+                anywhere |= abs(rel) >= BUYS_THRESHOLD
+            else:
+                cells.append("n/a")
+        entry = results["axes"][axis]
+        norms = [
+            (u, v)
+            for u, v in zip(entry["proposed"]["weights_norm"], entry["values"], strict=True)
+            if u is not None
+        ]
+        top = max(norms, default=None)
+        cells.append("n/a" if top is None else f"{top[0]:.3g} (at {top[1]:g})")
+        lines.append(f"| {axis} | " + " | ".join(cells) + " |")
+    robot = load_robot()
+    damping_v = 2.0 * robot.damping / robot.wheel_radius_m**2  # N per m/s, (23)
+    lines += ["", _verdict(anywhere), "", *_why(robot, damping_v), ""]
+    return lines
+
+
+def _verdict(anywhere: bool) -> str:
+    if anywhere:
+        return (
+            f"Where a cell is {BUYS_THRESHOLD:.0%} or more, switching part of the adaptive level off changed "
+            "an index by that much; everywhere else it bought nothing measurable."
+        )
+    return (
+        f"No cell reaches {BUYS_THRESHOLD:.0%}: on this robot the adaptive level buys nothing anywhere in "
+        "the range of any axis. Why, from the equations:"
+    )
+
+
+def _why(robot, damping_v: float) -> list[str]:
+    v = 0.05
+    psi = v / 3.0  # the filter (35) settles at Ψ = vc/a
+    neuron = 15.0 * math.tanh(0.01 * psi)
+    return [
+        "- The approximation network is Y(vc', vc) Û = [vc' Û1, ωc' (Û2 − Û3)] (15): it can represent",
+        "  only forces proportional to the commanded acceleration, m·vc' and (I − m d²)·ωc'. On the",
+        "  circle vc' and ωc' are zero once the initial offset is worked off, so Y is zero and (41)",
+        "  has nothing to learn from: Û stays near 0 (see ‖Û‖ at nominal) unless the error stays large",
+        "  (a wrong motor model, saturation), and then it learns what it can. It cannot represent a",
+        "  force proportional to velocity (a wrong back-EMF model: ΔKT·Kb gives",
+        f"  (N²/Ra r²)·Δ(KT Kb)·2·v, up to {0.5 * damping_v * v:.0f} N at s = 0.5 and 0.05 m/s), Coulomb",
+        "  friction or a dead zone (functions of sign(v) and of u), a delay, or the sinusoidal τ̄d.",
+        f"- The neuron term Kv tanh(δ Ψ) with Ψ ≈ vc/a = {psi:.3g} m/s is {neuron:.2g} N, against the",
+        f"  back-EMF compensation (N² KT Kb/Ra) B̄ X vc of {damping_v * v:.0f} N at 0.05 m/s: 5 orders",
+        "  of magnitude below what moves the robot, and it saturates at kv = 15 N, 10 % of that force.",
+        "- Nothing else in (31) acts on the velocity error. With a wrong motor model the back-EMF",
+        "  feed-forward gives s times the voltage the speed needs, the robot runs off vc, and only the",
+        "  kinematic controller (k1 e1 and the k2, k3 terms) pulls it back, through a standing position",
+        "  error. The PI loop integrates the wheel-speed error, and the MLP and computed torque feed a",
+        "  measured velocity error back (Kd ec): that is why they hold on the motor-model axis.",
+        f"- The plant itself is stiff: the back-EMF damping {damping_v:.0f} N·s/m settles v in",
+        f"  {1e3 * robot.translational_time_constant_s:.1f} ms, so any level that cancels the back-EMF",
+        "  follows vc, and what is left of the error is the kinematic controller's.",
+    ]
+
+
+ACTUATOR = "proposed-actuator"
+
+
+def _breaking_cell(entry: dict, controller: str) -> str:
+    """A controller's breaking points on an axis as "low / high", "–" where there is none."""
+    bp = entry[controller]["breaking_point"]
+    return " / ".join("–" if x is None else f"{x:g}" for x in (bp["low"], bp["high"]))
+
+
+def _section_actuator(results: dict) -> list[str]:
+    """proposed-actuator against the paper's controller and PI on every axis."""
+    if ACTUATOR not in _controllers(results):
+        return []
+    order = ("proposed", "pi", ACTUATOR, "proposed-actuator-no-emf", "proposed-actuator-no-neuron")
+    order = tuple(c for c in order if c in _controllers(results))
+    lines = [
+        "## What learning the actuator buys",
+        "",
+        "`proposed-actuator` (docs/proposed_actuator.md) is the paper's structure with the back-EMF",
+        "feed-forward given a learned, dimensionless weight per channel, ĉ (ĉ(0) = 1, the datasheet),",
+        "and the paper's neuron driven by the velocity error ec in volts. Dividing the plant (23) by",
+        "the true over the believed input gain keeps it linear in the unknown parameters, so the same",
+        "Lyapunov function as the paper's, with ĉ's error added, gives a gradient law that cancels the",
+        "cross term; ĉ's rate is normalised by the believed damping and the reference speeds, so one",
+        "value serves every gear ratio, and a projection onto [0.25, 4] keeps it bounded without",
+        "biasing it. The model is exact at ĉ = (N Kb)/(N Kb)⁰, i.e. 1/s when the datasheet's KT and Kb",
+        "are s times the true ones. Proved for the continuous-time law (bounded errors and weights,",
+        "convergence without disturbance); the sampling, the one-period-late ec, saturation and the",
+        "pymunk plant's non-idealities are measured here, not proved.",
+        "",
+        "Breaking points (low / high, – none); then the largest relative index difference of",
+        f"{ACTUATOR} against PI and against the paper's controller along the axis (over I_x and I_y;",
+        "negative: better), and ĉv at the axis's two ends. no-emf: γc = 0 (the paper's law with a",
+        "neuron on ec, the smaller change); no-neuron: kv_V = 0 (learning alone).",
+        "",
+        "| axis | "
+        + " | ".join(c.replace("proposed-actuator-", "") for c in order)
+        + " | vs pi | vs proposed | ĉv at the ends |",
+        "|---|" + "---|" * (len(order) + 3),
+    ]
+    for axis, entry in results["axes"].items():
+        cells = [_breaking_cell(entry, c) for c in order]
+        for other in ("pi", "proposed"):
+            rel, value, key = _largest_gain(results, axis, other, ACTUATOR)
+            cells.append(f"{rel:+.1%} ({key} at {value:g})" if math.isfinite(rel) else "n/a")
+        c_v = entry[ACTUATOR].get("c_v", [None])
+        ends = [(entry["values"][i], c_v[i]) for i in (0, -1)]
+        cells.append(", ".join(f"{_f(c, 3)} at {v:g}" for v, c in ends))
+        lines.append(f"| {axis} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
+
+
+def _section_breaking(results: dict) -> list[str]:
+    controllers = _controllers(results)
+    lines = [
+        "## Breaking points",
+        "",
+        "The first value on each side of nominal where I_x or I_y is more than twice its nominal value,",
+        "or the run diverged (low / high; – where there is none in range).",
+        "",
+        "| axis | " + " | ".join(controllers) + " |",
+        "|---|" + "---|" * len(controllers),
+    ]
+    for axis, entry in results["axes"].items():
+        cells = [_breaking_cell(entry, c) for c in controllers]
+        lines.append(f"| {axis} (nominal {entry['nominal']:g}) | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def _section_best(results: dict) -> list[str]:
+    tuning = results["setup"]["tuning"]
+    factors = ", ".join(f"{f:.3g}" for f in tuning["factors"])
+    lines = [
+        "## At its best",
+        "",
+        f"Each controller tuned at each point with the same budget: 9 runs, a 3 × 3 grid of factors ({factors})",
+        "on two gains of its dynamic level (proposed: kv and Γ; proposed-actuator: kv_V and γc; MLP: f and",
+        "Kd; PI: kp and ki; computed torque: kd_v and kd_w); the kinematic gains stay the paper's; the best",
+        "by I_x + I_y.",
+        "",
+        "| point | controller | factors | I_x tuned | I_y tuned | I_x paper gains | I_y paper gains |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for label, per in results["best"].items():
+        for c, b in per.items():
+            fs = ", ".join(f"{k} ×{v:.3g}" for k, v in b["factors"].items())
+            lines.append(
+                f"| {label} | {c} | {fs} | {_f(b['I_x'])} | {_f(b['I_y'])} | "
+                f"{_f(b['paper_gains_I_x'])} | {_f(b['paper_gains_I_y'])} |"
+            )
+    return [*lines, ""]
+
+
+def _section_full_stack(results: dict) -> list[str]:
+    lines = [
+        "## The full stack against the batch engine",
+        "",
+        "The paper's controller and proposed-actuator at each point, firmware in the emulator and host over the pty",
+        "(lockstep), beside the batch engine at the same point. Both on the odometry pose (the host",
+        "knows no other); difference = full stack / batch − 1.",
+        "",
+        "| controller | axis | value | plant | I_x stack | I_x batch | diff | I_y stack | I_y batch | diff |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    large = []
+    for row in results["full_stack"]:
+        dx, dy = row["difference_x"], row["difference_y"]
+        lines.append(
+            f"| {row['controller']} | {row['axis']} | {row['value']:g} | {row['plant']} | {_f(row['I_x'])} | {_f(row['batch_I_x'])} | "
+            f"{'n/a' if dx is None else f'{dx:+.1%}'} | {_f(row['I_y'])} | {_f(row['batch_I_y'])} | "
+            f"{'n/a' if dy is None else f'{dy:+.1%}'} |"
+        )
+        if any(d is not None and abs(d) > FULL_STACK_THRESHOLD for d in (dx, dy)):
+            large.append(row)
+    lines.append("")
+    if not large:
+        lines.append(f"No difference is above {FULL_STACK_THRESHOLD:.0%}.")
+    else:
+        lines += [f"Differences above {FULL_STACK_THRESHOLD:.0%}:", ""]
+        for row in large:
+            lines.append(
+                f"- {row['controller']}, {row['axis']} = {row['value']:g} on the {row['plant']} plant: {_explain(row)}"
+            )
+    return [*lines, ""]
+
+
+def _explain(row: dict) -> str:
+    if row["plant"] == "pymunk":
+        return (
+            "the pymunk plant has what the batch's analytic model lacks (config/pymunk.toml): a 0.8 V "
+            "driver dead zone, 0.2 N·m Coulomb friction per wheel, gear backlash, the bridge's 22 V limit, "
+            "tyre slip and a caster; the analytic-plant row at the same point shows the engines' own share."
+        )
+    return (
+        "the same model on both sides, so this is the engines' disagreement: the firmware's encoder "
+        "counting (edges of quadrature signals) and its PWM timing against the batch's floor of the "
+        "shaft angle and duty held over the period; see the row's values."
+    )
+
+
+def _section_failed(results: dict) -> list[str]:
+    failed = results.get("failed_tasks", [])
+    if not failed:
+        return ["## Failed tasks", "", "None: every task ran.", ""]
+    lines = ["## Failed tasks", "", "Each failed twice (retried once); its points are n/a above.", ""]
+    for f in failed:
+        params = ", ".join(f"{k}={v}" for k, v in f["params"].items() if k != "points")
+        lines.append(f"- task {f['index']} ({params}): {f['error']}")
+    return [*lines, ""]
+
+
+def write_report(results: dict, elapsed_s: float) -> str:
+    setup = results["setup"]
+    head = [
+        "# The robustness atlas",
+        "",
+        f"Made by `make atlas` (`python -m experiments atlas`){' with --quick' if setup['quick'] else ''} "
+        f"in {elapsed_s:.0f} s. The paper's circle with its disturbance and +1.5 kg at 60 s,",
+        f"{setup['duration_s']:g} s, every controller with the gains of config/controller.toml (as in `make paper`),",
+        "one axis changed at a time from the nominal robot; indices I(·) on the true pose. What each axis value",
+        "means is in `experiments/atlas/points.py`. Figures: `axis_<name>.png` (nominal marked, the paper's",
+        "Table 1 point as a red star) and `map_<name>.png`.",
+        "",
+    ]
+    sections = (
+        _section_nominal,
+        _section_adaptive,
+        _section_actuator,
+        _section_breaking,
+        _section_best,
+        _section_full_stack,
+        _section_failed,
+    )
+    return "\n".join(head + [line for s in sections for line in s(results)])

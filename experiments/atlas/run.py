@@ -1,0 +1,145 @@
+"""`python -m experiments atlas --out runs/atlas [--quick]` (`make atlas`): runs the atlas's batch
+passes, its tuning and its full-stack subset, and writes results.json, the figures and report.md."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from experiments.atlas import full_stack as atlas_full_stack
+from experiments.atlas import points as atlas
+from experiments.atlas.report import draw_figures, write_report
+from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
+from experiments.full_stack import FullStackError
+from host.control.gains import load_settings
+from model.config_file import display_path
+
+ATLAS_SEED = 13  # each task's seed is drawn from this and the task's index
+
+
+def run_atlas(
+    out: Path,
+    *,
+    quick: bool = False,
+    workers: int | None = None,
+    duration_s: float | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    keep_logs: Path | None = None,
+) -> dict:
+    """Everything the atlas measures, into out; returns results.json's content. duration_s
+    overrides the runs' length (default 140 s, 10 s with quick); the tasks run on the sweep
+    runner (experiments.dask_runner): a local cluster of `workers`, or the one at `scheduler`."""
+    out.mkdir(parents=True, exist_ok=True)
+    duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
+    axes, maps, passes = atlas.plan(quick)
+    tuning = atlas.tuning_passes(load_settings())
+    points = atlas_full_stack.QUICK_POINTS if quick else atlas_full_stack.POINTS
+    stack_jobs = [
+        (a, v, plant, controller, duration or 140.0)
+        for controller in atlas_full_stack.CONTROLLERS
+        for a, v in points
+        for plant in atlas_full_stack.PLANTS
+    ]
+    every = [*passes, *(p for _, p in tuning)]
+    tasks = [
+        Task(atlas.pass_task, atlas.pass_params(p, duration, task_seed(ATLAS_SEED, i)))
+        for i, p in enumerate(every)
+    ]
+    tasks += [
+        Task(
+            atlas_full_stack.stack_task,
+            {"axis": a, "value": v, "plant": plant, "duration_s": d, "controller": c}
+            | ({"keep_logs": True} if keep_logs else {}),
+        )
+        for a, v, plant, c, d in stack_jobs
+    ]
+    started = time.perf_counter()
+    outcome = run_sweep(
+        tasks, out, label="atlas", scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs
+    )
+    print(
+        f"atlas: {outcome.ran} of {len(tasks)} tasks run, {len(tasks) - outcome.ran - len(outcome.failed)} taken from {display_path(out)}/tasks"
+    )
+    outcomes = [
+        r if r is not None else {c: [atlas.empty_metrics() for _ in p.points] for c in p.controllers}
+        for r, p in zip(outcome.results[: len(every)], every, strict=True)
+    ]
+    stack = [r or {"I_x": None, "I_y": None} for r in outcome.results[len(every) :]]
+    results = atlas.assemble(axes, maps, passes, outcomes[: len(passes)])
+    results["best"] = atlas.assemble_best(tuning, outcomes[len(passes) :])
+    results["full_stack"] = _full_stack_rows(results, stack_jobs, stack)
+    results["failed_tasks"] = outcome.failed
+    results["setup"] = {
+        "scenario": atlas.SCENARIO,
+        "duration_s": duration or 140.0,
+        "quick": quick,
+        "controllers": list(atlas.ATLAS_CONTROLLERS),
+        "tuning": {
+            "points": list(atlas.BEST_POINTS),
+            "factors": list(atlas.TUNING_FACTORS),
+            "gains": atlas.TUNED_GAINS,
+        },
+    }
+    (out / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False) + "\n")
+    draw_figures(results, out)
+    (out / "report.md").write_text(write_report(results, time.perf_counter() - started))
+    return results
+
+
+def _full_stack_rows(results: dict, jobs: list, outcomes: list) -> list[dict]:
+    """Each full-stack run beside the batch engine at the same point, both on the odometry (the
+    host knows no other pose), with their relative difference."""
+    rows = []
+    for (axis, value, plant, controller, _), got in zip(jobs, outcomes, strict=True):
+        entry = results["axes"][axis]
+        i = entry["values"].index(value) if value in entry["values"] else None
+        batch = entry[controller]
+        bx = batch["I_x_odometry"][i] if i is not None else None
+        by = batch["I_y_odometry"][i] if i is not None else None
+        rows.append(
+            {
+                "axis": axis,
+                "value": value,
+                "controller": controller,
+                "plant": plant,
+                "I_x": got["I_x"],
+                "I_y": got["I_y"],
+                "batch_I_x": bx,
+                "batch_I_y": by,
+                "difference_x": _relative(got["I_x"], bx),
+                "difference_y": _relative(got["I_y"], by),
+            }
+        )
+    return rows
+
+
+def _relative(a: float | None, b: float | None) -> float | None:
+    """a / b − 1, None when either is missing (a failed task) or b is 0."""
+    return None if a is None or not b else a / b - 1.0
+
+
+def main(
+    out: Path,
+    quick: bool,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+    keep_logs: Path | None = None,
+) -> int:
+    try:
+        results = run_atlas(
+            out, quick=quick, scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs
+        )
+    except (FullStackError, SweepError) as exc:
+        print(f"\natlas: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"\natlas: error: {exc.filename or out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    nominal = results["nominal"]["proposed"]
+    print(f"nominal (proposed): I_x {nominal['I_x']:.4f} I_y {nominal['I_y']:.4f}")
+    print(f"report: {display_path(out)}/report.md, results.json and the figures")
+    return 0

@@ -1,0 +1,172 @@
+"""`python -m experiments paper --out DIR` (`make paper`): the paper's results, reproduced side by side.
+
+- Fig. 5 A-C and Table 1: the paper's circle (disturbance, 9 → 10.5 kg at 60 s, 140 s) with the
+  proposed controller and the MLP controller of Fierro & Lewis; the same table for the practical
+  baselines (PI wheel-speed loop, computed torque with exact parameters) and for the filter
+  driven by ec.
+- Fig. 6 A-B: the paper's square.
+- Figs. 9-10 analogue: the experiment's circle (+2 kg at 95 s, 180 s) on the full stack: the
+  firmware in the emulator, the 16 ms loop over the pty, the rigid-body plant with the
+  prototype's non-idealities. The errors are the host's (odometry), as on the real robot.
+- A robustness sweep: Monte Carlo over mass, inertia, disturbance amplitude and initial offset,
+  every controller on the same robots (experiments/batch.py).
+
+Everything but the experiment runs in-process (experiments/simulate.py: the same controller and plant
+code, no pty, no firmware). The indices are on the true pose, as in the paper's simulations.
+
+This module runs the stages in order and writes the folder: each run's log.csv, results.json, the
+figures (experiments/paper/figures.py, redrawn from those files alone by `python -m experiments figures`)
+and report.md (experiments/paper/report.py). The numbers come from experiments/paper/analysis.py, the sweep
+from experiments/paper/monte_carlo.py, the experiment from experiments/full_stack.py.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from experiments.dask_runner import SweepError
+from experiments.full_stack import FullStackError, experiment_full_stack
+from experiments.paper.analysis import (
+    PAPER_TABLE1,
+    experiment_errors,
+    scenario_setup,
+    square_corners,
+    summary_stats,
+    table1_row,
+)
+from experiments.paper.figures import RESULTS, draw_figures, log_path
+from experiments.paper.monte_carlo import SWEEP_RANGES, sweep_robots
+from experiments.paper.report import report
+from experiments.simulate import simulate
+from host.control.gains import Settings, load_settings
+from host.control.registry import CONTROLLERS, make_controller
+from host.outputs import RunLog, read_log, write_json
+from host.progress import Progress
+from model.config_file import display_path
+from model.robot import RobotParams, load_robot
+from model.scenario import Scenario, load_scenario
+
+QUICK_SWEEP_RUNS = 50
+
+
+def _write_log(path: Path, rows: list[dict[str, float]]) -> None:
+    """An in-process run's rows as a log.csv, the way the host writes its own (figures are
+    redrawn from it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    log = RunLog(path, rows[0])
+    try:
+        for row in rows:
+            log.write(row)
+    finally:
+        log.close()
+
+
+def _circle(out: Path, robot: RobotParams, settings: Settings, circle: Scenario, progress: Progress) -> dict:
+    """Every controller on the paper's circle: Table 1 and the baselines' table."""
+    table = {}
+    for i, name in enumerate(CONTROLLERS):
+        progress.update(2.0 * i, f"circle: {name}, in-process")
+        res = simulate(make_controller(name, robot, settings), robot, circle)
+        if name in PAPER_TABLE1:  # the paper's two, the two with a figure
+            _write_log(log_path(out, f"circle_{name}"), res.rows)
+        table[name] = table1_row(name, res, settings)
+    return {
+        "table1": {k: table[k] for k in PAPER_TABLE1},
+        "baselines": {k: v for k, v in table.items() if k not in PAPER_TABLE1},
+    }
+
+
+def _square(out: Path, robot: RobotParams, settings: Settings, square: Scenario, progress: Progress) -> dict:
+    """The proposed controller on the paper's square: its indices and corner peaks."""
+    progress.update(10.0, "square: proposed, in-process")
+    sq = simulate(make_controller("proposed", robot, settings), robot, square)
+    _write_log(log_path(out, "square"), sq.rows)
+    return {**sq.metrics.as_dict(), **square_corners(sq, square)}
+
+
+def _experiment(out: Path, experiment: Scenario, progress: Progress) -> dict:
+    """The experiment on the full stack, its outputs into out/experiment."""
+
+    def on_time(t_s: float) -> None:
+        progress.update(
+            12.0 + 43.0 * t_s / experiment.duration_s, f"experiment on the full stack: t {t_s:.0f} s"
+        )
+
+    on_time(0.0)
+    summary = experiment_full_stack(out / "experiment", experiment.duration_s, on_time)
+    return experiment_errors(summary, read_log(log_path(out, "experiment")))
+
+
+def _sweep(n: int, circle: Scenario, progress: Progress, out: Path, scheduler: str | None) -> dict:
+    """Every controller on the same n robots over the circle: statistics and per-robot indices."""
+    progress.update(55.0, f"sweep: {n} robots × {len(CONTROLLERS)} controllers, vectorised")
+    robots = sweep_robots(CONTROLLERS, n, circle, out / "sweep", scheduler)
+    progress.update(98.0, "sweep done")
+    return {
+        "runs_per_controller": n,
+        "ranges": SWEEP_RANGES,
+        "controllers": {
+            name: {k: summary_stats(v) for k, v in data.items()} for name, data in robots.items()
+        },
+        "robots": robots,  # each robot's indices, for the sweep's figure
+    }
+
+
+def run_paper(
+    out: Path, *, sweep_runs: int = 1000, quick: bool = False, scheduler: str | None = None
+) -> dict:
+    """Everything, into out; returns results.json's content."""
+    out.mkdir(parents=True, exist_ok=True)
+    robot, settings = load_robot(), load_settings()
+    circle, square = load_scenario("circle"), load_scenario("square")
+    experiment = load_scenario("experiment")
+    if quick:  # a smoke run: shorter everything
+        circle = replace(circle, duration_s=30.0, payload=())
+        square = replace(square, duration_s=70.0)
+        experiment = replace(experiment, duration_s=10.0)
+    # Progress in percent, each stage weighted by what it costs on two cores.
+    progress = Progress(100.0, "paper")
+    results: dict = {
+        "quick": quick,
+        "machine_cores": os.cpu_count(),
+        "circle_setup": scenario_setup(circle),
+        "square_setup": scenario_setup(square),
+        "experiment_setup": scenario_setup(experiment),
+    }
+    started = time.monotonic()
+    results |= _circle(out, robot, settings, circle, progress)
+    results["square"] = _square(out, robot, settings, square, progress)
+    results["experiment"] = _experiment(out, experiment, progress)
+    results["sweep"] = _sweep(QUICK_SWEEP_RUNS if quick else sweep_runs, circle, progress, out, scheduler)
+
+    progress.update(98.0, "figures and report")
+    results["elapsed_s"] = time.monotonic() - started
+    write_json(out / RESULTS, results)
+    draw_figures(out)  # from the files just written, as `python -m experiments figures` does
+    (out / "report.md").write_text(report(results, robot), encoding="utf-8")
+    progress.update(100.0, "done")
+    progress.close()
+    return results
+
+
+def main(out: Path, sweep_runs: int, quick: bool, scheduler: str | None = None) -> int:
+    try:
+        results = run_paper(out, sweep_runs=sweep_runs, quick=quick, scheduler=scheduler)
+    except (FullStackError, SweepError) as exc:
+        print(f"\npaper: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"\npaper: error: {exc.filename or out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    t1 = results["table1"]
+    print(
+        f"Table 1: proposed I_x {t1['proposed']['I_x']:.4f} I_y {t1['proposed']['I_y']:.4f} "
+        f"(paper 0.0239, 0.0099); MLP I_x {t1['mlp']['I_x']:.4f} I_y {t1['mlp']['I_y']:.4f} "
+        f"(paper 0.0376, 0.0290)"
+    )
+    print(f"report: {display_path(out)}/report.md, results.json and the figures")
+    return 0
