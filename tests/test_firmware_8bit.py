@@ -14,10 +14,12 @@ Skipped, saying why, without sdcc or s51 (`.ci/run` installs both).
 from __future__ import annotations
 
 import random
+import re
 import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -33,6 +35,10 @@ MCS51 = REPO / "build" / "mcs51"
 END = "ERROR unknown or malformed command: end"  # both tools' answer to the last line
 NEED_MOTORS = {"pwm_direction", "watchdog", "stop"}  # wheels must turn or slow down
 REAL_TIME = {"sample_period"}  # judged on the host's clock: run on the 9.216 MHz build only
+# waits 3 watchdog timeouts of the host's clock for one to trip on the device's: on a device
+# slower than 96 / (288 + 50) of real time it cannot trip, however right the firmware is
+WALL_CLOCK = {"not_streaming"}
+NOT_STREAMING_MIN_RTF = 1.5 * 96.0 / (288.0 + 50.0)
 
 pytestmark = pytest.mark.skipif(
     shutil.which("sdcc") is None or shutil.which("s51") is None,
@@ -207,6 +213,15 @@ class Bridge:
         return out
 
 
+def _real_time_factor(tmp: Path, image: str, xtal_mhz: str) -> float:
+    """The speed s51 simulates this image at on this machine, idle for 2 s: simulated over wall
+    time, as the bridge's summary prints it (the bridge never runs it faster than real time)."""
+    bridge = Bridge(tmp, image, xtal_mhz)
+    time.sleep(2.0)
+    summary = bridge.close()
+    return float(re.search(r"real-time factor ([0-9.]+)", summary).group(1))
+
+
 def _suite(bridge: Bridge, checks: list[str]) -> str:
     cmd = [sys.executable, "-m", "protocol.conformance", "--port", str(bridge.link)]
     res = subprocess.run(
@@ -220,7 +235,7 @@ def _suite(bridge: Bridge, checks: list[str]) -> str:
 
 
 def test_the_firmware_on_the_8052_passes_every_check_that_needs_no_motors(built, tmp_path):
-    checks = [n for n in NAMES if n not in NEED_MOTORS | REAL_TIME]
+    checks = [n for n in NAMES if n not in NEED_MOTORS | REAL_TIME | WALL_CLOCK]
     bridge = Bridge(tmp_path, "firmware.ihx", "36.864")
     try:
         out = _suite(bridge, checks)
@@ -232,7 +247,27 @@ def test_the_firmware_on_the_8052_passes_every_check_that_needs_no_motors(built,
     assert "power cycles 1" in summary, summary
 
 
+def test_the_watchdog_trips_while_not_streaming_on_the_8052(built, tmp_path):
+    rtf = _real_time_factor(tmp_path, "firmware.ihx", "36.864")
+    if rtf < NOT_STREAMING_MIN_RTF:
+        pytest.skip(
+            f"s51 runs the 36.864 MHz image at {rtf:.2f} of real time on this machine; not_streaming "
+            f"waits on the host's clock and needs {NOT_STREAMING_MIN_RTF:.2f}"
+        )
+    bridge = Bridge(tmp_path, "firmware.ihx", "36.864")
+    try:
+        out = _suite(bridge, sorted(WALL_CLOCK))
+    finally:
+        summary = bridge.close()
+    assert "PASS not_streaming " in out, out + summary
+
+
 def test_the_samples_come_every_16ms_of_real_time_from_the_8052s_timer(built, tmp_path):
+    rtf = _real_time_factor(tmp_path, "firmware-9mhz.ihx", "9.216")
+    if rtf < 0.95:
+        pytest.skip(
+            f"s51 runs the 9.216 MHz image at {rtf:.2f} of real time on this machine; sample_period needs 1"
+        )
     bridge = Bridge(tmp_path, "firmware-9mhz.ihx", "9.216")
     try:
         out = _suite(bridge, sorted(REAL_TIME))

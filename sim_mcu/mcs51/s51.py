@@ -25,11 +25,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from model.config_file import REPO_ROOT
 from sim_mcu.pty_link import PtyLink
 from sim_mcu.with_host import die_with_parent
 
-REPO = Path(__file__).resolve().parent.parent
-DEFAULT_IMAGE = REPO / "build" / "mcs51" / "firmware.ihx"
+DEFAULT_IMAGE = REPO_ROOT / "build" / "mcs51" / "firmware.ihx"
 CPU = "8052"
 DEFAULT_XTAL_HZ = 36_864_000  # firmware.ihx; firmware-9mhz.ihx runs at 9.216 MHz
 CLOCKS_PER_CYCLE = 12  # a classic 8052: a machine cycle is 12 oscillator periods
