@@ -45,7 +45,7 @@ help:
 	@echo "make firmware-8bit           the firmware for an 8052 under ucsim (sdcc): build/mcs51/"
 	@echo "make conformance PORT=...    check a serial device against protocol v1"
 	@echo "make paper | bench | fuzz    paper figures | benchmarks | fuzzers (FUZZ_SECONDS=60 each)"
-	@echo "make atlas [QUICK=1]         where each controller breaks: runs/atlas/report.md"
+	@echo "make atlas [QUICK=1] [CONTROLLERS=a,b]  where each controller breaks: runs/atlas/report.md"
 	@echo "make sweep SPEC=FILE         a sweep from a TOML spec (SCHEDULER=tcp://... for a cluster)"
 	@echo "make variants                broken firmware builds for the conformance tests"
 	@echo "make faults                  tracking under byte faults on the wire (0-20 %)"
@@ -285,7 +285,7 @@ mutation: $(STAMP) $(SIM)
 # The robustness atlas: every controller along each axis, two maps, the full-stack subset.
 ATLAS_OUT ?= runs/atlas
 atlas: $(STAMP) $(SIM)
-	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume)
+	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume) $(if $(CONTROLLERS),--controllers $(CONTROLLERS))
 
 # A sweep from a TOML spec (sweeps/example.toml), on a local Dask cluster or SCHEDULER=tcp://HOST:8786.
 SPEC ?= sweeps/example.toml

@@ -30,6 +30,9 @@ def _parser() -> argparse.ArgumentParser:
         "--out", type=Path, default=Path("runs/atlas"), help="output folder (default runs/atlas)"
     )
     atlas.add_argument("--quick", action="store_true", help="3 values per axis, 10 s runs: a smoke run")
+    atlas.add_argument(
+        "--controllers", help="comma-separated atlas controllers to run (default: all, ablations included)"
+    )
     sweep = sub.add_parser("sweep", help="a sweep described by a TOML spec (sweeps/example.toml)")
     sweep.add_argument("--spec", type=Path, required=True, help="the sweep's TOML file")
     sweep.add_argument(
@@ -71,7 +74,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "atlas":
             from experiments.atlas.run import main as atlas_main
 
-            return atlas_main(args.out, args.quick, args.scheduler, args.workers, args.resume, args.keep_logs)
+            return atlas_main(
+                args.out,
+                args.quick,
+                args.scheduler,
+                args.workers,
+                args.resume,
+                args.keep_logs,
+                args.controllers,
+            )
         if args.command == "sweep":
             from experiments.spec_sweep import main as sweep_main
 

@@ -141,7 +141,21 @@ def test_quick_atlas_writes_every_key_of_results_json(quick):
 
 
 def test_two_atlas_runs_on_different_worker_counts_write_the_same_results(tmp_path):
-    first = run_atlas(tmp_path / "a", quick=True, duration_s=2.0)  # a worker per core
-    second = run_atlas(tmp_path / "b", quick=True, duration_s=2.0, workers=1)
+    some = ("proposed", "pi")  # the runner's determinism, not the controllers', is tested here
+    first = run_atlas(tmp_path / "a", quick=True, duration_s=2.0, controllers=some)  # a worker per core
+    second = run_atlas(tmp_path / "b", quick=True, duration_s=2.0, workers=1, controllers=some)
     assert first == second
+    assert set(first["nominal"]) == set(first["axes"]["payload"]) - {"values", "nominal"} == set(some)
+    assert {row["controller"] for row in first["full_stack"]} == {"proposed"}  # pi has no full-stack runs
     assert (tmp_path / "a" / "results.json").read_bytes() == (tmp_path / "b" / "results.json").read_bytes()
+
+
+def test_an_unknown_atlas_controller_is_refused_by_name_and_nothing_runs(tmp_path):
+    out = tmp_path / "atlas"
+    r = subprocess.run(
+        [sys.executable, "-m", "experiments", "atlas", "--out", str(out), "--controllers", "proposed,pid"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "'pid'" in r.stderr and "proposed-actuator" in r.stderr
+    assert not out.exists()

@@ -94,10 +94,16 @@ def cluster():
 
 def test_an_external_cluster_gives_the_local_results(cluster, tmp_path):
     logs = tmp_path / "logs"
+    some = ("proposed", "proposed-actuator", "pi")  # both full-stack controllers
     remote = run_atlas(
-        tmp_path / "remote", quick=True, duration_s=2.0, scheduler=cluster.address, keep_logs=logs
+        tmp_path / "remote",
+        quick=True,
+        duration_s=2.0,
+        scheduler=cluster.address,
+        keep_logs=logs,
+        controllers=some,
     )
-    local = run_atlas(tmp_path / "local", quick=True, duration_s=2.0, workers=2)
+    local = run_atlas(tmp_path / "local", quick=True, duration_s=2.0, workers=2, controllers=some)
     assert remote == local
     assert (tmp_path / "remote/results.json").read_bytes() == (tmp_path / "local/results.json").read_bytes()
     runs = (

@@ -309,7 +309,23 @@ class Pass:
     overrides: tuple[tuple[tuple[str, str, tuple[float, ...]], ...], ...] = ()
 
 
-def plan(quick: bool) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
+def selected_controllers(names: str | None) -> tuple[str, ...]:
+    """The atlas controllers a comma-separated list names, in the atlas's order (all for None);
+    a ValueError names an unknown one and lists the known."""
+    if names is None:
+        return ATLAS_CONTROLLERS
+    wanted = [n.strip() for n in names.split(",") if n.strip()]
+    unknown = [n for n in wanted if n not in ATLAS_CONTROLLERS]
+    if unknown or not wanted:
+        raise ValueError(
+            f"unknown atlas controller {unknown[0]!r}" if unknown else "no controller named"
+        ) from None
+    return tuple(c for c in ATLAS_CONTROLLERS if c in wanted)
+
+
+def plan(
+    quick: bool, controllers: tuple[str, ...] = ATLAS_CONTROLLERS
+) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
     """The axis values, the maps and the batch passes of the atlas (without the tuning)."""
     axes = {k: quick_values(a) if quick else a.values for k, a in AXES.items()}
     maps = {}
@@ -318,7 +334,7 @@ def plan(quick: bool) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], l
     pts = [point()]
     pts += [point(**{axis: v}) for axis, values in axes.items() for v in values]
     pts += [point(**{xa: x, ya: y}) for xa, xv, ya, yv in maps.values() for x in xv for y in yv]
-    return axes, maps, passes_for(pts, ATLAS_CONTROLLERS)
+    return axes, maps, passes_for(pts, controllers)
 
 
 def passes_for(points: list[Point], controllers: tuple[str, ...]) -> list[Pass]:
@@ -334,19 +350,24 @@ def passes_for(points: list[Point], controllers: tuple[str, ...]) -> list[Pass]:
     return [Pass(controllers, period, tuple(sorted(pts))) for (period, _), pts in sorted(groups.items())]
 
 
-def tuning_passes(settings: Settings) -> list[tuple[str, Pass]]:
+def tuning_passes(
+    settings: Settings, controllers: tuple[str, ...] = ATLAS_CONTROLLERS
+) -> list[tuple[str, Pass]]:
     """(point name, pass) for "at its best": at each tuning point one pass in which each tuned
-    controller runs its 3 × 3 gain grid, the nine candidates as nine robots."""
+    controller among controllers runs its 3 × 3 gain grid, the nine candidates as nine robots."""
     grid = [(a, b) for a in TUNING_FACTORS for b in TUNING_FACTORS]
+    tuned = {c: g for c, g in TUNED_GAINS.items() if c in controllers}
+    if not tuned:
+        return []
     out = []
     for label, (axis, value) in BEST_POINTS.items():
         overrides = tuple(
             tuple((field, gain, tuple(f[i] for f in grid)) for i, gain in enumerate(gains))
-            for field, gains in TUNED_GAINS.values()
+            for field, gains in tuned.values()
         )
         period = value if axis == "sampling_period" else NOMINAL_PERIOD_S
         pts = tuple(point(**{axis: value}) for _ in grid)
-        out.append((label, Pass(tuple(TUNED_GAINS), period, pts, overrides)))
+        out.append((label, Pass(tuple(tuned), period, pts, overrides)))
     return out
 
 
@@ -417,7 +438,9 @@ def empty_metrics() -> dict[str, None]:
 # --- assembling results.json -----------------------------------------------------------------------
 
 
-def assemble(axes, maps, passes: list[Pass], outcomes) -> dict:
+def assemble(
+    axes, maps, passes: list[Pass], outcomes, controllers: tuple[str, ...] = ATLAS_CONTROLLERS
+) -> dict:
     """results.json's nominal, axes and maps from the passes' outcomes."""
     table: dict[tuple[str, Point, float], dict] = {}
     for p, per in zip(passes, outcomes, strict=True):
@@ -430,11 +453,11 @@ def assemble(axes, maps, passes: list[Pass], outcomes) -> dict:
         period = d.pop("sampling_period", NOMINAL_PERIOD_S)
         return table[(controller, tuple(sorted(d.items())), period)]
 
-    nominal = {c: {k: at(c, point())[k] for k in ("I_x", "I_y")} for c in ATLAS_CONTROLLERS}
+    nominal = {c: {k: at(c, point())[k] for k in ("I_x", "I_y")} for c in controllers}
     result_axes: dict[str, Any] = {}
     for axis, values in axes.items():
         entry: dict[str, Any] = {"values": list(values), "nominal": AXES[axis].nominal}
-        for c in ATLAS_CONTROLLERS:
+        for c in controllers:
             rows = [at(c, point(**{axis: v})) for v in values]
             cols = {k: [r[k] for r in rows] for k in METRICS}
             cols["breaking_point"] = breaking_points(
@@ -446,7 +469,7 @@ def assemble(axes, maps, passes: list[Pass], outcomes) -> dict:
     result_maps: dict[str, Any] = {}
     for name, (xa, xv, ya, yv) in maps.items():
         entry = {"x_axis": xa, "y_axis": ya, "x_values": list(xv), "y_values": list(yv)}
-        for c in ATLAS_CONTROLLERS:
+        for c in controllers:
             grid = [[at(c, point(**{xa: x, ya: y})) for x in xv] for y in yv]
             entry[c] = {k: [[cell[k] for cell in row] for row in grid] for k in ("I_x", "I_y", "diverged")}
         result_maps[name] = entry

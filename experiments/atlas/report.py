@@ -135,6 +135,8 @@ def _section_nominal(results: dict) -> list[str]:
 
 
 def _section_adaptive(results: dict) -> list[str]:
+    if not {"proposed", *PAPER_ABLATIONS} <= set(_controllers(results)):
+        return []
     lines = [
         "## What the adaptive level buys",
         "",

@@ -28,18 +28,22 @@ def run_atlas(
     scheduler: str | None = None,
     resume: bool = False,
     keep_logs: Path | None = None,
+    controllers: tuple[str, ...] = atlas.ATLAS_CONTROLLERS,
 ) -> dict:
     """Everything the atlas measures, into out; returns results.json's content. duration_s
-    overrides the runs' length (default 140 s, 10 s with quick); the tasks run on the sweep
-    runner (experiments.dask_runner): a local cluster of `workers`, or the one at `scheduler`."""
+    overrides the runs' length (default 140 s, 10 s with quick); controllers, a subset of
+    atlas.ATLAS_CONTROLLERS, are the ones run (the full-stack subset runs those of them it has);
+    the tasks run on the sweep runner (experiments.dask_runner): a local cluster of `workers`, or
+    the one at `scheduler`."""
     out.mkdir(parents=True, exist_ok=True)
     duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
-    axes, maps, passes = atlas.plan(quick)
-    tuning = atlas.tuning_passes(load_settings())
+    axes, maps, passes = atlas.plan(quick, controllers)
+    tuning = atlas.tuning_passes(load_settings(), controllers)
     points = atlas_full_stack.QUICK_POINTS if quick else atlas_full_stack.POINTS
     stack_jobs = [
         (a, v, plant, controller, duration or 140.0)
         for controller in atlas_full_stack.CONTROLLERS
+        if controller in controllers
         for a, v in points
         for plant in atlas_full_stack.PLANTS
     ]
@@ -68,7 +72,7 @@ def run_atlas(
         for r, p in zip(outcome.results[: len(every)], every, strict=True)
     ]
     stack = [r or {"I_x": None, "I_y": None} for r in outcome.results[len(every) :]]
-    results = atlas.assemble(axes, maps, passes, outcomes[: len(passes)])
+    results = atlas.assemble(axes, maps, passes, outcomes[: len(passes)], controllers)
     results["best"] = atlas.assemble_best(tuning, outcomes[len(passes) :])
     results["full_stack"] = _full_stack_rows(results, stack_jobs, stack)
     results["failed_tasks"] = outcome.failed
@@ -76,7 +80,7 @@ def run_atlas(
         "scenario": atlas.SCENARIO,
         "duration_s": duration or 140.0,
         "quick": quick,
-        "controllers": list(atlas.ATLAS_CONTROLLERS),
+        "controllers": list(controllers),
         "tuning": {
             "points": list(atlas.BEST_POINTS),
             "factors": list(atlas.TUNING_FACTORS),
@@ -128,10 +132,25 @@ def main(
     workers: int | None = None,
     resume: bool = False,
     keep_logs: Path | None = None,
+    controllers: str | None = None,
 ) -> int:
     try:
+        chosen = atlas.selected_controllers(controllers)
+    except ValueError as exc:
+        print(
+            f"atlas: error: --controllers: {exc}; known: {', '.join(atlas.ATLAS_CONTROLLERS)}",
+            file=sys.stderr,
+        )
+        return 2
+    try:
         results = run_atlas(
-            out, quick=quick, scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs
+            out,
+            quick=quick,
+            scheduler=scheduler,
+            workers=workers,
+            resume=resume,
+            keep_logs=keep_logs,
+            controllers=chosen,
         )
     except (FullStackError, SweepError) as exc:
         print(f"\natlas: error: {exc}", file=sys.stderr)
@@ -139,7 +158,8 @@ def main(
     except OSError as exc:
         print(f"\natlas: error: {exc.filename or out}: {exc.strerror}", file=sys.stderr)
         return 2
-    nominal = results["nominal"]["proposed"]
-    print(f"nominal (proposed): I_x {nominal['I_x']:.4f} I_y {nominal['I_y']:.4f}")
+    for name in chosen[:3]:
+        nominal = results["nominal"][name]
+        print(f"nominal ({name}): I_x {nominal['I_x']:.4f} I_y {nominal['I_y']:.4f}")
     print(f"report: {display_path(out)}/report.md, results.json and the figures")
     return 0
