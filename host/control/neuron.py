@@ -34,6 +34,29 @@ from model.robot import RobotParams
 FILTER_INPUTS = ("vc", "ec")
 
 
+def interval_velocity_error(vc_prev, m: Measurement):
+    """ec(k) = vc(k−1) − [Δs, Δθ](k)/T: the mean velocity error over the interval that just
+    ended, for the command in force during it (m.dt_s must be above 0)."""
+    return (vc_prev[0] - m.ds_m / m.dt_s, vc_prev[1] - m.dtheta_rad / m.dt_s)
+
+
+def filter_step(psi, drive, a: float, k: float, dt_s, ops):
+    """Filter (32) over one interval with its input held, exact (Remark 4, (35)):
+    Ψ e^(−akT) + (1/a)(1 − e^(−akT)) · drive."""
+    decay = ops.exp(-a * k * dt_s)
+    gain = (1.0 - decay) / a
+    return [psi[i] * decay + gain * drive[i] for i in range(2)]
+
+
+def learning_law_41(weights, gamma, kappa: float, dvc, ec, dt_s, ops):
+    """One Euler step of (41), Û + T Γ (Yᵀ ec − κ ‖ec‖ Û), with Y(vc') of the interval ec
+    belongs to."""
+    dv, dw = dvc
+    yt_ec = (dv * ec[0], dw * ec[1], -dw * ec[1])  # Yᵀ ec
+    norm = ops.hypot(*ec)
+    return [w + dt_s * gamma[i] * (yt_ec[i] - kappa * norm * w) for i, w in enumerate(weights)]
+
+
 @dataclass(frozen=True)
 class NeuronGains:
     """The adaptive level's gains; the paper's Section 5 values by default."""
@@ -84,12 +107,10 @@ class NeuronController:
 
         ec = (0.0, 0.0)
         if self._vc_prev is not None and ops.positive(m.dt_s):
-            ec = (self._vc_prev[0] - m.ds_m / m.dt_s, self._vc_prev[1] - m.dtheta_rad / m.dt_s)
-            self._learn(ec, m.dt_s)
+            ec = interval_velocity_error(self._vc_prev, m)
+            self.weights = learning_law_41(self.weights, g.gamma, g.kappa, self._dvc_prev, ec, m.dt_s, ops)
         drive = vc if self.filter_input == "vc" else ec
-        decay = ops.exp(-g.a * g.k * m.dt_s)
-        gain = (1.0 - decay) / g.a
-        self.psi = [self.psi[i] * decay + gain * drive[i] for i in range(2)]
+        self.psi = filter_step(self.psi, drive, g.a, g.k, m.dt_s, ops)
 
         u1, u2, u3 = self.weights
         emf_f, emf_t = back_emf_torque(self.robot, *vc)
@@ -100,13 +121,3 @@ class NeuronController:
         self._vc_prev, self._dvc_prev = vc, dvc
         extras = dict(zip(self.log_fields, (u1, u2, u3, *self.psi, *ec), strict=True))
         return Command(u_r, u_l, e, vc, extras)
-
-    def _learn(self, ec, dt_s) -> None:
-        """One Euler step of (41) with the regressor of the interval ec belongs to."""
-        g = self.gains
-        dv, dw = self._dvc_prev
-        yt_ec = (dv * ec[0], dw * ec[1], -dw * ec[1])  # Yᵀ ec
-        norm = self.ops.hypot(*ec)
-        self.weights = [
-            w + dt_s * g.gamma[i] * (yt_ec[i] - g.kappa * norm * w) for i, w in enumerate(self.weights)
-        ]

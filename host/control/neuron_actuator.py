@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from host.control.actuator import back_emf_torque, voltages_for
 from host.control.interface import Command, GainsController, Measurement
 from host.control.kinematic import kinematic_control, kinematic_rate, tracking_error
+from host.control.neuron import filter_step, interval_velocity_error, learning_law_41
 from model.elementwise import ops_for
 from model.robot import RobotParams
 
@@ -106,12 +107,11 @@ class ActuatorNeuronController(GainsController):
 
         ec = (0.0, 0.0)
         if measured:
-            ec = (self._vc_prev[0] - m.ds_m / m.dt_s, self._vc_prev[1] - m.dtheta_rad / m.dt_s)
-            self._learn(ec, m.dt_s)
-        decay = ops.exp(-g.a * g.k * m.dt_s)
-        gain = (1.0 - decay) / g.a
+            ec = interval_velocity_error(self._vc_prev, m)
+            self.weights = learning_law_41(self.weights, g.gamma, g.kappa, self._dvc_prev, ec, m.dt_s, ops)
+            self.emf = learn_emf(g, self.emf, self._vc_prev, ec, m.dt_s, ops)
         rim = (ec[0], robot.half_axle_m * ec[1])
-        self.psi = [self.psi[j] * decay + gain * rim[j] for j in range(2)]
+        self.psi = filter_step(self.psi, rim, g.a, g.k, m.dt_s, ops)
 
         u1, u2, u3 = self.weights
         emf_f, emf_t = back_emf_torque(robot, *vc)
@@ -126,14 +126,3 @@ class ActuatorNeuronController(GainsController):
         return Command(
             u_r + n_v + n_w, u_l + n_v - n_w, e, vc, dict(zip(self.log_fields, values, strict=True))
         )
-
-    def _learn(self, ec, dt_s) -> None:
-        """(41) for Û and (41e) for ĉ, with the regressor of the interval ec belongs to."""
-        g = self.gains
-        dv, dw = self._dvc_prev
-        yt_ec = (dv * ec[0], dw * ec[1], -dw * ec[1])  # Yᵀ ec
-        norm = self.ops.hypot(*ec)
-        self.weights = [
-            w + dt_s * g.gamma[i] * (yt_ec[i] - g.kappa * norm * w) for i, w in enumerate(self.weights)
-        ]
-        self.emf = learn_emf(g, self.emf, self._vc_prev, ec, dt_s, self.ops)
