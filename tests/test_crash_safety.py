@@ -1,4 +1,4 @@
-"""Crash safety (issue 17): a host killed with SIGKILL leaves log.csv and run.mcap readable up to
+"""Crash safety: a host killed with SIGKILL leaves log.csv and run.mcap readable up to
 at most 1 s before the kill; an emulator killed with SIGKILL, at any moment around its EEPROM
 writes, leaves a valid EEPROM file, and the next boot still gets a new boot_id."""
 

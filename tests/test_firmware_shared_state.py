@@ -2,10 +2,10 @@
 
 A variable that the interrupt (or a function it calls) touches and any other function but
 hal_init() touches too must be `volatile`, or the compiler may keep a stale copy in main; a
-struct may instead declare its shared fields volatile (the byte ring's indices). The firmware
-before issue 18 failed this: its interrupt finished motor reversals through set_direction(),
-which wrote `portd_shadow`, a plain variable that hal_pwm_set() read outside its critical
-section. Now only the super-loop drives the bridge.
+struct may instead declare its shared fields volatile (the byte ring's indices). Only the
+super-loop drives the bridge: an interrupt that finished motor reversals through a function
+writing a plain shadow of PORTD, read by hal_pwm_set() outside its critical section, would fail
+this.
 """
 
 from __future__ import annotations

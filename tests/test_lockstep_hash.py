@@ -1,14 +1,10 @@
 """The full stack in lockstep is a fixed function of its inputs: `make run CLOCK=lockstep` on the
 paper's circle, 140 s, writes a log.csv whose SHA-256 is pinned here for each plant.
 
-The hashes held through the architecture redesign (issue 12). The firmware's fitness for the
-PIC16F877 (issue 18) changed them, on purpose: the duty is 0..1000 (PR2 = 249), the counts are
-latched by the interrupt at the sample instant instead of by the super-loop up to a pass later,
-a reversal's zero holds two 500 us ticks, and the emulator charges cycles for the work done.
-I(xr-x), I(yr-y) before -> after: analytic 0.021574, 0.009007 -> 0.021572, 0.009006;
-pymunk 0.021812, 0.0084115 -> 0.021816, 0.0084147. A change that is meant to alter the robot's behaviour (a law,
-a plant, the firmware, the log's columns) updates them in the same commit and says why; any
-other change must leave them as they are.
+The pinned runs give I(xr-x), I(yr-y) = 0.021572, 0.009006 (analytic) and 0.021816, 0.0084147
+(pymunk). A change that is meant to alter the robot's behaviour (a law, a plant, the firmware,
+the log's columns) updates them in the same commit and says why; any other change must leave
+them as they are.
 """
 
 from __future__ import annotations

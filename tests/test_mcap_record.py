@@ -1,4 +1,4 @@
-"""run.mcap (issue 15): what `host run` records, read back with the mcap package's reader; the log
+"""run.mcap: what `host run` records, read back with the mcap package's reader; the log
 rebuilt from it; the file a SIGKILLed host leaves; bad files refused with one line; the replay of
 a recorded lockstep run, as it is and with a changed gain or controller."""
 

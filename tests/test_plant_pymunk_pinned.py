@@ -6,9 +6,7 @@ runs: slipping and gripping tyres, stuck and sliding drives, open and closed gea
 wheels, the caster, floor patches, pushes, payload events, the disturbance and a timed obstacle
 that the robot runs into. The SHA-256 of every state after every step is pinned here.
 
-The hashes were taken from the substep as written in Python (before issue 16 moved it into C),
-so they hold the C substep to the same floats. A change meant to alter the plant's behaviour
-updates them in the same commit and says why.
+A change meant to alter the plant's behaviour updates them in the same commit and says why.
 """
 
 from __future__ import annotations

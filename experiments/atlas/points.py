@@ -7,7 +7,7 @@ axis runs in one pass, except for the sampling period, which sets the loop itsel
 pass of its own per value. The full stack (firmware in the emulator, the host over the pty,
 lockstep, pymunk plant) reruns a subset (experiments.atlas.full_stack).
 
-What an axis value means (ours where the issue leaves it open):
+What an axis value means (our choices):
 - motor_model_error s: the controllers' KT and Kb are s times the true ones (the plant keeps
   its own); motor_resistance_error s: their Ra is s times the true one.
 - gear_ratio N: plant and controllers both have gear N (the motor unchanged), which moves the
