@@ -22,8 +22,9 @@ Differences from simulate(), all below the measured 1 % on the indices: a payloa
 at the first plant substep boundary at or after its time (exact for the scenarios' whole-ms
 times); pushes, floor patches and obstacles are not modelled (refused).
 
-Speed: a robot-step is one RK4 substep of one robot (16 per 16 ms period); measured by
-`python -m experiments.batch`.
+Speed, in robot-steps per second (a robot-step is one RK4 substep of one robot, 16 per 16 ms
+period): `make bench` (bench/micro.py). `python -m experiments.batch` prints every controller's
+indices on the nominal circle.
 """
 
 from __future__ import annotations
@@ -449,10 +450,6 @@ def main() -> None:
         print(
             f"  {name:16s} I_x {res.index_x[0]:.4f}  I_y {res.index_y[0]:.4f}  max {res.max_error_m[0]:.4f} m"
         )
-    print("speed (proposed, 20 s of the circle; a robot-step is one 1 ms plant substep of one robot):")
-    for n in (1, 100, 10_000):
-        res = run_batch("proposed", robot, scenario, Fleet.nominal(robot, scenario, n), duration_s=20.0)
-        print(f"  N = {n:6d}: {res.robot_steps_per_s:.3g} robot-steps/s ({res.elapsed_s:.2f} s)")
 
 
 if __name__ == "__main__":
