@@ -54,8 +54,11 @@ void hal_init(uint8_t period_ms)
     SFR_WR(ADCON1, 0x06);          /* PORTA and PORTE digital */
     SFR_WR(TRISA, 0xFF);           /* RA4/T0CKI: left encoder A */
     SFR_WR(TRISB, 0xFF);           /* RB1, RB2: direction latches */
+    /* Each latch before its TRIS: the latches power on unknown, and an output pin drives its
+     * latch at once (RC1/RC2 are the bridges' PWM inputs until the CCPs take them). */
     SFR_WR(PORTD, 0x00);
     SFR_WR(TRISD, 0xFC);           /* RD0, RD1: H-bridge direction outputs */
+    SFR_WR(PORTC, 0x00);
     SFR_WR(TRISC, 0xC1);           /* RC7/RX, RC6/TX (USART), RC0/T1CKI in; RC1/CCP2, RC2/CCP1 out */
 
     /* TMR0 counts rising edges on T0CKI, no prescaler (PSA to the WDT), pull-ups off. */

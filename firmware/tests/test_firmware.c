@@ -576,6 +576,23 @@ static void test_boot_id_starts_at_zero_from_erased_eeprom_and_changes_each_boot
     CHECK(ee[0] == 2u && ee[1] == 0u, "EEPROM counter bytes %02X %02X", ee[0], ee[1]);
 }
 
+/* The port latches power on unknown (the emulator takes them all high): the firmware must
+ * write PORTC low before TRISC makes RC1/RC2 outputs, or each bridge sees a full-on pulse
+ * until its CCP takes the pin. */
+static void test_bridge_inputs_stay_low_from_reset_until_the_first_pwm(void)
+{
+    emu_counters_t c;
+
+    emu_reset();
+    emu_get_counters(&c);
+    CHECK(c.bridge_glitches == 0u, "%u bridge inputs went high during the boot", (unsigned)c.bridge_glitches);
+    run_ms(50);
+    CHECK(emu_motor_voltage(0) == 0.0 && emu_motor_voltage(1) == 0.0, "motors at %.2f / %.2f V before any PWM",
+          emu_motor_voltage(0), emu_motor_voltage(1));
+    emu_get_counters(&c);
+    CHECK(c.bridge_glitches == 0u, "%u bridge inputs went high before any PWM", (unsigned)c.bridge_glitches);
+}
+
 static void test_boot_id_continues_from_stored_counter(void)
 {
     uint8_t ee[EMU_EEPROM_SIZE];
@@ -1923,6 +1940,7 @@ static const test_t tests[] = {
     TEST(test_mcu_sends_nothing_until_spoken_to),
     TEST(test_hello_answers_info_with_every_field),
     TEST(test_boot_id_starts_at_zero_from_erased_eeprom_and_changes_each_boot),
+    TEST(test_bridge_inputs_stay_low_from_reset_until_the_first_pwm),
     TEST(test_boot_id_continues_from_stored_counter),
     TEST(test_reset_forgets_what_the_previous_boot_was_doing),
     TEST(test_config_valid_applies_settings_and_answers_info),

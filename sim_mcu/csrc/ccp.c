@@ -11,7 +11,7 @@ static uint16_t written_duty(uint8_t module)
     return (uint16_t)(((uint16_t)high << 2) | ((con >> 4) & 3u));
 }
 
-static bool pwm_mode(uint8_t module)
+bool ccp_pwm_mode(uint8_t module)
 {
     uint8_t con = module == 0u ? REG(CCP1CON) : REG(CCP2CON);
     return (con & CCP_MODE_PWM) == CCP_MODE_PWM;
@@ -21,6 +21,7 @@ static void con_write(uint16_t addr, uint8_t value)
 {
     emu_reg[addr] = value;
     emu_raise(EMU_EV_DRIVE); /* leaving PWM mode stops the output at once */
+    hbridge_inputs_changed();
 }
 
 void ccp_reset(void)
@@ -47,5 +48,5 @@ void ccp_period_start(void)
 
 uint16_t ccp_duty(uint8_t module)
 {
-    return pwm_mode(module) ? latched[module] : 0u;
+    return ccp_pwm_mode(module) ? latched[module] : 0u;
 }

@@ -53,6 +53,7 @@ uint64_t timer2_cycles_to_flag(void); /* until TMR2IF is next set */
 bool timer2_running(void);
 
 void ccp_reset(void);
+bool ccp_pwm_mode(uint8_t module); /* CCP1 (0) or CCP2 (1) is in PWM mode: it owns its pin */
 void ccp_period_start(void); /* Timer2 reached PR2: the duty cycles are latched */
 uint16_t ccp_duty(uint8_t module); /* latched 10-bit duty of CCP1 (0) or CCP2 (1) */
 
@@ -60,5 +61,6 @@ void eeprom_reset(void);
 
 void encoder_reset(void);
 void hbridge_reset(void);
+void hbridge_inputs_changed(void); /* after a write to PORTC, TRISC or a CCPxCON */
 
 #endif

@@ -8,7 +8,7 @@
 
 /* sim_mcu/mcu.py restates the constants and signatures below for ctypes: bump the ABI
  * version whenever one of them changes, and the emulator refuses images of another version. */
-#define EMU_ABI_VERSION 4
+#define EMU_ABI_VERSION 5
 #define EMU_EEPROM_SIZE 256u
 #define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
 
@@ -23,6 +23,7 @@ typedef struct {
     uint32_t isr_calls;
     uint32_t poll_calls;
     uint64_t isr_cycles;      /* cycles charged to interrupts (the ISR load is this / emu_cycles()) */
+    uint32_t bridge_glitches; /* times an H-bridge's PWM input went high with its CCP not in PWM mode */
 } emu_counters_t;
 
 /* The cost model, in instruction cycles of the PIC16F877 (firmware/README.md says how each

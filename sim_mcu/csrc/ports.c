@@ -28,12 +28,14 @@ static void port_write(uint16_t addr, uint8_t value)
 {
     latch[index_of(addr)] = value;
     emu_raise(EMU_EV_DRIVE); /* the direction pins of the H-bridge are port outputs */
+    hbridge_inputs_changed();
 }
 
 static void tris_write(uint16_t addr, uint8_t value)
 {
     emu_reg[addr] = value;
     emu_raise(EMU_EV_DRIVE);
+    hbridge_inputs_changed();
 }
 
 void ports_reset(void)
@@ -41,7 +43,7 @@ void ports_reset(void)
     unsigned i;
     for (i = 0; i < NPORTS; i++) {
         uint16_t port = (uint16_t)(SFR_ADDR_PORTA + i);
-        latch[i] = 0;
+        latch[i] = 0xFF; /* unknown at power-on (datasheet: xxxx xxxx): taken as the worst, all high */
         pins_in[i] = 0;
         emu_reg[tris_of(port)] = 0xFF; /* every pin an input at power-on */
         emu_bus_hook(port, port_read, port_write);
