@@ -8,8 +8,11 @@
 #include "proto.h"
 
 #define FW_VERSION 0x0101u /* 1.1: 500 us time base, pwm_max 1000, counts latched at the instant */
-#define EE_BOOT_LO 0x00u /* data EEPROM: boot counter, little-endian */
-#define EE_BOOT_HI 0x01u
+/* Data EEPROM: the boot counter in two records of (low byte, high byte, check), written in
+ * turn, so that a reset during a write leaves the other record whole (see next_boot_id). */
+#define EE_RECORD_A 0x00u
+#define EE_RECORD_B 0x03u
+#define EE_CHECK(lo, hi) ((uint8_t)((lo) + (hi) + 0xA5u)) /* an erased record (FF FF FF) fails it */
 
 /* Answers waiting for the transmitter, sent after any pending SAMPLE. */
 #define PEND_INFO 0x01u
@@ -287,10 +290,45 @@ static void advance_clock(void)
     }
 }
 
+/* A record holds a counter when its check byte matches its two bytes. A record cut between
+ * its writes never does: its new low byte (or the new pair) changes the sum the old check
+ * byte was made from, since the counter moves by 2 between two writes of one record. */
+static bool read_record(uint8_t at, uint16_t *value)
+{
+    uint8_t lo = hal_eeprom_read(at);
+    uint8_t hi = hal_eeprom_read((uint8_t)(at + 1u));
+
+    *value = (uint16_t)(((uint16_t)hi << 8) | lo);
+    return hal_eeprom_read((uint8_t)(at + 2u)) == EE_CHECK(lo, hi);
+}
+
+/* This boot's id: one more than the newer whole record, written over the other record (or
+ * record A when neither is whole: an erased chip's first boot is 0). A reset anywhere in
+ * here leaves the newer record as it was, so the next boot still counts up from it. */
+static uint16_t next_boot_id(void)
+{
+    uint16_t a;
+    uint16_t b;
+    uint16_t boots = 0xFFFFu;
+    uint8_t into = EE_RECORD_A;
+    bool a_whole = read_record(EE_RECORD_A, &a);
+    bool b_whole = read_record(EE_RECORD_B, &b);
+
+    if (a_whole && (!b_whole || (int16_t)(uint16_t)(a - b) > 0)) {
+        boots = a;
+        into = EE_RECORD_B;
+    } else if (b_whole) {
+        boots = b;
+    }
+    boots++;
+    hal_eeprom_write(into, (uint8_t)boots);
+    hal_eeprom_write((uint8_t)(into + 1u), (uint8_t)(boots >> 8));
+    hal_eeprom_write((uint8_t)(into + 2u), EE_CHECK((uint8_t)boots, (uint8_t)(boots >> 8)));
+    return boots;
+}
+
 void fw_init(void)
 {
-    uint16_t boots;
-
     hal_init(PROTO_PERIOD_MS_DEFAULT);
     proto_decoder_init(&rx, PROTO_RX_MCU);
     tx.len = 0;
@@ -315,11 +353,7 @@ void fw_init(void)
     fw.late_commands = 0;
     motors_off();
 
-    boots = (uint16_t)(((uint16_t)hal_eeprom_read(EE_BOOT_HI) << 8) | hal_eeprom_read(EE_BOOT_LO));
-    boots++;
-    hal_eeprom_write(EE_BOOT_LO, (uint8_t)boots);
-    hal_eeprom_write(EE_BOOT_HI, (uint8_t)(boots >> 8));
-    fw.boot_id = boots;
+    fw.boot_id = next_boot_id();
 }
 
 void fw_poll(void)

@@ -133,8 +133,10 @@ def test_a_host_killed_with_sigkill_leaves_its_log_and_recording_readable_to_1_s
 
 
 def image(boot: int) -> bytes:
-    """An EEPROM image whose boot counter (firmware/app.c: bytes 0-1, little-endian) is boot."""
-    return bytes([boot & 0xFF, boot >> 8]) + b"\xff" * (EEPROM_SIZE - 2)
+    """An EEPROM image whose boot counter is boot (firmware/app.c: record A, bytes 0-2: low byte,
+    high byte, check)."""
+    lo, hi = boot & 0xFF, boot >> 8
+    return bytes([lo, hi, (lo + hi + 0xA5) & 0xFF]) + b"\xff" * (EEPROM_SIZE - 3)
 
 
 class Crash(Exception):

@@ -524,12 +524,18 @@ static void test_mcu_sends_nothing_until_spoken_to(void)
     CHECK(volts(0) == 0.0 && volts(1) == 0.0, "motors at %.2f / %.2f V after boot", volts(0), volts(1));
 }
 
+/* The boot counter's record at `at` (low, high, check) is whole and holds value. */
+static bool record_holds(const uint8_t *ee, unsigned at, uint16_t value)
+{
+    return ee[at] == (uint8_t)value && ee[at + 1u] == (uint8_t)(value >> 8) &&
+           ee[at + 2u] == (uint8_t)(ee[at] + ee[at + 1u] + 0xA5u);
+}
+
 static void test_hello_answers_info_with_every_field(void)
 {
     info_t info;
     const frame_t *f;
     uint8_t ee[EMU_EEPROM_SIZE];
-    uint16_t stored;
 
     run_ms(1);
     send_frame(PROTO_HELLO, NULL, 0);
@@ -546,8 +552,9 @@ static void test_hello_answers_info_with_every_field(void)
     CHECK(info.pwm_max == 1000u, "pwm_max %u", info.pwm_max);
     CHECK(info.encoder_cpr == 600u, "encoder_cpr %u", info.encoder_cpr);
     emu_eeprom_save(ee);
-    stored = (uint16_t)(ee[0] | (ee[1] << 8));
-    CHECK(info.boot_id == stored, "boot_id %u, EEPROM counter %u", info.boot_id, stored);
+    CHECK(record_holds(ee, 0u, info.boot_id) || record_holds(ee, 3u, info.boot_id),
+          "boot_id %u in neither EEPROM record (%02X %02X %02X, %02X %02X %02X)", info.boot_id, ee[0], ee[1], ee[2],
+          ee[3], ee[4], ee[5]);
     CHECK(host_rx_errors == 0u, "host decoder rejected %u frames", (unsigned)host_rx_errors);
 }
 
@@ -593,20 +600,53 @@ static void test_bridge_inputs_stay_low_from_reset_until_the_first_pwm(void)
     CHECK(c.bridge_glitches == 0u, "%u bridge inputs went high before any PWM", (unsigned)c.bridge_glitches);
 }
 
+/* A reset (brown-out, MCLR) can fall between any two register accesses of the boot, the
+ * boot counter's EEPROM writes included. From a counter whose next value carries into its
+ * high byte (the last boot reported 0x01FF), cut the next boot at each access in turn: the
+ * boot after the cut still gets a boot_id above 0x01FF, so no host sees an old one again. */
+static void test_a_reset_anywhere_in_the_boot_never_brings_an_old_boot_id_back(void)
+{
+    uint8_t ee[EMU_EEPROM_SIZE];
+    info_t info;
+    uint32_t k;
+    int cut = 1;
+
+    for (k = 0; cut == 1; k++) {
+        memset(ee, 0xFF, sizeof ee);
+        ee[0] = 0xFF; /* 0x01FF, little-endian, in record A with its check byte */
+        ee[1] = 0x01;
+        ee[2] = (uint8_t)(0xFFu + 0x01u + 0xA5u);
+        emu_eeprom_load(ee);
+        cut = emu_reset_cut(k);
+        emu_reset();
+        host_reset();
+        REQUIRE(ask_info(&info), "no INFO after a boot cut at access %u", (unsigned)k);
+        CHECK((int16_t)(uint16_t)(info.boot_id - 0x01FFu) > 0, "cut at access %u: boot_id 0x%04X after 0x01FF",
+              (unsigned)k, info.boot_id);
+    }
+    CHECK(k > 10u, "the boot made only %u register accesses", (unsigned)k);
+}
+
 static void test_boot_id_continues_from_stored_counter(void)
 {
     uint8_t ee[EMU_EEPROM_SIZE];
     info_t info;
 
     memset(ee, 0xFF, sizeof ee);
-    ee[0] = 0xFF; /* 0x12FF: the increment carries into the high byte */
+    ee[0] = 0xFF; /* record A: 0x12FF, the increment carries into the high byte */
     ee[1] = 0x12;
+    ee[2] = (uint8_t)(0xFFu + 0x12u + 0xA5u);
+    ee[3] = 0xFE; /* record B: 0x12FE, the older */
+    ee[4] = 0x12;
+    ee[5] = (uint8_t)(0xFEu + 0x12u + 0xA5u);
     emu_eeprom_load(ee);
     emu_reset();
     REQUIRE(ask_info(&info), "no INFO");
     CHECK(info.boot_id == 0x1300u, "boot_id 0x%04X after 0x12FF", info.boot_id);
     emu_eeprom_save(ee);
-    CHECK(ee[0] == 0x00u && ee[1] == 0x13u, "EEPROM counter bytes %02X %02X", ee[0], ee[1]);
+    CHECK(record_holds(ee, 3u, 0x1300u), "record B %02X %02X %02X", ee[3], ee[4], ee[5]);
+    CHECK(record_holds(ee, 0u, 0x12FFu), "record A %02X %02X %02X: the newer record was written over", ee[0],
+          ee[1], ee[2]);
 }
 
 /* A reset in the middle of everything (streaming at 1 ms, the watchdog armed, a STATS waiting,
@@ -1941,6 +1981,7 @@ static const test_t tests[] = {
     TEST(test_hello_answers_info_with_every_field),
     TEST(test_boot_id_starts_at_zero_from_erased_eeprom_and_changes_each_boot),
     TEST(test_bridge_inputs_stay_low_from_reset_until_the_first_pwm),
+    TEST(test_a_reset_anywhere_in_the_boot_never_brings_an_old_boot_id_back),
     TEST(test_boot_id_continues_from_stored_counter),
     TEST(test_reset_forgets_what_the_previous_boot_was_doing),
     TEST(test_config_valid_applies_settings_and_answers_info),

@@ -1,4 +1,5 @@
 /* Emulator core: register bus, virtual time, interrupt dispatch and the super-loop. */
+#include <setjmp.h>
 #include <string.h>
 
 #include "app.h"
@@ -41,6 +42,24 @@ static struct {
 
 static void settle(bool flush);
 
+/* emu_reset_cut(): the boot is abandoned at a register access, the way a reset abandons it. */
+static struct {
+    bool armed;
+    uint32_t left; /* accesses still allowed */
+    jmp_buf at;
+} cut;
+
+static void cut_point(void)
+{
+    if (cut.armed) {
+        if (cut.left == 0u) {
+            cut.armed = false;
+            longjmp(cut.at, 1);
+        }
+        cut.left--;
+    }
+}
+
 /* Every bank mirror the firmware could use maps to one address here. */
 static uint16_t canonical(uint16_t addr)
 {
@@ -60,6 +79,7 @@ uint8_t emu_sfr_read(uint16_t addr)
     uint8_t value;
 
     addr = canonical(addr);
+    cut_point();
     if (work.in_poll) {
         work.owed += costs.sfr_access;
         settle(false);
@@ -84,6 +104,7 @@ uint8_t emu_sfr_read(uint16_t addr)
 void emu_sfr_write(uint16_t addr, uint8_t value)
 {
     addr = canonical(addr);
+    cut_point();
     if (work.in_poll) {
         work.owed += costs.sfr_access;
         work.busy = work.busy || addr != SFR_ADDR_INTCON;
@@ -232,6 +253,18 @@ void emu_reset(void)
     encoder_reset();
     hbridge_reset();
     fw_init();
+}
+
+int emu_reset_cut(uint32_t accesses)
+{
+    cut.left = accesses;
+    cut.armed = true;
+    if (setjmp(cut.at) != 0) {
+        return 1;
+    }
+    emu_reset();
+    cut.armed = false;
+    return 0;
 }
 
 uint64_t emu_cycles(void)

@@ -46,6 +46,11 @@ typedef struct {
 int emu_abi_version(void);
 /* Power-on reset of every peripheral, then the firmware's fw_init(). EEPROM survives. */
 void emu_reset(void);
+/* For tests of the boot path: emu_reset(), but the reset is cut (as by a brown-out or MCLR)
+ * just before the firmware's register access number `accesses` (0: the first) of that boot.
+ * Returns 1 if the boot was cut, 0 if it ended with fewer accesses. The next emu_reset() boots
+ * from what the cut boot left in the EEPROM. */
+int emu_reset_cut(uint32_t accesses);
 void emu_eeprom_load(const uint8_t *data);   /* EMU_EEPROM_SIZE bytes */
 void emu_eeprom_save(uint8_t *out);          /* EMU_EEPROM_SIZE bytes */
 
