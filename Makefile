@@ -37,21 +37,28 @@ SIM     := $(SLOT) $(PLANT_LIB)
 .PHONY: help setup run test ctest fuzz firmware flash conformance variants paper atlas sweep bench faults soak mutation lint clean
 
 help:
-	@echo "make run                     run the main job"
-	@echo "make run LIVE=127.0.0.1:8765 watch it in Foxglove (NO_RECORD=1: no run.mcap)"
-	@echo "make test                    all tests (Python and C, sanitizers on)"
-	@echo "make setup                   create .venv with the pinned packages (automatic)"
-	@echo "make firmware | flash        build the emulation image | write it to the emulator's flash"
-	@echo "make firmware-8bit           the firmware for an 8052 under ucsim (sdcc): build/mcs51/"
-	@echo "make conformance PORT=...    check a serial device against protocol v1"
-	@echo "make paper | bench | fuzz    paper figures | benchmarks | fuzzers (FUZZ_SECONDS=60 each)"
-	@echo "make atlas [QUICK=1] [CONTROLLERS=a,b]  where each controller breaks: runs/atlas/report.md"
-	@echo "make sweep SPEC=FILE         a sweep from a TOML spec (SCHEDULER=tcp://... for a cluster)"
-	@echo "make variants                broken firmware builds for the conformance tests"
-	@echo "make faults                  tracking under byte faults on the wire (0-20 %)"
-	@echo "make soak [DURATION=3600]    the full stack in real time: leaks and losses"
-	@echo "make mutation                mutation scores of the C firmware/codec and the Python codec/laws (long)"
-	@echo "make lint | clean           ruff, and the import-linter layers (pyproject.toml)"
+	@echo "make run         the paper's circle on the full stack, 140 s real time"
+	@echo "                   DURATION=140 CLOCK=realtime|lockstep TRAJECTORY=circle PLANT=pymunk|analytic"
+	@echo "                   CONTROLLER=proposed SCENARIO=TRAJECTORY OUT=runs/DATE-... LIVE=HOST:PORT NO_RECORD=1"
+	@echo "make test        all tests (Python and C, sanitizers on)"
+	@echo "make setup       create .venv with the pinned packages (automatic)"
+	@echo "make firmware    the emulation image and the plants' C parts, into build/"
+	@echo "make flash       write the image into the emulator's flash slot"
+	@echo "make firmware-8bit  the firmware for an 8052 under ucsim (sdcc): build/mcs51/"
+	@echo "make conformance PORT=... [BAUD=115200] [RESET_CMD=...]  check a device against protocol v1"
+	@echo "make variants    broken firmware builds for the conformance tests"
+	@echo "make paper       the paper's results: PAPER_OUT=runs/paper QUICK=1 SCHEDULER=tcp://..."
+	@echo "make atlas       where each controller breaks: ATLAS_OUT=runs/atlas QUICK=1 CONTROLLERS=a,b"
+	@echo "                   SCHEDULER=tcp://... RESUME=1"
+	@echo "make sweep       a sweep from a TOML spec: SPEC=sweeps/example.toml SWEEP_OUT=runs/sweep"
+	@echo "                   SCHEDULER=tcp://... RESUME=1"
+	@echo "make bench       speed and timing figures: BENCH_QUICK=1 for a short run"
+	@echo "make fuzz        the fuzzers, FUZZ_SECONDS=60 each"
+	@echo "make faults      tracking under byte faults on the wire (0-20 %)"
+	@echo "make soak        the full stack in real time: DURATION=3600 RT=1 (real-time priority) SOAK_OUT=runs/soak"
+	@echo "make mutation    mutation scores of the C firmware/codec and the Python codec/laws (long): MUTATION_OUT=runs/mutation"
+	@echo "make lint        ruff check, ruff format --check and the import-linter layers"
+	@echo "make clean       remove build/ and the caches"
 
 # The venv is rebuilt when the lock file or the project metadata changes.
 $(STAMP): requirements.lock pyproject.toml
@@ -295,7 +302,7 @@ sweep: $(STAMP) $(SIM)
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SIM)
-	$(PY) -m experiments paper --out $(PAPER_OUT) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
+	$(PY) -m experiments paper --out $(PAPER_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
 
 clean:
 	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

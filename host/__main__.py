@@ -94,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command in ("run", "replay") and not 300 <= args.baud <= 4_000_000:
             raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
     except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        given = sys.argv[1:] if argv is None else argv
+        command = given[0] if given and given[0] in ("run", "replay", "export") else None
+        print(f"host{' ' + command if command else ''}: error: {exc}", file=sys.stderr)
         return 2
     try:
         return _dispatch(args)

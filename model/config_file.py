@@ -51,13 +51,22 @@ def _kind_of(value: Any) -> str:
     return type(value).__name__
 
 
+def did_you_mean(name: str, known) -> str:
+    """ "; did you mean 'X'?" for the closest of the known names, or "" when none is close."""
+    close = difflib.get_close_matches(name, list(known), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
 class TomlTable:
     """One TOML table being read: typed getters that remember which keys were used."""
 
-    def __init__(self, file: str, data: dict[str, Any], prefix: str = "") -> None:
+    def __init__(
+        self, file: str, data: dict[str, Any], prefix: str = "", schema: tuple[str, ...] | None = None
+    ) -> None:
         self.file = file
         self.data = data
         self.prefix = prefix
+        self.schema = schema  # every key the table may have, when the reader knows them up front
         self.used: set[str] = set()
 
     def field(self, key: str) -> str:
@@ -71,7 +80,9 @@ class TomlTable:
         if key in self.data:
             return self.data[key]
         if default is _MISSING:
-            strays = [k for k in self.data if isinstance(k, str) and k not in self.used]
+            # a typo is a key outside the schema; without one, a key not read yet may be valid
+            known = self.used if self.schema is None else set(self.schema)
+            strays = [k for k in self.data if isinstance(k, str) and k not in known]
             close = difflib.get_close_matches(key, strays, n=1)
             hint = f" (there is an unknown key {self.field(close[0])}: a typo?)" if close else ""
             raise self.error(key, f"is missing{hint}")
@@ -147,18 +158,22 @@ class TomlTable:
             )
         return tuple(self._point(f"{key}[{i}]", p) for i, p in enumerate(value))
 
-    def table(self, key: str) -> TomlTable:
-        found = self.optional_table(key, required=True)
+    def table(self, key: str, schema: tuple[str, ...] | None = None) -> TomlTable:
+        """The sub-table key; schema, its possible keys, lets a missing key's hint name only a
+        key outside it."""
+        found = self.optional_table(key, required=True, schema=schema)
         assert found is not None
         return found
 
-    def optional_table(self, key: str, *, required: bool = False) -> TomlTable | None:
+    def optional_table(
+        self, key: str, *, required: bool = False, schema: tuple[str, ...] | None = None
+    ) -> TomlTable | None:
         value = self._get(key, _MISSING if required else None)
         if value is None:
             return None
         if not isinstance(value, dict):
             raise self.error(key, f"must be a table, got {value!r} ({_kind_of(value)})")
-        return TomlTable(self.file, value, self.field(key))
+        return TomlTable(self.file, value, self.field(key), schema)
 
     def tables(self, key: str) -> list[TomlTable]:
         """An optional array of tables ([[key]]); empty when absent."""

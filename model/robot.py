@@ -4,7 +4,7 @@ the host, the simulators and the experiments."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from .config_file import REPO_ROOT, TomlTable, display_path, read_toml
@@ -81,9 +81,10 @@ def load_robot(path: str | Path = DEFAULT_ROBOT) -> RobotParams:
     """Read and check a robot file (default config/robot.toml)."""
     path = Path(path)
     top = TomlTable(display_path(path), read_toml(path))
-    body = top.table("robot")
-    motor = top.table("motor")
-    encoder = top.table("encoder")
+    schema = tuple(f.name for f in fields(RobotParams))  # each table holds some of them
+    body = top.table("robot", schema)
+    motor = top.table("motor", schema)
+    encoder = top.table("encoder", schema)
     params = RobotParams(
         mass_kg=body.number("mass_kg", positive=True),
         inertia_kgm2=body.number("inertia_kgm2", positive=True),

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar, Literal
 
-from .config_file import REPO_ROOT, ConfigError, TomlTable, display_path, read_toml
+from .config_file import REPO_ROOT, ConfigError, TomlTable, did_you_mean, display_path, read_toml
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
 
@@ -369,8 +369,11 @@ def _scenario_path(name_or_path: str | Path, what: str) -> Path:
         return Path(text)
     path = SCENARIO_DIR / f"{text}.toml"
     if not path.is_file():
-        names = ", ".join(available_scenarios()) or "none"
-        raise ConfigError(f"unknown {what} {text!r}; available in {display_path(SCENARIO_DIR)}/: {names}")
+        known = available_scenarios()
+        names = ", ".join(known) or "none"
+        raise ConfigError(
+            f"unknown {what} {text!r}{did_you_mean(text, known)} (available in {display_path(SCENARIO_DIR)}/: {names})"
+        )
     return path
 
 

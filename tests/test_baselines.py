@@ -133,6 +133,8 @@ def test_factory_builds_every_named_controller():
 def test_unknown_controller_name_lists_the_known_ones():
     with pytest.raises(ValueError, match="unknown controller 'lqr'.*proposed-ec.*computed-torque"):
         make_controller("lqr", ROBOT, SETTINGS)
+    with pytest.raises(ValueError, match="unknown controller 'propsed'; did you mean 'proposed'\\?"):
+        make_controller("propsed", ROBOT, SETTINGS)
     with pytest.raises(ValueError, match="known controllers"):
         batch.run_batch("lqr", ROBOT, CIRCLE, duration_s=0.016)
 

@@ -185,7 +185,12 @@ def test_ctrl_c_stops_saves_and_prints_the_summary(tmp_path):
         (["--port", "{pty}", "--trajectory", "spiral"], "unknown trajectory 'spiral'"),
         (["--port", "{pty}", "--controller", "fuzzy"], "unknown controller 'fuzzy'"),
         (["--port", "{pty}", "--config", "{bad_config}"], "proposed.kappa must be a non-negative number"),
-        (["--port", "{pty}", "--duration", "-1"], "--duration must be a positive number"),
+        (["--port", "{pty}", "--duration", "-1"], "host run: error: --duration must be a positive number"),
+        (
+            ["--port", "{pty}", "--trajectory", "cirle"],
+            "host run: error: unknown trajectory 'cirle'; did you mean 'circle'?",
+        ),
+        (["--port", "{pty}", "--controller", "proposed_actuator"], "did you mean 'proposed-actuator'?"),
         (["--port", "{pty}", "--controller", "mlp"], "needs a velocity measurement"),
     ],
 )

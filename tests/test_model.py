@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from model.config_file import ConfigError
+from model.config_file import ConfigError, TomlTable
 from model.robot import DEFAULT_ROBOT, load_robot
 from model.scenario import (
     SCENARIO_DIR,
@@ -198,11 +198,15 @@ def test_a_table_given_as_a_value_is_reported(tmp_path):
         load_robot(path)
 
 
-def test_unknown_scenario_name_lists_the_available_ones():
+def test_unknown_scenario_name_suggests_the_closest_and_lists_the_available_ones():
     with pytest.raises(
-        ConfigError, match=r"unknown scenario 'circel'; available in scenarios/: .*circle.*square"
+        ConfigError,
+        match=r"unknown scenario 'circel'; did you mean 'circle'\? \(available in scenarios/: .*circle.*square",
     ):
         load_scenario("circel")
+    with pytest.raises(ConfigError) as exc:
+        load_scenario("zzzz")
+    assert "did you mean" not in str(exc.value) and "available in scenarios/" in str(exc.value)
 
 
 @pytest.mark.parametrize(
@@ -303,3 +307,23 @@ def test_an_obstacle_that_ends_before_it_starts_is_refused(tmp_path):
     text = CIRCLE_TEXT + "\n[[obstacle]]\ncenter_m = [0, 0]\nsize_m = [1, 1]\nfrom_s = 5.0\nuntil_s = 5.0\n"
     with pytest.raises(ConfigError, match=r"obstacle\[0\]\.until_s must be after from_s = 5\.0"):
         load_scenario(write(tmp_path, text))
+
+
+def test_a_missing_key_is_hinted_only_with_a_key_outside_the_schema():
+    schema = ("kv", "k", "delta")
+    with pytest.raises(ConfigError) as valid_neighbour:
+        TomlTable("f.toml", {"k": 20.0, "delta": 0.01}, "proposed", schema).number("kv")
+    assert str(valid_neighbour.value) == "f.toml: proposed.kv is missing"  # k is a valid key, not a typo
+    with pytest.raises(
+        ConfigError, match=r"proposed\.kv is missing \(there is an unknown key proposed\.kvv: a typo\?\)"
+    ):
+        TomlTable("f.toml", {"k": 20.0, "kvv": 15.0}, "proposed", schema).number("kv")
+
+
+def test_a_robot_file_missing_a_key_names_no_valid_key_as_its_typo(tmp_path):
+    lines = [ln for ln in DEFAULT_ROBOT.read_text().splitlines() if not ln.startswith("rated_torque_Nm =")]
+    path = tmp_path / "robot.toml"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ConfigError) as exc:  # rated_speed_rpm, read later, is close but valid
+        load_robot(path)
+    assert "motor.rated_torque_Nm is missing" in str(exc.value) and "typo" not in str(exc.value)

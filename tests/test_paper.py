@@ -61,6 +61,7 @@ def quick_paper(tmp_path_factory):
     out = tmp_path_factory.mktemp("quick") / "paper"
     r = _experiments("paper", "--quick", "--out", str(out))
     assert r.returncode == 0, r.stderr
+    (out / "stdout.txt").write_text(r.stdout)
     return out
 
 
@@ -78,6 +79,11 @@ def test_paper_command_writes_the_report_and_results(quick_paper):
     )
     report = (out / "report.md").read_text()
     assert "## Table 1" in report and "## Robustness sweep" in report
+    # 30 s runs are not the paper's 140 s: no comparison with its Table 1, in print or report
+    printed = (out / "stdout.txt").read_text()
+    assert "quick run, not the paper's set-up" in printed and "paper:" not in printed
+    table1 = report[report.index("## Table 1") : report.index("## Practical baselines")]
+    assert "%" not in table1
     for png in ("fig5_circle_proposed.png", "fig6_square.png", "fig9_experiment.png", "sweep.png"):
         assert (out / png).stat().st_size > 10_000
 

@@ -42,6 +42,7 @@ import numpy as np
 from experiments.batch import Conditions, Fleet, run_batch
 from host.control.gains import Settings, load_settings
 from host.control.registry import CONTROLLERS
+from model.config_file import did_you_mean
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario
 from sim_mcu.plants.analytic import default_max_substep_s, shortest_time_constant_s
@@ -318,8 +319,10 @@ def selected_controllers(names: str | None) -> tuple[str, ...]:
     unknown = [n for n in wanted if n not in ATLAS_CONTROLLERS]
     if unknown or not wanted:
         raise ValueError(
-            f"unknown atlas controller {unknown[0]!r}" if unknown else "no controller named"
-        ) from None
+            f"unknown atlas controller {unknown[0]!r}{did_you_mean(unknown[0], ATLAS_CONTROLLERS)}"
+            if unknown
+            else "no controller named"
+        )
     return tuple(c for c in ATLAS_CONTROLLERS if c in wanted)
 
 

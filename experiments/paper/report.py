@@ -50,6 +50,10 @@ def _table1(r: dict, mass_kg: float) -> list[str]:
     p, m = r["table1"]["proposed"], r["table1"]["mlp"]
     a = r["baselines"].get("proposed-actuator")
     extra = a is not None
+
+    def against(x: float) -> str:  # a quick run is not the paper's set-up: no percentages
+        return "" if r["quick"] else f" ({_pct(x)})"
+
     lines = [
         f"## Table 1: the paper's circle ({_describe(r['circle_setup'], mass_kg)})",
         "",
@@ -66,9 +70,9 @@ def _table1(r: dict, mass_kg: float) -> list[str]:
     ]
     for key, label in (("I_x", "I(xr − x)"), ("I_y", "I(yr − y)")):
         lines.append(
-            f"| {label} | {p[key]:.4f} ({_pct(p['rel_diff_' + key])}) | {p['paper'][key]} | "
-            f"{m[key]:.4f} ({_pct(m['rel_diff_' + key])}) | {m['paper'][key]} |"
-            + (f" {a[key]:.4f} ({_pct(rel_diff(a[key], p['paper'][key]))}) |" if extra else "")
+            f"| {label} | {p[key]:.4f}{against(p['rel_diff_' + key])} | {p['paper'][key]} | "
+            f"{m[key]:.4f}{against(m['rel_diff_' + key])} | {m['paper'][key]} |"
+            + (f" {a[key]:.4f}{against(rel_diff(a[key], p['paper'][key]))} |" if extra else "")
         )
     worse = m["I_x"] > p["I_x"] and m["I_y"] > p["I_y"]
     return lines + [

@@ -163,10 +163,13 @@ def main(out: Path, sweep_runs: int, quick: bool, scheduler: str | None = None) 
         print(f"\npaper: error: {exc.filename or out}: {exc.strerror}", file=sys.stderr)
         return 2
     t1 = results["table1"]
-    print(
-        f"Table 1: proposed I_x {t1['proposed']['I_x']:.4f} I_y {t1['proposed']['I_y']:.4f} "
-        f"(paper 0.0239, 0.0099); MLP I_x {t1['mlp']['I_x']:.4f} I_y {t1['mlp']['I_y']:.4f} "
-        f"(paper 0.0376, 0.0290)"
+    ours = (
+        f"proposed I_x {t1['proposed']['I_x']:.4f} I_y {t1['proposed']['I_y']:.4f}; "
+        f"MLP I_x {t1['mlp']['I_x']:.4f} I_y {t1['mlp']['I_y']:.4f}"
     )
+    if quick:  # shortened runs: the paper's 140 s indices are no yardstick
+        print(f"Table 1 (quick run, not the paper's set-up): {ours}")
+    else:
+        print(f"Table 1: {ours} (paper: proposed 0.0239, 0.0099; MLP 0.0376, 0.0290)")
     print(f"report: {display_path(out)}/report.md, results.json and the figures")
     return 0

@@ -3,7 +3,7 @@ and watchdog, and the gains of every controller. Errors are ConfigErrors naming 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 from host.control.baselines import ComputedTorqueGains, PiGains
@@ -41,14 +41,14 @@ class Settings:
 def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
     path = Path(path)
     top = TomlTable(display_path(path), read_toml(path))
-    loop_t = top.table("loop")
+    loop_t = top.table("loop", _keys(LoopSettings))
     loop = LoopSettings(
         period_ms=_bounded_int(loop_t, "period_ms", 1, 255),
         watchdog_periods=_bounded_int(loop_t, "watchdog_periods", 1, 255),
     )
-    kin_t = top.table("kinematic")
+    kin_t = top.table("kinematic", _keys(KinematicGains))
     kinematic = KinematicGains(*(kin_t.number(k, positive=True) for k in ("k1", "k2", "k3")))
-    prop_t = top.table("proposed")
+    prop_t = top.table("proposed", _keys(NeuronGains))
     proposed = NeuronGains(
         kv=prop_t.number("kv", nonnegative=True),
         delta=prop_t.number("delta", positive=True),
@@ -58,7 +58,7 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
         kappa=prop_t.number("kappa", nonnegative=True),
         initial_weights=prop_t.numbers("initial_weights", 3),
     )
-    mlp_t = top.table("mlp")
+    mlp_t = top.table("mlp", _keys(MlpGains))
     mlp = MlpGains(
         hidden=mlp_t.integer("hidden", minimum=1),
         f=mlp_t.number("f", nonnegative=True),
@@ -69,11 +69,11 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
         initial_v_range=mlp_t.number("initial_v_range", nonnegative=True),
         seed=mlp_t.integer("seed", minimum=0),
     )
-    pi_t = top.table("pi")
+    pi_t = top.table("pi", _keys(PiGains))
     pi = PiGains(kp=pi_t.number("kp", nonnegative=True), ki=pi_t.number("ki", nonnegative=True))
-    ct_t = top.table("computed_torque")
+    ct_t = top.table("computed_torque", _keys(ComputedTorqueGains))
     computed_torque = ComputedTorqueGains(kd=_pair(ct_t, "kd"))
-    act_t = top.table("proposed_actuator")
+    act_t = top.table("proposed_actuator", _keys(ActuatorNeuronGains))
     emf_range = _pair(act_t, "emf_range")
     if not 0.0 < emf_range[0] <= 1.0 <= emf_range[1]:
         raise act_t.error(
@@ -95,6 +95,11 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
     for table in (loop_t, kin_t, prop_t, mlp_t, pi_t, ct_t, act_t, top):
         table.finish()
     return Settings(loop, kinematic, proposed, mlp, pi, computed_torque, proposed_actuator, top.file)
+
+
+def _keys(gains_class) -> tuple[str, ...]:
+    """A table's keys: the fields of the dataclass it is read into."""
+    return tuple(f.name for f in fields(gains_class))
 
 
 def _pair(table: TomlTable, key: str) -> tuple[float, float]:

@@ -9,6 +9,7 @@ from host.control.interface import Controller
 from host.control.mlp import MLPController
 from host.control.neuron import NeuronController
 from host.control.neuron_actuator import ActuatorNeuronController
+from model.config_file import did_you_mean
 from model.robot import RobotParams
 
 CONTROLLERS = ("proposed", "proposed-ec", "proposed-actuator", "mlp", "pi", "computed-torque")
@@ -34,4 +35,6 @@ def make_controller(
         return PIController(robot, kin, settings.pi)
     if name == "computed-torque":
         return ComputedTorqueController(robot, kin, settings.computed_torque, true_mass_kg, true_inertia_kgm2)
-    raise ValueError(f"unknown controller {name!r}; known controllers: {', '.join(CONTROLLERS)}")
+    raise ValueError(
+        f"unknown controller {name!r}{did_you_mean(name, CONTROLLERS)} (known controllers: {', '.join(CONTROLLERS)})"
+    )
