@@ -48,7 +48,7 @@ help:
 	@echo "make conformance PORT=... [BAUD=115200] [RESET_CMD=...]  check a device against protocol v1"
 	@echo "make variants    broken firmware builds for the conformance tests"
 	@echo "make paper       the paper's results: PAPER_OUT=runs/paper QUICK=1 SCHEDULER=tcp://..."
-	@echo "make atlas       where each controller breaks: ATLAS_OUT=runs/atlas QUICK=1 CONTROLLERS=a,b"
+	@echo "make atlas       where each controller breaks: ATLAS_OUT=runs/atlas QUICK=1 CONTROLLERS=a,b AXES=a,b"
 	@echo "                   SCHEDULER=tcp://... RESUME=1"
 	@echo "make sweep       a sweep from a TOML spec: SPEC=sweeps/example.toml SWEEP_OUT=runs/sweep"
 	@echo "                   SCHEDULER=tcp://... RESUME=1"
@@ -292,7 +292,7 @@ mutation: $(STAMP) $(SIM)
 # The robustness atlas: every controller along each axis, two maps, the full-stack subset.
 ATLAS_OUT ?= runs/atlas
 atlas: $(STAMP) $(SIM)
-	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume) $(if $(CONTROLLERS),--controllers $(CONTROLLERS))
+	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume) $(if $(CONTROLLERS),--controllers $(CONTROLLERS)) $(if $(AXES),--axes $(AXES))
 
 # A sweep from a TOML spec (sweeps/example.toml), on a local Dask cluster or SCHEDULER=tcp://HOST:8786.
 SPEC ?= sweeps/example.toml

@@ -33,6 +33,10 @@ def _parser() -> argparse.ArgumentParser:
     atlas.add_argument(
         "--controllers", help="comma-separated atlas controllers to run (default: all, ablations included)"
     )
+    atlas.add_argument(
+        "--axes",
+        help="comma-separated axes to run, at full length unless --quick (default: all, and the maps)",
+    )
     sweep = sub.add_parser("sweep", help="a sweep described by a TOML spec (sweeps/example.toml)")
     sweep.add_argument("--spec", type=Path, required=True, help="the sweep's TOML file")
     sweep.add_argument(
@@ -82,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.resume,
                 args.keep_logs,
                 args.controllers,
+                args.axes,
             )
         if args.command == "sweep":
             from experiments.spec_sweep import main as sweep_main

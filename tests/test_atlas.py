@@ -138,6 +138,7 @@ def test_quick_atlas_writes_every_key_of_results_json(quick):
     report = (out / "report.md").read_text()
     for heading in ("What the adaptive level buys", "Breaking points", "At its best", "The full stack"):
         assert heading in report
+    assert "cannot be resolved here" in report  # a quick run says what it cannot answer
 
 
 def test_two_atlas_runs_on_different_worker_counts_write_the_same_results(tmp_path):
@@ -159,3 +160,24 @@ def test_an_unknown_atlas_controller_is_refused_by_name_and_nothing_runs(tmp_pat
     )
     assert r.returncode == 2 and "'pid'" in r.stderr and "proposed-actuator" in r.stderr
     assert not out.exists()
+
+
+def test_one_axis_runs_alone_with_its_tuning_point_and_no_map(tmp_path):
+    results = run_atlas(
+        tmp_path, quick=True, duration_s=2.0, controllers=("proposed", "pi"), axes=("payload",)
+    )
+    assert list(results["axes"]) == ["payload"] and results["maps"] == {}
+    assert list(results["best"]) == ["payload=4"] and results["full_stack"] == []
+    assert results["setup"]["axes"] == ["payload"]
+    assert (tmp_path / "axis_payload.png").stat().st_size > 1000 and not (
+        tmp_path / "axis_gear_ratio.png"
+    ).exists()
+
+
+def test_an_unknown_axis_is_refused_with_the_closest_name(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "experiments", "atlas", "--out", str(tmp_path / "a"), "--axes", "payloads"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "did you mean 'payload'?" in r.stderr

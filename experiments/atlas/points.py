@@ -326,14 +326,30 @@ def selected_controllers(names: str | None) -> tuple[str, ...]:
     return tuple(c for c in ATLAS_CONTROLLERS if c in wanted)
 
 
+def selected_axes(names: str | None) -> tuple[str, ...]:
+    """The axes a comma-separated list names, in the atlas's order (all for None); a ValueError
+    names an unknown one."""
+    if names is None:
+        return tuple(AXES)
+    wanted = [n.strip() for n in names.split(",") if n.strip()]
+    unknown = [n for n in wanted if n not in AXES]
+    if unknown or not wanted:
+        raise ValueError(
+            f"unknown axis {unknown[0]!r}{did_you_mean(unknown[0], AXES)}" if unknown else "no axis named"
+        )
+    return tuple(a for a in AXES if a in wanted)
+
+
 def plan(
-    quick: bool, controllers: tuple[str, ...] = ATLAS_CONTROLLERS
+    quick: bool, controllers: tuple[str, ...] = ATLAS_CONTROLLERS, axes_run: tuple[str, ...] = tuple(AXES)
 ) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
-    """The axis values, the maps and the batch passes of the atlas (without the tuning)."""
-    axes = {k: quick_values(a) if quick else a.values for k, a in AXES.items()}
+    """The axis values, the maps and the batch passes of the atlas (without the tuning): every
+    axis, or those of axes_run (then no map, unless both of its axes are among them)."""
+    axes = {k: quick_values(a) if quick else a.values for k, a in AXES.items() if k in axes_run}
     maps = {}
     for name, (xa, xv, ya, yv) in MAPS.items():
-        maps[name] = (xa, (xv[0], xv[-1]) if quick else xv, ya, (yv[0], yv[-1]) if quick else yv)
+        if xa in axes_run and ya in axes_run:
+            maps[name] = (xa, (xv[0], xv[-1]) if quick else xv, ya, (yv[0], yv[-1]) if quick else yv)
     pts = [point()]
     pts += [point(**{axis: v}) for axis, values in axes.items() for v in values]
     pts += [point(**{xa: x, ya: y}) for xa, xv, ya, yv in maps.values() for x in xv for y in yv]
@@ -354,16 +370,21 @@ def passes_for(points: list[Point], controllers: tuple[str, ...]) -> list[Pass]:
 
 
 def tuning_passes(
-    settings: Settings, controllers: tuple[str, ...] = ATLAS_CONTROLLERS
+    settings: Settings,
+    controllers: tuple[str, ...] = ATLAS_CONTROLLERS,
+    axes_run: tuple[str, ...] = tuple(AXES),
 ) -> list[tuple[str, Pass]]:
-    """(point name, pass) for "at its best": at each tuning point one pass in which each tuned
-    controller among controllers runs its 3 × 3 gain grid, the nine candidates as nine robots."""
+    """(point name, pass) for "at its best": at each tuning point on an axis of axes_run one pass
+    in which each tuned controller among controllers runs its 3 × 3 gain grid, the nine
+    candidates as nine robots."""
     grid = [(a, b) for a in TUNING_FACTORS for b in TUNING_FACTORS]
     tuned = {c: g for c, g in TUNED_GAINS.items() if c in controllers}
     if not tuned:
         return []
     out = []
     for label, (axis, value) in BEST_POINTS.items():
+        if axis not in axes_run:
+            continue
         overrides = tuple(
             tuple((field, gain, tuple(f[i] for f in grid)) for i, gain in enumerate(gains))
             for field, gains in tuned.values()

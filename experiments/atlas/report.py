@@ -32,6 +32,12 @@ def _plot_axis(results: dict, axis: str, path: Path) -> None:
     for pane, key, paper in ((panes[0], "I_x", "I_x"), (panes[1], "I_y", "I_y")):
         for c in _controllers(results):
             ys = [math.nan if y is None else y for y in entry[c][key]]
+            parent = _parent(c)
+            if c in ABLATIONS and parent in entry and _same(entry[c], entry[parent]):
+                # drawn over its parent's line: hollow markers, and the legend says so
+                label = f"{c} (= {parent} within {BUYS_THRESHOLD:.0%})"
+                pane.plot(values, ys, "--", marker="o", mfc="none", ms=7, label=label)
+                continue
             style = "--" if c in ABLATIONS else "-"
             pane.plot(values, ys, style, marker=".", label=c)
             bad = [
@@ -54,6 +60,20 @@ def _plot_axis(results: dict, axis: str, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def _parent(controller: str) -> str:
+    """The controller an ablation switches part of off."""
+    return "proposed-actuator" if controller.startswith("proposed-actuator") else "proposed"
+
+
+def _same(a: dict, b: dict, rel: float = BUYS_THRESHOLD) -> bool:
+    """Both indices equal within rel at every axis value (a missing one is equal only to one)."""
+    for key in ("I_x", "I_y"):
+        for x, y in zip(a[key], b[key], strict=True):
+            if (x is None) != (y is None) or (x is not None and abs(x - y) > rel * abs(y)):
+                return False
+    return True
 
 
 def _plot_map(results: dict, name: str, path: Path) -> None:
@@ -376,6 +396,14 @@ def write_report(results: dict, elapsed_s: float) -> str:
         "Table 1 point as a red star) and `map_<name>.png`.",
         "",
     ]
+    if setup["quick"]:
+        head += [
+            f"**A quick run: {setup['duration_s']:g} s runs at three values per axis.** The indices of so short a run",
+            "are set by the initial offset, so an index seldom reaches twice its nominal value: the",
+            "breaking points below cannot be resolved here, and '–' does not mean a controller holds.",
+            "Run `make atlas AXES=NAME` for one axis at full length.",
+            "",
+        ]
     sections = (
         _section_nominal,
         _section_adaptive,

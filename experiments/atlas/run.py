@@ -29,17 +29,24 @@ def run_atlas(
     resume: bool = False,
     keep_logs: Path | None = None,
     controllers: tuple[str, ...] = atlas.ATLAS_CONTROLLERS,
+    axes: tuple[str, ...] = tuple(atlas.AXES),
 ) -> dict:
     """Everything the atlas measures, into out; returns results.json's content. duration_s
     overrides the runs' length (default 140 s, 10 s with quick); controllers, a subset of
     atlas.ATLAS_CONTROLLERS, are the ones run (the full-stack subset runs those of them it has);
-    the tasks run on the sweep runner (experiments.dask_runner): a local cluster of `workers`, or
-    the one at `scheduler`."""
+    axes, a subset of atlas.AXES, are the axes run (with their tuning and full-stack points, and
+    the maps whose two axes are both among them); the tasks run on the sweep runner
+    (experiments.dask_runner): a local cluster of `workers`, or the one at `scheduler`."""
     out.mkdir(parents=True, exist_ok=True)
     duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
-    axes, maps, passes = atlas.plan(quick, controllers)
-    tuning = atlas.tuning_passes(load_settings(), controllers)
-    points = atlas_full_stack.QUICK_POINTS if quick else atlas_full_stack.POINTS
+    axes_run = axes
+    axes, maps, passes = atlas.plan(quick, controllers, axes_run)
+    tuning = atlas.tuning_passes(load_settings(), controllers, axes_run)
+    points = [
+        pt
+        for pt in (atlas_full_stack.QUICK_POINTS if quick else atlas_full_stack.POINTS)
+        if pt[0] in axes_run
+    ]
     stack_jobs = [
         (a, v, plant, controller, duration or 140.0)
         for controller in atlas_full_stack.CONTROLLERS
@@ -81,6 +88,7 @@ def run_atlas(
         "duration_s": duration or 140.0,
         "quick": quick,
         "controllers": list(controllers),
+        "axes": list(axes_run),
         "tuning": {
             "points": list(atlas.BEST_POINTS),
             "factors": list(atlas.TUNING_FACTORS),
@@ -133,6 +141,7 @@ def main(
     resume: bool = False,
     keep_logs: Path | None = None,
     controllers: str | None = None,
+    axes: str | None = None,
 ) -> int:
     try:
         chosen = atlas.selected_controllers(controllers)
@@ -143,6 +152,11 @@ def main(
         )
         return 2
     try:
+        axes_run = atlas.selected_axes(axes)
+    except ValueError as exc:
+        print(f"atlas: error: --axes: {exc}; axes: {', '.join(atlas.AXES)}", file=sys.stderr)
+        return 2
+    try:
         results = run_atlas(
             out,
             quick=quick,
@@ -151,6 +165,7 @@ def main(
             resume=resume,
             keep_logs=keep_logs,
             controllers=chosen,
+            axes=axes_run,
         )
     except (FullStackError, SweepError) as exc:
         print(f"\natlas: error: {exc}", file=sys.stderr)
