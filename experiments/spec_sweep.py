@@ -9,7 +9,8 @@ atlas), the controllers, how many seeds, the sweep's seed and the engine:
   run, for the axes that a file can change (experiments.atlas.full_stack).
 Each task's seed comes from the sweep's seed and the task's index. results.json has one row per
 (axis, value, controller, seed); a listed value equal to the axis's nominal one is the nominal
-point, which the batch engine runs once and reports as axis "nominal".
+point, which the batch engine runs once and reports under each axis that asked for it, with the
+value asked for (as axis "nominal", value null, when no axis did).
 """
 
 from __future__ import annotations
@@ -114,6 +115,13 @@ def tasks_for(spec: SweepSpec, keep_logs: bool = False) -> tuple[list[Task], lis
     return tasks, covers
 
 
+def _nominal_rows(spec: SweepSpec) -> list[tuple[str, float | None]]:
+    """(axis, value) for the nominal point: one for each axis whose listed values include its
+    nominal one, as it was asked for; ("nominal", None) when none does (the reference run)."""
+    asked = [(a, atlas.AXES[a].nominal) for a, values in spec.axes.items() if atlas.AXES[a].nominal in values]
+    return asked or [("nominal", None)]
+
+
 def run_spec_sweep(
     spec_path: Path,
     out: Path,
@@ -140,7 +148,7 @@ def run_spec_sweep(
                     d = dict(pt)
                     if p.period_s != atlas.NOMINAL_PERIOD_S:
                         d["sampling_period"] = p.period_s
-                    for axis, value in d.items() or [("nominal", 0.0)]:
+                    for axis, value in d.items() or _nominal_rows(spec):
                         rows.append({"axis": axis, "value": value, "controller": c, "seed": s, **m})
         else:
             axis, value, c, s = cover

@@ -15,6 +15,7 @@ from experiments.atlas import points as atlas
 from experiments.atlas.full_stack import with_values
 from experiments.atlas.run import run_atlas
 from experiments.simulate import simulate
+from experiments.spec_sweep import run_spec_sweep
 from host.control.gains import load_settings
 from host.control.registry import make_controller
 from model.robot import load_robot
@@ -181,3 +182,17 @@ def test_an_unknown_axis_is_refused_with_the_closest_name(tmp_path):
         text=True,
     )
     assert r.returncode == 2 and "did you mean 'payload'?" in r.stderr
+
+
+def test_a_sweep_reports_the_nominal_value_under_the_axis_that_asked_for_it(tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        'engine = "batch"\ncontrollers = ["pi"]\nseeds = 1\nseed = 3\nduration_s = 1.0\n'
+        "[axes]\nmotor_model_error = [0.8, 1.0]\nsample_loss = [0.1]\n"
+    )
+    rows = run_spec_sweep(spec, tmp_path / "out", workers=1)["rows"]
+    assert sorted((r["axis"], r["value"]) for r in rows) == [
+        ("motor_model_error", 0.8),
+        ("motor_model_error", 1.0),
+        ("sample_loss", 0.1),
+    ]
