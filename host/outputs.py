@@ -121,9 +121,10 @@ def plot_run(
 
 
 def _velocities(ax, t: list[float], rows: Sequence[dict[str, float]]) -> None:
-    ax.plot(t, [r["vc"] for r in rows], "C0", lw=0.8, label="vc [m/s]")
-    ax.plot(t, [r["wc"] for r in rows], "C1", lw=0.8, label="ωc [rad/s]")
-    ax.plot(t[1:], [r["v"] for r in rows[1:]], "C2", lw=0.6, alpha=0.7, label="v (encoders) [m/s]")
-    ax.plot(t[1:], [r["w"] for r in rows[1:]], "C3", lw=0.6, alpha=0.7, label="ω (encoders) [rad/s]")
+    # the measured speeds follow the commands closely: commands dashed and drawn last, on top
+    ax.plot(t[1:], [r["v"] for r in rows[1:]], "C2", lw=1.6, alpha=0.6, label="v (encoders) [m/s]")
+    ax.plot(t[1:], [r["w"] for r in rows[1:]], "C3", lw=1.6, alpha=0.6, label="ω (encoders) [rad/s]")
+    ax.plot(t, [r["vc"] for r in rows], "C0--", lw=0.9, label="vc [m/s]")
+    ax.plot(t, [r["wc"] for r in rows], "C1--", lw=0.9, label="ωc [rad/s]")
     ax.set(xlabel="t [s]", title="C: velocities")
     ax.legend(loc="best", fontsize=8)
