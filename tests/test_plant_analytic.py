@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+import warnings
 from dataclasses import replace
 
 import pytest
@@ -254,3 +255,13 @@ def test_push_moves_the_robot_and_acts_exactly_over_its_span():
     assert during.velocity()[0] == pytest.approx(
         50.0 * ROBOT.wheel_radius_m**2 / (2 * ROBOT.damping), rel=1e-3
     )
+
+
+def test_the_plant_warns_about_the_scenario_parts_it_does_not_model():
+    with pytest.warns(
+        UserWarning, match="ignores the floor patches and obstacles of scenario 'circle_hazards'"
+    ):
+        AnalyticPlant.from_scenario(ROBOT, load_scenario("circle_hazards"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the paper's circle has nothing it ignores
+        AnalyticPlant.from_scenario(ROBOT, load_scenario("circle"))

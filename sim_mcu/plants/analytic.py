@@ -52,6 +52,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import math
+import warnings
 from collections.abc import Iterable
 
 from model.config_file import REPO_ROOT
@@ -178,7 +179,22 @@ class AnalyticPlant:
 
     @classmethod
     def from_scenario(cls, robot: RobotParams, scenario: Scenario, **options: float | None) -> AnalyticPlant:
-        """A plant starting at the scenario's robot pose, with its disturbance and payload events."""
+        """A plant starting at the scenario's robot pose, with its disturbance, payload events and
+        pushes; it warns (UserWarning) about the floor patches and obstacles it does not model."""
+        ignored = [
+            what
+            for what, items in (
+                ("floor patches", scenario.floor.patches if scenario.floor else ()),
+                ("obstacles", scenario.obstacles),
+            )
+            if items
+        ]
+        if ignored:
+            warnings.warn(
+                f"the analytic plant ignores the {' and '.join(ignored)} of scenario {scenario.name!r} "
+                "(the pymunk plant models them: --plant pymunk)",
+                stacklevel=2,
+            )
         return cls(
             robot,
             scenario.robot_initial_pose,
