@@ -64,7 +64,7 @@ def _parser() -> argparse.ArgumentParser:
     replay.add_argument(
         "--out",
         type=Path,
-        help="folder for the replay's log.csv (default with --controller or --config: beside RUN.mcap)",
+        help="folder for the replay's log.csv (default with --controller or --config: runs/replay-RUN-CONTROLLER)",
     )
     replay.add_argument(
         "--to-device", metavar="PORT", help="send the recorded host -> MCU bytes to this port"

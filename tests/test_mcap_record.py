@@ -196,7 +196,7 @@ def test_replay_of_the_recorded_run_is_identical(circle):
     assert r.stdout.strip() == f"identical: {SAMPLES_140_S:,} commands"
 
 
-def test_replay_with_a_changed_gain_shows_the_first_affected_sample(circle, tmp_path):
+def test_a_what_if_replay_with_a_changed_gain_exits_0_and_shows_the_first_affected_sample(circle, tmp_path):
     config = (REPO / "config" / "controller.toml").read_text().replace("kv = 15.0", "kv = 30.0")
     assert "kv = 30.0" in config
     (tmp_path / "kv30.toml").write_text(config)
@@ -208,7 +208,7 @@ def test_replay_with_a_changed_gain_shows_the_first_affected_sample(circle, tmp_
         "--out",
         str(tmp_path / "kv30"),
     )
-    assert r.returncode == 1, r.stderr
+    assert r.returncode == 0, r.stderr  # a what-if question, not a failed regression check
     # The first affected sample, found here without the replay: the host's session with the new
     # gain, stepped on the logged counts, until a duty differs from the logged one.
     info = json.loads((circle / "summary.json").read_text())["link"]["info"]
@@ -234,19 +234,29 @@ def test_replay_with_a_changed_gain_shows_the_first_affected_sample(circle, tmp_
     else:
         raise AssertionError("kv = 30 changed no duty")
     seq = int(row["seq"])
-    assert r.stdout.splitlines()[-1] == (
+    lines = r.stdout.splitlines()
+    assert (
         f"first difference at t = {row['t']:.3f} s (command {k + 1:,} of {SAMPLES_140_S:,}): "
         f"recorded PWM seq {seq} duty_r {int(row['duty_r'])} duty_l {int(row['duty_l'])}, "
         f"replayed seq {seq} duty_r {step.duty_r} duty_l {step.duty_l}"
-    )
+    ) in lines
+    assert any(line.startswith("what-if, proposed: ") and "commands differ" in line for line in lines)
+    assert any(line.startswith("largest duty difference: ") for line in lines)
     assert len(read_log(tmp_path / "kv30" / "log.csv")) == SAMPLES_140_S
 
 
-def test_replay_with_another_controller_writes_its_log_beside_the_recording(circle):
-    r = host("replay", str(circle / "run.mcap"), "--controller", "pi")
-    assert r.returncode == 1 and "first difference at t = " in r.stdout, r.stderr
-    rows = read_log(circle / "replay-pi" / "log.csv")
+def test_a_what_if_replay_with_another_controller_writes_its_log_outside_the_recording(circle, tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "host", "replay", str(circle / "run.mcap"), "--controller", "pi"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0 and "first difference at t = " in r.stdout, r.stderr
+    rows = read_log(tmp_path / "runs" / f"replay-{circle.resolve().name}-pi" / "log.csv")
     assert len(rows) == SAMPLES_140_S and "xi_r" in rows[0] and "U1" not in rows[0]
+    assert not (circle / "replay-pi").exists()
 
 
 def _chunked_file(spill: bool, fast: bool = False, chunk_size: int = 1 << 20) -> tuple[bytes, int]:

@@ -8,7 +8,11 @@ wire) it goes on at once, and may differ from there on. The robot's motion is th
 so with --controller or --config the new commands say what that controller would have commanded
 at each recorded state, not where it would have driven the robot.
 
-Exit codes: 0 every command identical, 1 a difference (the first is shown), 2 bad input.
+A replay with the recorded controller and config is a regression check: exit 0 when every
+command is identical, 1 at a difference (the first is shown). With --controller or --config it
+is a what-if question: it exits 0 and summarises how the commands differ (how many, the first,
+the largest duty difference), and writes its log.csv to runs/replay-RUN-CONTROLLER (not inside
+the recorded run's folder). Bad input exits 2.
 """
 
 from __future__ import annotations
@@ -112,9 +116,10 @@ def replay(args: ReplayArgs) -> int:
         return _usage(f"the recording cannot be replayed: {exc}")
     recorded = pwms(b"".join(data for _, data in recording.chunks(WIRE_TO_MCU)))
     replayed = pwms(bytes(port.written))
+    what_if = bool(args.controller or args.config)
     out = args.out
-    if out is None and (args.controller or args.config):
-        out = args.mcap.parent / f"replay-{setup.controller.name}"
+    if out is None and what_if:
+        out = Path("runs") / f"replay-{args.mcap.resolve().parent.name}-{setup.controller.name}"
     if out is not None:
         try:
             _write_log(out, setup, rows)
@@ -123,6 +128,9 @@ def replay(args: ReplayArgs) -> int:
     k = first_difference(recorded, replayed)
     if k is None:
         print(f"identical: {len(replayed):,} commands")
+        return EXIT_OK
+    if what_if:
+        _summarise(recorded, replayed, rows, k, setup.controller.name)
         return EXIT_OK
     if k >= min(len(recorded), len(replayed)):
         print(
@@ -136,6 +144,27 @@ def replay(args: ReplayArgs) -> int:
         f"replayed seq {b.sample_seq} duty_r {b.duty_r} duty_l {b.duty_l}"
     )
     return EXIT_DIFFERENT
+
+
+def _summarise(recorded: Sequence[p.Pwm], replayed: Sequence[p.Pwm], rows, k: int, name: str) -> None:
+    """What a what-if replay found: how many commands differ, the first, the largest difference."""
+    pairs = list(zip(recorded, replayed, strict=False))
+    differ = sum(a != b for a, b in pairs) + abs(len(recorded) - len(replayed))
+    print(f"what-if, {name}: {differ:,} of {len(recorded):,} commands differ from the recorded ones")
+    if k < len(pairs):
+        a, b = pairs[k]
+        print(
+            f"first difference at t = {rows[k]['t']:.3f} s (command {k + 1:,} of {len(recorded):,}): "
+            f"recorded PWM seq {a.sample_seq} duty_r {a.duty_r} duty_l {a.duty_l}, "
+            f"replayed seq {b.sample_seq} duty_r {b.duty_r} duty_l {b.duty_l}"
+        )
+        gaps = [max(abs(a.duty_r - b.duty_r), abs(a.duty_l - b.duty_l)) for a, b in pairs]
+        j = max(range(len(gaps)), key=gaps.__getitem__)
+        print(f"largest duty difference: {gaps[j]} steps at t = {rows[j]['t']:.3f} s (command {j + 1:,})")
+    print(
+        "the robot's motion is the recorded one, so the run's indices stay as they were: run the "
+        "controller (host run) to see where it would drive the robot"
+    )
 
 
 def _setup(recording: Recording, args: ReplayArgs) -> Setup:
