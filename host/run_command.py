@@ -47,7 +47,7 @@ from host.run import (
 from host.session import ControlSession
 from model.config_file import REPO_ROOT, ConfigError, display_path
 from model.robot import RobotParams, load_robot
-from model.scenario import Scenario, load_scenario
+from model.scenario import Scenario, load_scenario, scenario_note
 from protocol.link import LinkError, LinkTimeout, RobotLink
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
@@ -117,6 +117,21 @@ def default_out(trajectory: str, controller: str) -> Path:
     return REPO_ROOT / "runs" / f"{stamp}-{trajectory}-{controller}"
 
 
+def _warn_on_another_scenario(port: str, scenario: str) -> None:
+    """A warning when the emulator on this link simulates another scenario than this run's."""
+    try:
+        theirs = scenario_note(Path(port)).read_text().strip()
+    except (OSError, ValueError, UnicodeDecodeError):
+        return  # a real port, a URL, or no emulator's note: nothing to compare with
+    if theirs and theirs != scenario:
+        print(
+            f"host run: warning: the emulator on {port} simulates scenario {theirs!r}, this run is for "
+            f"{scenario!r} (give both the same --scenario)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
 def run(args: RunArgs) -> int:
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _terminate)
@@ -152,6 +167,7 @@ def run(args: RunArgs) -> int:
             print(f"host run: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
         tapped = tap(link) if channels else None
+        _warn_on_another_scenario(args.port, setup.scenario.name)
         try:
             info = hello(link)
         except LinkError as exc:

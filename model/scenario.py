@@ -242,6 +242,12 @@ class Scenario:
     source: str = field(default="", compare=False)  # the file it was loaded from
 
 
+def scenario_note(link: Path) -> Path:
+    """LINK.scenario: the file beside an emulator's link that names the scenario it simulates, so
+    that a host on that link can tell when it runs another (a real port has none)."""
+    return link.with_name(link.name + ".scenario")
+
+
 def available_scenarios() -> list[str]:
     """Names accepted by load_scenario, i.e. the scenarios/*.toml file names without suffix."""
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))

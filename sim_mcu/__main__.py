@@ -16,7 +16,7 @@ from pathlib import Path
 from model.cli import OneLineParser, UsageError
 from model.config_file import ConfigError
 from model.robot import load_robot
-from model.scenario import load_scenario
+from model.scenario import load_scenario, scenario_note
 from sim_mcu.clocks import Runner
 from sim_mcu.eeprom_file import EepromError, EepromFile
 from sim_mcu.faults import TO_HOST, TO_MCU, FaultModel, FaultRates, parse_rates
@@ -94,7 +94,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sim_mcu: error: {exc}", file=sys.stderr)
         return 2
 
+    # What it simulates, beside the link: a host on this link warns when it runs another scenario
+    # (a real robot knows none, so nothing there checks it).
+    note = scenario_note(args.link)
     try:
+        note.write_text(scenario.name + "\n")
         mcu.set_host_baud(args.baud)
         mcu.reset()
         eeprom.write(mcu.eeprom())  # the boot counter, as the firmware wrote it
@@ -106,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"READY {args.link} -> {link.pty_name}", flush=True)
         summary = runner.run()
     finally:
+        note.unlink(missing_ok=True)
         link.close()
         eeprom.write(mcu.eeprom())
         eeprom.close()

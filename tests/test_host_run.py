@@ -281,3 +281,22 @@ def test_a_sessions_row_has_exactly_the_logs_columns_in_order(name):
     for k in range(3):
         step = session.step(7 * k, 5 * k, 0.016, velocity=(0.1, 0.0))
         assert tuple(step.row) == session_fields(controller)
+
+
+def test_a_host_on_an_emulator_of_another_scenario_warns_and_one_of_the_same_does_not(tmp_path):
+    sim = Sim(tmp_path, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
+    try:
+        assert (tmp_path / "robot.scenario").read_text().strip() == "circle"
+        _, _, other = finish(
+            host_run(sim.link, tmp_path / "a", "--trajectory", "square", "--duration", "0.5")
+        )
+        code, _, same = finish(
+            host_run(sim.link, tmp_path / "b", "--trajectory", "circle", "--duration", "0.5")
+        )
+    finally:
+        sim.close()
+    assert (
+        "warning: the emulator on" in other and "simulates scenario 'circle'" in other and "'square'" in other
+    )
+    assert code == 0 and "warning" not in same, same
+    assert not (tmp_path / "robot.scenario").exists()  # the emulator takes its note away
