@@ -23,6 +23,7 @@ from typing import Any
 
 from experiments.atlas import full_stack as atlas_full_stack
 from experiments.atlas import points as atlas
+from experiments.atlas.report import plot_axis
 from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
 from experiments.full_stack import FullStackError
 from host.control.registry import CONTROLLERS
@@ -172,10 +173,58 @@ def run_spec_sweep(
         "failed_tasks": outcome.failed,
     }
     (out / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False) + "\n")
+    (out / "report.md").write_text(_report(results, out, spec_path))
     print(
-        f"sweep: {outcome.ran} of {len(tasks)} tasks run; {len(rows)} rows in {display_path(out)}/results.json"
+        f"sweep: {outcome.ran} of {len(tasks)} tasks run; {len(rows)} rows in {display_path(out)}/results.json, "
+        "report.md and a figure per axis"
     )
     return results
+
+
+def _mean(values: list) -> float | None:
+    known = [v for v in values if v is not None]
+    return sum(known) / len(known) if known else None
+
+
+def _report(results: dict, out: Path, spec_path: Path) -> str:
+    """report.md: per axis, each controller's indices at each value (the mean over the seeds) and
+    axis_<name>.png, drawn as the atlas draws its axes."""
+    setup, rows = results["setup"], results["rows"]
+    lines = [
+        "# Sweep",
+        "",
+        f"`make sweep SPEC={display_path(spec_path)}`: engine {setup['engine']}, {setup['seeds']} seed(s), "
+        f"{setup['duration_s']:g} s runs on the paper's circle; I_x / I_y in m, the mean over the seeds.",
+        "",
+    ]
+    for axis, values in setup["axes"].items():
+        values = sorted(set(values))
+        entry: dict[str, Any] = {"values": values, "nominal": atlas.AXES[axis].nominal}
+        for c in setup["controllers"]:
+            at = [
+                [r for r in rows if r["axis"] == axis and r["value"] == v and r["controller"] == c]
+                for v in values
+            ]
+            entry[c] = {
+                "I_x": [_mean([r["I_x"] for r in rs]) for rs in at],
+                "I_y": [_mean([r["I_y"] for r in rs]) for rs in at],
+                "diverged": [any(r.get("diverged") for r in rs) for rs in at],
+            }
+        plot_axis({"setup": setup, "axes": {axis: entry}}, axis, out / f"axis_{axis}.png")
+        lines += [
+            f"## {axis} ({atlas.AXES[axis].label})",
+            "",
+            "| value | " + " | ".join(setup["controllers"]) + " |",
+        ]
+        lines.append("|---|" + "---|" * len(setup["controllers"]))
+        for i, v in enumerate(values):
+            cells = []
+            for c in setup["controllers"]:
+                x, y = entry[c]["I_x"][i], entry[c]["I_y"][i]
+                cells.append("n/a" if x is None or y is None else f"{x:.4g} / {y:.4g}")
+            lines.append(f"| {v:g} | " + " | ".join(cells) + " |")
+        lines += ["", f"![{axis}](axis_{axis}.png)", ""]
+    return "\n".join(lines)
 
 
 def main(

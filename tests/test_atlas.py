@@ -196,3 +196,7 @@ def test_a_sweep_reports_the_nominal_value_under_the_axis_that_asked_for_it(tmp_
         ("motor_model_error", 1.0),
         ("sample_loss", 0.1),
     ]
+    report = (tmp_path / "out" / "report.md").read_text()  # a table and a figure per axis
+    assert "## motor_model_error" in report and "| 0.8 | " in report and "## sample_loss" in report
+    for axis in ("motor_model_error", "sample_loss"):
+        assert (tmp_path / "out" / f"axis_{axis}.png").stat().st_size > 1000

@@ -25,7 +25,10 @@ def _controllers(results: dict) -> list[str]:
     return list(results["setup"]["controllers"])
 
 
-def _plot_axis(results: dict, axis: str, path: Path) -> None:
+def plot_axis(results: dict, axis: str, path: Path) -> None:
+    """axis_<name>.png: I_x and I_y against the axis values, a line per controller (results in
+    results.json's shape: setup.controllers, and axes[axis] with values, nominal and per controller
+    I_x, I_y and diverged)."""
     entry = results["axes"][axis]
     values = entry["values"]
     fig, panes = plt.subplots(1, 2, figsize=(11, 4.2))
@@ -112,7 +115,7 @@ def draw_figures(results: dict, out: Path) -> list[Path]:
     paths = []
     for axis in results["axes"]:
         paths.append(out / f"axis_{axis}.png")
-        _plot_axis(results, axis, paths[-1])
+        plot_axis(results, axis, paths[-1])
     for name in results["maps"]:
         paths.append(out / f"map_{name}.png")
         _plot_map(results, name, paths[-1])
