@@ -20,7 +20,13 @@ from experiments.full_stack import host_on_emulator
 from experiments.simulate import simulate
 from host.control.gains import DEFAULT_SETTINGS, load_settings
 from host.control.interface import Measurement
-from host.control.neuron_actuator import ActuatorNeuronController, emf_weights_exact, learn_emf
+from host.control.kinematic import kinematic_control, kinematic_rate, tracking_error
+from host.control.neuron_actuator import (
+    ActuatorNeuronController,
+    ActuatorNeuronGains,
+    emf_weights_exact,
+    learn_emf,
+)
 from host.control.registry import make_controller
 from model.config_file import ConfigError
 from model.elementwise import ARRAY, SCALAR
@@ -166,3 +172,68 @@ def test_on_the_full_stack_with_a_wrong_motor_model_it_beats_the_papers_controll
     # learned past 1/0.7: on the pymunk plant ĉ also makes up the voltage that the driver's dead
     # zone and the wheels' friction take (about 1.2 V of the 8 V the circle's speed needs)
     assert 1 / 0.7 < rows[-1]["c_v"] < 1.25 / 0.7
+
+
+def _two_steps(gains: ActuatorNeuronGains):
+    """A fresh controller stepped twice from an offset pose on a turning reference: the first step
+    (dt 0) and an interval of 16 ms in which the robot moved 0.6 mm and turned 1 mrad."""
+    ctrl = ActuatorNeuronController(ROBOT, SETTINGS.kinematic, gains)
+    ref = RefPoint(1.0, 0.0, math.pi / 2, 0.05, 0.05, 0.01, -0.02)
+    pose0, pose1 = (1.05, -0.02, math.pi / 2 + 0.1), (1.05, -0.0194, math.pi / 2 + 0.101)
+    first = ctrl.step(Measurement(0.0, 0.0, pose0, 0.0, 0.0, ref))
+    second = ctrl.step(Measurement(0.016, 0.016, pose1, 0.0006, 0.001, ref))
+    return ctrl, ref, (pose0, pose1), first, second
+
+
+@pytest.mark.parametrize("vc_rate", ["model", "measured"])
+def test_two_steps_of_the_law_by_hand(vc_rate):
+    g = replace(SETTINGS.proposed_actuator, vc_rate=vc_rate, gamma_emf=2.0)
+    _, ref, (pose0, pose1), first, second = _two_steps(g)
+    kin, r, big_r = SETTINGS.kinematic, ROBOT.wheel_radius_m, ROBOT.half_axle_m
+    e0, e1 = tracking_error(pose0, ref), tracking_error(pose1, ref)
+    vc0, vc1 = kinematic_control(e0, ref, kin), kinematic_control(e1, ref, kin)
+    if vc_rate == "model":
+        dvc0, dvc1 = kinematic_rate(e0, vc0, ref, kin), kinematic_rate(e1, vc1, ref, kin)
+    else:  # nothing measured at the first step; then the change of vc over the interval
+        dvc0, dvc1 = (0.0, 0.0), ((vc1[0] - vc0[0]) / 0.016, (vc1[1] - vc0[1]) / 0.016)
+    ec = (vc0[0] - 0.0006 / 0.016, vc0[1] - 0.001 / 0.016)
+    u = [0.016 * g.gamma[i] * y for i, y in enumerate((dvc0[0] * ec[0], dvc0[1] * ec[1], -dvc0[1] * ec[1]))]
+    c = [1.0 + 0.016 * 2.0 * vc0[j] * ec[j] / g.speed_scale[j] ** 2 for j in range(2)]
+    decay = math.exp(-g.a * g.k * 0.016)
+    psi = [(1.0 - decay) / g.a * x for x in (ec[0], big_r * ec[1])]
+    damping = 2.0 * ROBOT.damping / r**2  # (N² KT Kb/Ra) B̄ X, the v channel; R² times it for ω
+    force = dvc1[0] * u[0] + c[0] * damping * vc1[0]
+    torque = dvc1[1] * (u[1] - u[2]) + c[1] * damping * big_r**2 * vc1[1]
+    scale = 0.5 * r / ROBOT.torque_gain
+    n_v, n_w = (g.kv_V * math.tanh(g.delta * x) for x in psi)
+    assert first.extras["ec1"] == 0.0 and first.extras["ec2"] == 0.0
+    assert (first.extras["c_v"], first.extras["c_w"], first.extras["U1"]) == (1.0, 1.0, 0.0)
+    assert second.u_r_V == pytest.approx(scale * (force + torque / big_r) + n_v + n_w, rel=1e-12)
+    assert second.u_l_V == pytest.approx(scale * (force - torque / big_r) + n_v - n_w, rel=1e-12)
+    got = [second.extras[k] for k in ("U1", "U2", "U3", "c_v", "c_w", "psi1", "psi2", "ec1", "ec2")]
+    assert got == pytest.approx([*u, *c, *psi, *ec], rel=1e-12, abs=1e-15)
+    assert abs(n_v - n_w) > 1e-6 and abs(dvc1[0]) > 1e-6 and abs(dvc1[1]) > 1e-6  # every term at work
+    if vc_rate == "model":  # "measured" has nothing to learn from at the first interval
+        assert abs(u[0]) > 1e-9 and abs(u[1]) > 1e-9
+    else:  # the measured change of vc is learned from at the next interval: a third step shows it
+        ctrl, *_ = _two_steps(g)
+        t, ds, dth = 0.032, 0.0007, 0.0008
+        third = ctrl.step(Measurement(t, 0.016, (1.05, -0.0187, math.pi / 2 + 0.1018), ds, dth, ref))
+        ec2 = (vc1[0] - ds / 0.016, vc1[1] - dth / 0.016)
+        want = [0.016 * g.gamma[0] * dvc1[0] * ec2[0], 0.016 * g.gamma[1] * dvc1[1] * ec2[1]]
+        assert [third.extras["U1"], third.extras["U2"]] == pytest.approx(want, rel=1e-9)
+        assert abs(want[0]) > 1e-9 and abs(want[1]) > 1e-9
+
+
+def test_a_first_step_with_an_interval_neither_learns_nor_measures_an_error():
+    ctrl = ActuatorNeuronController(ROBOT, SETTINGS.kinematic, SETTINGS.proposed_actuator)
+    ref = RefPoint(1.0, 0.0, math.pi / 2, 0.05, 0.05, 0.01, -0.02)
+    cmd = ctrl.step(Measurement(0.016, 0.016, (1.05, -0.02, math.pi / 2 + 0.1), 0.0006, 0.001, ref))
+    assert (cmd.extras["ec1"], cmd.extras["ec2"], cmd.extras["U1"], cmd.extras["c_v"]) == (0.0, 0.0, 0.0, 1.0)
+
+
+def test_an_unknown_vc_rate_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"vc_rate must be one of \('model', 'measured'\), got 'guess'"):
+        ActuatorNeuronController(
+            ROBOT, SETTINGS.kinematic, replace(SETTINGS.proposed_actuator, vc_rate="guess")
+        )

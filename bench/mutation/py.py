@@ -43,6 +43,7 @@ FILES = {
     "host/control/odometry.py": "laws",
     "host/control/baselines.py": "laws",
     "host/control/mlp.py": "laws",
+    "host/control/neuron_actuator.py": "laws",
 }
 GROUP_NAMES = {"codec": "total: codec (protocol/*)", "laws": "total: laws (host/control/*)"}
 KILLED = {"killed", "caught by type check"}
