@@ -186,10 +186,5 @@ class TomlTable:
         """Reject keys that were never asked for (typos)."""
         for key in self.data:
             if key not in self.used:
-                close = difflib.get_close_matches(key, sorted(self.used), n=1)
-                hint = (
-                    f"; did you mean {close[0]!r}?"
-                    if close
-                    else f"; known keys: {', '.join(sorted(self.used))}"
-                )
+                hint = did_you_mean(key, sorted(self.used)) or f"; known keys: {', '.join(sorted(self.used))}"
                 raise ConfigError(f"{self.file}: unknown key {self.field(key)}{hint}")

@@ -310,34 +310,28 @@ class Pass:
     overrides: tuple[tuple[tuple[str, str, tuple[float, ...]], ...], ...] = ()
 
 
-def selected_controllers(names: str | None) -> tuple[str, ...]:
-    """The atlas controllers a comma-separated list names, in the atlas's order (all for None);
-    a ValueError names an unknown one and lists the known."""
+def _selected(names: str | None, known: tuple[str, ...], what: str) -> tuple[str, ...]:
+    """The names a comma-separated list picks from known, in known's order (all for None); a
+    ValueError names an unknown one, with the closest known name."""
     if names is None:
-        return ATLAS_CONTROLLERS
+        return known
     wanted = [n.strip() for n in names.split(",") if n.strip()]
-    unknown = [n for n in wanted if n not in ATLAS_CONTROLLERS]
-    if unknown or not wanted:
-        raise ValueError(
-            f"unknown atlas controller {unknown[0]!r}{did_you_mean(unknown[0], ATLAS_CONTROLLERS)}"
-            if unknown
-            else "no controller named"
-        )
-    return tuple(c for c in ATLAS_CONTROLLERS if c in wanted)
+    unknown = [n for n in wanted if n not in known]
+    if unknown:
+        raise ValueError(f"unknown {what} {unknown[0]!r}{did_you_mean(unknown[0], known)}")
+    if not wanted:
+        raise ValueError(f"no {what} named")
+    return tuple(k for k in known if k in wanted)
+
+
+def selected_controllers(names: str | None) -> tuple[str, ...]:
+    """The atlas controllers a comma-separated list names (all for None)."""
+    return _selected(names, ATLAS_CONTROLLERS, "atlas controller")
 
 
 def selected_axes(names: str | None) -> tuple[str, ...]:
-    """The axes a comma-separated list names, in the atlas's order (all for None); a ValueError
-    names an unknown one."""
-    if names is None:
-        return tuple(AXES)
-    wanted = [n.strip() for n in names.split(",") if n.strip()]
-    unknown = [n for n in wanted if n not in AXES]
-    if unknown or not wanted:
-        raise ValueError(
-            f"unknown axis {unknown[0]!r}{did_you_mean(unknown[0], AXES)}" if unknown else "no axis named"
-        )
-    return tuple(a for a in AXES if a in wanted)
+    """The axes a comma-separated list names (all for None)."""
+    return _selected(names, tuple(AXES), "axis")
 
 
 def plan(
