@@ -40,6 +40,7 @@ help:
 	@echo "make run         the paper's circle on the full stack, 140 s real time"
 	@echo "                   DURATION=140 CLOCK=realtime|lockstep TRAJECTORY=circle PLANT=pymunk|analytic"
 	@echo "                   CONTROLLER=proposed SCENARIO=TRAJECTORY OUT=runs/DATE-... LIVE=HOST:PORT NO_RECORD=1"
+	@echo "                   CONFIG=config/controller.toml ROBOT=config/robot.toml SET='proposed.kv=2 motor.ra_ohm=2.5'"
 	@echo "make test        all tests (Python and C, sanitizers on)"
 	@echo "make setup       create .venv with the pinned packages (automatic)"
 	@echo "make firmware    the emulation image and the plants' C parts, into build/"
@@ -48,10 +49,11 @@ help:
 	@echo "make conformance PORT=... [BAUD=115200] [RESET_CMD=...]  check a device against protocol v1"
 	@echo "make variants    broken firmware builds for the conformance tests"
 	@echo "make paper       the paper's results: PAPER_OUT=runs/paper QUICK=1 SCHEDULER=tcp://..."
+	@echo "                   CONFIG= ROBOT= SET= as for run"
 	@echo "make atlas       where each controller breaks: ATLAS_OUT=runs/atlas QUICK=1 CONTROLLERS=a,b AXES=a,b"
-	@echo "                   SCHEDULER=tcp://... RESUME=1"
+	@echo "                   SCHEDULER=tcp://... RESUME=1 CONFIG= ROBOT= SET= as for run"
 	@echo "make sweep       a sweep from a TOML spec: SPEC=sweeps/example.toml SWEEP_OUT=runs/sweep"
-	@echo "                   SCHEDULER=tcp://... RESUME=1"
+	@echo "                   SCHEDULER=tcp://... RESUME=1 CONFIG= ROBOT= SET= as for run"
 	@echo "make bench       speed and timing figures: BENCH_QUICK=1 for a short run"
 	@echo "make fuzz        the fuzzers, FUZZ_SECONDS=60 each"
 	@echo "make faults      tracking under byte faults on the wire (0-20 %)"
@@ -186,11 +188,16 @@ TRAJECTORY ?= circle
 PLANT      ?= pymunk
 CONTROLLER ?= proposed
 SCENARIO   ?= $(TRAJECTORY)
+# CONFIG, ROBOT: other settings and robot files; SET: overrides section.key=value, separated by
+# spaces (none inside one: SET="proposed.kv=2 proposed.gamma=[1,1,1]"). The emulator takes the
+# robot file's sections of them (model/robot.py SECTIONS): it simulates that robot.
+CONFIG_ARGS = $(if $(CONFIG),--config $(CONFIG)) $(if $(ROBOT),--robot $(ROBOT)) $(foreach s,$(SET),--set '$(s)')
+EMU_CONFIG_ARGS = $(if $(ROBOT),--robot $(ROBOT)) $(foreach s,$(filter robot.% motor.% encoder.%,$(SET)),--set '$(s)')
 run: $(STAMP) $(SIM)
-	$(PY) -m sim_mcu.with_host --clock $(CLOCK) --plant $(PLANT) --scenario $(SCENARIO) -- \
+	$(PY) -m sim_mcu.with_host --clock $(CLOCK) --plant $(PLANT) --scenario $(SCENARIO) $(EMU_CONFIG_ARGS) -- \
 	  $(PY) -m host run --port {port} --trajectory $(TRAJECTORY) --scenario $(SCENARIO) \
 	  --controller $(CONTROLLER) --duration $(DURATION) $(if $(OUT),--out $(OUT)) \
-	  $(if $(NO_RECORD),--no-record) $(if $(LIVE),--live $(LIVE))
+	  $(if $(NO_RECORD),--no-record) $(if $(LIVE),--live $(LIVE)) $(CONFIG_ARGS)
 
 # PORT: a serial port or pyserial URL; BAUD (default 115200); RESET_CMD: a shell command that
 # resets the device, for the boot_id check (else it is skipped), e.g. "kill -USR1 <emulator pid>".
@@ -292,17 +299,17 @@ mutation: $(STAMP) $(SIM)
 # The robustness atlas: every controller along each axis, two maps, the full-stack subset.
 ATLAS_OUT ?= runs/atlas
 atlas: $(STAMP) $(SIM)
-	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume) $(if $(CONTROLLERS),--controllers $(CONTROLLERS)) $(if $(AXES),--axes $(AXES))
+	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume) $(if $(CONTROLLERS),--controllers $(CONTROLLERS)) $(if $(AXES),--axes $(AXES)) $(CONFIG_ARGS)
 
 # A sweep from a TOML spec (sweeps/example.toml), on a local Dask cluster or SCHEDULER=tcp://HOST:8786.
 SPEC ?= sweeps/example.toml
 SWEEP_OUT ?= runs/sweep
 sweep: $(STAMP) $(SIM)
-	$(PY) -m experiments sweep --spec $(SPEC) --out $(SWEEP_OUT) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume)
+	$(PY) -m experiments sweep --spec $(SPEC) --out $(SWEEP_OUT) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume) $(CONFIG_ARGS)
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SIM)
-	$(PY) -m experiments paper --out $(PAPER_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
+	$(PY) -m experiments paper --out $(PAPER_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(CONFIG_ARGS)
 
 clean:
 	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

@@ -12,7 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from model.cli import OneLineParser, UsageError
+from experiments.configuration import DEFAULTS, Configuration
+from model.cli import SET_OPTION, OneLineParser, UsageError
+from model.config_file import ConfigError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -53,6 +55,10 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--keep-logs", type=Path, help="bring each full-stack run's log.csv back into this folder"
         )
+    for p in (paper, atlas, sweep):  # every point starts from these settings and robot
+        p.add_argument("--config", type=Path, help="controller settings (default config/controller.toml)")
+        p.add_argument("--robot", type=Path, help="robot parameters (default config/robot.toml)")
+        p.add_argument("--set", **SET_OPTION)
     figures = sub.add_parser("figures", help="redraw the figures of a paper or atlas folder, running nothing")
     figures.add_argument(
         "--from",
@@ -74,6 +80,13 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    config = DEFAULTS
+    if args.command in ("paper", "atlas", "sweep"):
+        try:
+            config = Configuration.from_command_line(args.config, args.robot, args.set)
+        except ConfigError as exc:
+            print(f"{args.command}: error: {exc}", file=sys.stderr)
+            return 2
     try:
         if args.command == "atlas":
             from experiments.atlas.run import main as atlas_main
@@ -87,18 +100,21 @@ def main(argv: list[str] | None = None) -> int:
                 args.keep_logs,
                 args.controllers,
                 args.axes,
+                config,
             )
         if args.command == "sweep":
             from experiments.spec_sweep import main as sweep_main
 
-            return sweep_main(args.spec, args.out, args.scheduler, args.workers, args.resume, args.keep_logs)
+            return sweep_main(
+                args.spec, args.out, args.scheduler, args.workers, args.resume, args.keep_logs, config
+            )
         if args.command == "figures":
             from experiments.paper.figures import main as figures_main
 
             return figures_main(args.folder)
         from experiments.paper.run import main as paper_main
 
-        return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler)
+        return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler, config)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

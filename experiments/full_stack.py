@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from experiments.configuration import DEFAULTS, Configuration
 from model.config_file import REPO_ROOT
 from sim_mcu.with_host import EmulatorDidNotStart, die_with_parent, emulator
 
@@ -21,13 +22,17 @@ class FullStackError(Exception):
 
 
 def experiment_full_stack(
-    out: Path, duration_s: float, on_time: Callable[[float], None] = lambda _: None
+    out: Path,
+    duration_s: float,
+    on_time: Callable[[float], None] = lambda _: None,
+    config: Configuration = DEFAULTS,
 ) -> dict:
-    """The experiment scenario through the firmware and the pty (lockstep, pymunk plant), the
-    host's outputs into out; returns its summary.json. on_time gets the run's time as the
-    host's log grows."""
+    """The experiment scenario through the firmware and the pty (lockstep, pymunk plant), with
+    config's settings and robot, the host's outputs into out; returns its summary.json. on_time
+    gets the run's time as the host's log grows."""
     emu_args = ["--clock", "lockstep", "--plant", "pymunk", "--scenario", "experiment"]
-    host_args = ["--trajectory", "experiment", "--duration", f"{duration_s:g}"]
+    emu_args += config.emulator_args()
+    host_args = ["--trajectory", "experiment", "--duration", f"{duration_s:g}", *config.host_args()]
     return host_on_emulator(out, emu_args, host_args, "experiment", on_time)
 
 

@@ -24,6 +24,7 @@ from typing import Any
 from experiments.atlas import full_stack as atlas_full_stack
 from experiments.atlas import points as atlas
 from experiments.atlas.report import plot_axis
+from experiments.configuration import DEFAULTS, Configuration
 from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
 from experiments.full_stack import FullStackError
 from host.control.registry import CONTROLLERS
@@ -90,15 +91,18 @@ def _points(spec: SweepSpec) -> list[tuple[str, float]]:
     return [(axis, v) for axis, values in spec.axes.items() for v in values]
 
 
-def tasks_for(spec: SweepSpec, keep_logs: bool = False) -> tuple[list[Task], list[Any]]:
-    """The sweep's tasks and, per task, what it covers (a pass and a seed index, or a run)."""
+def tasks_for(
+    spec: SweepSpec, keep_logs: bool = False, config: Configuration = DEFAULTS
+) -> tuple[list[Task], list[Any]]:
+    """The sweep's tasks and, per task, what it covers (a pass and a seed index, or a run), each
+    point starting from config's settings and robot."""
     tasks, covers = [], []
     if spec.engine == "batch":
         points = sorted({atlas.point(**{a: v}) for a, v in _points(spec)} | {atlas.point()})
         for s in range(spec.seeds):
-            for p in atlas.passes_for(points, spec.controllers):
+            for p in atlas.passes_for(points, spec.controllers, config.robot()):
                 seed = task_seed(spec.seed, len(tasks))
-                tasks.append(Task(atlas.pass_task, atlas.pass_params(p, spec.duration_s, seed)))
+                tasks.append(Task(atlas.pass_task, atlas.pass_params(p, spec.duration_s, seed, config)))
                 covers.append((p, s))
     else:
         for s in range(spec.seeds):
@@ -111,7 +115,8 @@ def tasks_for(spec: SweepSpec, keep_logs: bool = False) -> tuple[list[Task], lis
                         "duration_s": spec.duration_s,
                     }
                     extra = {"keep_logs": True} if keep_logs else {}
-                    tasks.append(Task(atlas_full_stack.stack_task, {**params, "controller": c, **extra}))
+                    params |= {"controller": c, **extra, **config.params()}
+                    tasks.append(Task(atlas_full_stack.stack_task, params))
                     covers.append((axis, value, c, s))
     return tasks, covers
 
@@ -131,10 +136,11 @@ def run_spec_sweep(
     workers: int | None = None,
     resume: bool = False,
     keep_logs: Path | None = None,
+    config: Configuration = DEFAULTS,
 ) -> dict:
     spec = load_spec(spec_path)
     out.mkdir(parents=True, exist_ok=True)
-    tasks, covers = tasks_for(spec, keep_logs is not None)
+    tasks, covers = tasks_for(spec, keep_logs is not None, config)
     outcome = run_sweep(
         tasks, out, label="sweep", scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs
     )
@@ -168,6 +174,7 @@ def run_spec_sweep(
             **spec.__dict__,
             "axes": {k: list(v) for k, v in spec.axes.items()},
             "controllers": list(spec.controllers),
+            "configuration": config.record(),
         },
         "rows": rows,
         "failed_tasks": outcome.failed,
@@ -228,10 +235,18 @@ def _report(results: dict, out: Path, spec_path: Path) -> str:
 
 
 def main(
-    spec: Path, out: Path, scheduler: str | None, workers: int | None, resume: bool, keep_logs: Path | None
+    spec: Path,
+    out: Path,
+    scheduler: str | None,
+    workers: int | None,
+    resume: bool,
+    keep_logs: Path | None,
+    config: Configuration = DEFAULTS,
 ) -> int:
     try:
-        run_spec_sweep(spec, out, scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs)
+        run_spec_sweep(
+            spec, out, scheduler=scheduler, workers=workers, resume=resume, keep_logs=keep_logs, config=config
+        )
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

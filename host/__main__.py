@@ -16,7 +16,7 @@ from pathlib import Path
 from host.control.gains import DEFAULT_SETTINGS
 from host.control.registry import CONTROLLERS
 from host.recording.live import DEFAULT_ADDRESS, parse_address
-from model.cli import OneLineParser, UsageError
+from model.cli import SET_OPTION, OneLineParser, UsageError
 from model.robot import DEFAULT_ROBOT
 from model.scenario import available_scenarios
 from protocol.link import DEFAULT_BAUD
@@ -44,6 +44,7 @@ def _parser() -> argparse.ArgumentParser:
         "--config", type=Path, default=DEFAULT_SETTINGS, help="controller settings (config/controller.toml)"
     )
     run.add_argument("--robot", type=Path, default=DEFAULT_ROBOT, help="robot parameters (config/robot.toml)")
+    run.add_argument("--set", **SET_OPTION)
     run.add_argument("--out", type=Path, help="output folder (default runs/DATE-TIME-TRAJECTORY-CONTROLLER)")
     run.add_argument("--baud", type=int, default=DEFAULT_BAUD)
     run.add_argument("--no-record", action="store_true", help="do not write run.mcap")
@@ -61,6 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     replay.add_argument("mcap", type=Path, metavar="RUN.mcap")
     replay.add_argument("--controller", help=f"another controller: one of {', '.join(CONTROLLERS)}")
     replay.add_argument("--config", type=Path, help="other controller settings (default: the recorded ones)")
+    replay.add_argument("--set", **SET_OPTION)
     replay.add_argument(
         "--out",
         type=Path,
@@ -87,9 +89,13 @@ def main(argv: list[str] | None = None) -> int:
                     args.live = parse_address(args.live)
                 except ValueError as exc:
                     raise UsageError(str(exc)) from None
-        if args.command == "replay" and args.to_device and (args.controller or args.config or args.out):
+        if (
+            args.command == "replay"
+            and args.to_device
+            and (args.controller or args.config or args.out or args.set)
+        ):
             raise UsageError(
-                "--to-device sends the recorded bytes as they are: no --controller, --config or --out"
+                "--to-device sends the recorded bytes as they are: no --controller, --config, --set or --out"
             )
         if args.command in ("run", "replay") and not 300 <= args.baud <= 4_000_000:
             raise UsageError(f"--baud must be 300..4000000, got {args.baud}")
@@ -117,7 +123,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "replay":
         from host.recording.replay import ReplayArgs, replay
 
-        return replay(ReplayArgs(args.mcap, args.controller, args.config, args.out))
+        return replay(ReplayArgs(args.mcap, args.controller, args.config, args.out, tuple(args.set)))
     from host.run_command import RunArgs, run
 
     return run(
@@ -133,6 +139,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             baud=args.baud,
             record=not args.no_record,
             live=args.live,
+            overrides=tuple(args.set),
         )
     )
 

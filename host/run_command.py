@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import functools
+import json
 import math
 import signal
 import sys
@@ -23,7 +24,7 @@ from pathlib import Path
 from foxglove.messages import LogLevel
 
 import protocol as p
-from host.control.gains import Settings, load_settings
+from host.control.gains import Settings, load_settings, split_overrides
 from host.control.interface import Controller
 from host.control.registry import make_controller
 from host.outputs import RunLog, plot_run, read_log, write_json
@@ -76,6 +77,7 @@ class RunArgs:
     baud: int
     record: bool = True  # write run.mcap
     live: tuple[str, int] | None = None  # serve the live view here
+    overrides: tuple[str, ...] = ()  # `--set section.key=value`, over --config and --robot
 
 
 @dataclass(frozen=True)
@@ -90,11 +92,18 @@ class Setup:
 
 
 def load_setup(
-    config: Path, robot: Path, trajectory: str | Path, scenario: str | Path | None, controller: str
+    config: Path,
+    robot: Path,
+    trajectory: str | Path,
+    scenario: str | Path | None,
+    controller: str,
+    overrides: tuple[str, ...] = (),
 ) -> Setup:
-    """Raises ConfigError or ValueError naming the file and field, or the unknown name."""
-    settings = load_settings(config)
-    params = load_robot(robot)
+    """Raises ConfigError or ValueError naming the file and field (or the `--set` override), or
+    the unknown name."""
+    settings_set, robot_set = split_overrides(overrides)
+    settings = load_settings(config, settings_set)
+    params = load_robot(robot, robot_set)
     reference = load_scenario(trajectory, what="trajectory")
     start = load_scenario(scenario) if scenario else reference
     return Setup(settings, params, reference, start, make_controller(controller, params, settings))
@@ -136,7 +145,9 @@ def run(args: RunArgs) -> int:
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _terminate)
     try:
-        setup = load_setup(args.config, args.robot, args.trajectory, args.scenario, args.controller)
+        setup = load_setup(
+            args.config, args.robot, args.trajectory, args.scenario, args.controller, args.overrides
+        )
     except (ConfigError, ValueError) as exc:
         print(f"host run: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -207,6 +218,7 @@ def _mcap_file(out: Path, setup: Setup, args: RunArgs, duration_s: float, channe
         "period_ms": str(setup.settings.loop.period_ms),
         "columns": ",".join(log_columns(setup.controller)),
         "started": dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "overrides": json.dumps(list(args.overrides)),
     }
     files = dict(
         zip(
@@ -302,7 +314,11 @@ def _run_session(link, session, setup, duration, out, args, recording: Recording
             "info": vars(loop.info) if loop.info is not None else None,
         },
         "events": events,
-        "config": {"settings": setup.settings.source, "robot": session.robot.source},
+        "config": {
+            "settings": setup.settings.source,
+            "robot": session.robot.source,
+            "overrides": list(args.overrides),
+        },
     }
     write_json(out / "summary.json", summary)
     if recorder is not None:

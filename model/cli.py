@@ -13,3 +13,12 @@ class UsageError(Exception):
 class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> None:
         raise UsageError(f"{self.prog}: {message}")
+
+
+# `--set section.key=value`, repeatable: one value of a config file replaced (model/config_file.py)
+SET_OPTION = {
+    "action": "append",
+    "default": [],
+    "metavar": "SECTION.KEY=VALUE",
+    "help": "replace one value of the settings or robot file, e.g. proposed.kv=2.5 (repeatable)",
+}

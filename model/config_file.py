@@ -3,9 +3,11 @@
 
 from __future__ import annotations
 
+import copy
 import difflib
 import math
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +45,11 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{shown}: TOML syntax error: {exc}") from None
 
 
+def read_table(path: Path, overrides: tuple[Override, ...] = ()) -> TomlTable:
+    """A TOML file's top table, with the overrides put in place."""
+    return TomlTable(display_path(path), with_overrides(read_toml(path), overrides), overrides=overrides)
+
+
 def _kind_of(value: Any) -> str:
     if isinstance(value, dict):
         return "table"
@@ -57,23 +64,101 @@ def did_you_mean(name: str, known) -> str:
     return f"; did you mean {close[0]!r}?" if close else ""
 
 
+@dataclass(frozen=True)
+class Override:
+    """One `--set section.key=value` of a command line: the value replaces the file's."""
+
+    keys: tuple[str, ...]  # ("proposed", "kv")
+    value: Any
+    text: str  # as given, for messages and records
+
+    @property
+    def field(self) -> str:
+        return ".".join(self.keys)
+
+
+def parse_override(text: str) -> Override:
+    """`section.key=value`, the value written as in TOML (`2.5`, `[1, 2, 3]`, `true`, `"vc"`); a
+    bare word that is not TOML (`measured`) is taken as a string. Raises ConfigError."""
+    name, sep, raw = text.partition("=")
+    keys = tuple(k.strip() for k in name.split("."))
+    if not sep or len(keys) < 2 or not all(keys) or not raw.strip():
+        raise ConfigError(f"--set {text!r}: expected section.key=value, for example proposed.kv=2.5")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return Override(keys, value, f"{'.'.join(keys)}={raw.strip()}")
+
+
+def parse_overrides(texts) -> tuple[Override, ...]:
+    return tuple(parse_override(t) for t in texts or ())
+
+
+def split_overrides(
+    overrides: tuple[Override, ...], owners: dict[str, tuple[str, ...]]
+) -> dict[str, tuple[Override, ...]]:
+    """The overrides per owner (a file), by their section: owners maps each owner to the
+    sections of its file. Raises ConfigError for a section no owner has."""
+    known = [section for sections in owners.values() for section in sections]
+    out: dict[str, list[Override]] = {owner: [] for owner in owners}
+    for o in overrides:
+        owner = next((k for k, sections in owners.items() if o.keys[0] in sections), None)
+        if owner is None:
+            raise ConfigError(
+                f"--set {o.text}: unknown section {o.keys[0]!r}{did_you_mean(o.keys[0], known)} "
+                f"(sections: {', '.join(known)})"
+            )
+        out[owner].append(o)
+    return {owner: tuple(found) for owner, found in out.items()}
+
+
+def with_overrides(data: dict[str, Any], overrides: tuple[Override, ...]) -> dict[str, Any]:
+    """A copy of a file's data with each override's value put in place (the last one wins).
+    Raises ConfigError where a key on the way is not a table."""
+    data = copy.deepcopy(data)
+    for o in overrides:
+        table = data
+        for depth, key in enumerate(o.keys[:-1]):
+            table = table.setdefault(key, {})
+            if not isinstance(table, dict):
+                shown = ".".join(o.keys[: depth + 1])
+                raise ConfigError(f"--set {o.text}: {shown} is not a table ({_kind_of(table)})")
+        table[o.keys[-1]] = o.value
+    return data
+
+
 class TomlTable:
-    """One TOML table being read: typed getters that remember which keys were used."""
+    """One TOML table being read: typed getters that remember which keys were used. A field set
+    by an override (`--set`) is named by it in messages instead of the file."""
 
     def __init__(
-        self, file: str, data: dict[str, Any], prefix: str = "", schema: tuple[str, ...] | None = None
+        self,
+        file: str,
+        data: dict[str, Any],
+        prefix: str = "",
+        schema: tuple[str, ...] | None = None,
+        overrides: tuple[Override, ...] = (),
     ) -> None:
         self.file = file
         self.data = data
         self.prefix = prefix
         self.schema = schema  # every key the table may have, when the reader knows them up front
+        self.overrides = overrides
         self.used: set[str] = set()
 
     def field(self, key: str) -> str:
         return f"{self.prefix}.{key}" if self.prefix else key
 
+    def _source(self, field: str) -> str:
+        """Where a field's value came from: the last override that set it (or a table holding it), or the file."""
+        for o in reversed(self.overrides):
+            if field == o.field or field.startswith(o.field + ".") or field.startswith(o.field + "["):
+                return f"--set {o.text}"
+        return self.file
+
     def error(self, key: str, message: str) -> ConfigError:
-        return ConfigError(f"{self.file}: {self.field(key)} {message}")
+        return ConfigError(f"{self._source(self.field(key))}: {self.field(key)} {message}")
 
     def _get(self, key: str, default: Any) -> Any:
         self.used.add(key)
@@ -173,18 +258,22 @@ class TomlTable:
             return None
         if not isinstance(value, dict):
             raise self.error(key, f"must be a table, got {value!r} ({_kind_of(value)})")
-        return TomlTable(self.file, value, self.field(key), schema)
+        return TomlTable(self.file, value, self.field(key), schema, self.overrides)
 
     def tables(self, key: str) -> list[TomlTable]:
         """An optional array of tables ([[key]]); empty when absent."""
         value = self._get(key, [])
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.error(key, f"must be an array of tables ([[{key}]]), got {value!r}")
-        return [TomlTable(self.file, v, f"{self.field(key)}[{i}]") for i, v in enumerate(value)]
+        return [
+            TomlTable(self.file, v, f"{self.field(key)}[{i}]", overrides=self.overrides)
+            for i, v in enumerate(value)
+        ]
 
     def finish(self) -> None:
         """Reject keys that were never asked for (typos)."""
         for key in self.data:
             if key not in self.used:
                 hint = did_you_mean(key, sorted(self.used)) or f"; known keys: {', '.join(sorted(self.used))}"
-                raise ConfigError(f"{self.file}: unknown key {self.field(key)}{hint}")
+                field = self.field(key)
+                raise ConfigError(f"{self._source(field)}: unknown key {field}{hint}")

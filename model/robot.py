@@ -7,9 +7,10 @@ import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from .config_file import REPO_ROOT, TomlTable, display_path, read_toml
+from .config_file import REPO_ROOT, Override, read_table
 
 DEFAULT_ROBOT = REPO_ROOT / "config" / "robot.toml"
+SECTIONS = ("robot", "motor", "encoder")  # the robot file's tables, for routing `--set` overrides
 
 
 @dataclass(frozen=True)
@@ -77,10 +78,10 @@ class RobotParams:
         return self.mass_kg * self.wheel_radius_m**2 / (2.0 * self.damping)
 
 
-def load_robot(path: str | Path = DEFAULT_ROBOT) -> RobotParams:
-    """Read and check a robot file (default config/robot.toml)."""
-    path = Path(path)
-    top = TomlTable(display_path(path), read_toml(path))
+def load_robot(path: str | Path = DEFAULT_ROBOT, overrides: tuple[Override, ...] = ()) -> RobotParams:
+    """Read and check a robot file (default config/robot.toml), with `--set` overrides of its
+    SECTIONS put in place."""
+    top = read_table(Path(path), overrides)
     schema = tuple(f.name for f in fields(RobotParams))  # each table holds some of them
     body = top.table("robot", schema)
     motor = top.table("motor", schema)

@@ -13,9 +13,10 @@ import signal
 import sys
 from pathlib import Path
 
-from model.cli import OneLineParser, UsageError
-from model.config_file import ConfigError
-from model.robot import load_robot
+from model.cli import SET_OPTION, OneLineParser, UsageError
+from model.config_file import ConfigError, parse_overrides, split_overrides
+from model.robot import DEFAULT_ROBOT, load_robot
+from model.robot import SECTIONS as robot_sections
 from model.scenario import load_scenario, scenario_note
 from sim_mcu.clocks import Runner
 from sim_mcu.eeprom_file import EepromError, EepromFile
@@ -40,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--slot", type=Path, default=DEFAULT_SLOT, help="flash slot folder (default build/flash)")
     p.add_argument("--eeprom", type=Path, help="data EEPROM image file (default LINK.eeprom)")
     p.add_argument("--robot", type=Path, help="robot parameter file (default config/robot.toml)")
+    p.add_argument(
+        "--set", **(SET_OPTION | {"help": "replace one value of the robot file, e.g. motor.ra_ohm=2.5"})
+    )
     for kind in ("drop", "corrupt", "duplicate"):
         p.add_argument(
             f"--fault-{kind}",
@@ -76,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"unknown plant {args.plant!r}; known plants: {', '.join(PLANT_KINDS)}")
         if args.plant_config is not None and args.plant != "pymunk":
             raise UsageError("--plant-config applies to --plant pymunk only")
-        robot = load_robot(args.robot) if args.robot else load_robot()
+        overrides = split_overrides(parse_overrides(args.set), {"robot": robot_sections})["robot"]
+        robot = load_robot(args.robot or DEFAULT_ROBOT, overrides)
         scenario = load_scenario(args.scenario)
         faults = _faults(args, scenario.seed)
         image = flashed_image(args.slot)

@@ -16,11 +16,9 @@ import re
 import tempfile
 from pathlib import Path
 
+from experiments.configuration import DEFAULTS, Configuration
 from experiments.full_stack import host_on_emulator
-from model.config_file import REPO_ROOT
-from model.robot import DEFAULT_ROBOT, load_robot
-
-CONTROLLER_TOML = REPO_ROOT / "config" / "controller.toml"
+from model.robot import RobotParams
 
 # (axis, value): at least 12 points across the motor-model, drive-damping, mass and timing axes
 POINTS = (
@@ -53,10 +51,8 @@ def with_values(text: str, values: dict[str, float | int]) -> str:
     return text
 
 
-def point_files(axis: str, value: float, folder: Path) -> tuple[Path, Path, Path]:
-    """(the emulator's robot file, the host's robot file, the host's settings) for a point."""
-    robot = load_robot()
-    text = DEFAULT_ROBOT.read_text()
+def point_values(axis: str, value: float, robot: RobotParams) -> tuple[dict, dict, dict]:
+    """(the true robot's, the believed robot's, the settings') values a point sets, over robot."""
     true, believed, settings = {}, {}, {}
     if axis == "motor_model_error":
         believed = {"kt_Nm_per_A": robot.kt_Nm_per_A * value, "kb_V_s_per_rad": robot.kb_V_s_per_rad * value}
@@ -68,24 +64,42 @@ def point_files(axis: str, value: float, folder: Path) -> tuple[Path, Path, Path
         settings = {"period_ms": round(value * 1000)}
     else:
         raise ValueError(f"the full stack does not run the {axis} axis")
+    return true, believed, settings
+
+
+def point_files(
+    axis: str, value: float, folder: Path, config: Configuration = DEFAULTS
+) -> tuple[Path, Path, Path]:
+    """(the emulator's robot file, the host's robot file, the host's settings) for a point: the
+    configuration's files with the point's values (its --set overrides apply over them)."""
+    true, believed, settings = point_values(axis, value, config.robot())
+    text = config.robot_path.read_text()
     paths = (folder / "true.toml", folder / "believed.toml", folder / "controller.toml")
     paths[0].write_text(with_values(text, true))
     paths[1].write_text(with_values(text, believed))
-    paths[2].write_text(with_values(CONTROLLER_TOML.read_text(), settings))
+    paths[2].write_text(with_values(config.settings_path.read_text(), settings))
     return paths
 
 
 def run_point(
-    axis: str, value: float, plant: str, duration_s: float, controller: str = "proposed"
+    axis: str,
+    value: float,
+    plant: str,
+    duration_s: float,
+    controller: str = "proposed",
+    config: Configuration = DEFAULTS,
 ) -> tuple[dict, dict[str, str]]:
     """The host's tracking summary (its indices are on the odometry, all the host has) of one
     point on the full stack, and the run's outputs (log.csv, summary.json) as text."""
     with tempfile.TemporaryDirectory(prefix="atlas-") as tmp:
         folder = Path(tmp)
-        true, believed, settings = point_files(axis, value, folder)
-        emu = ["--clock", "lockstep", "--plant", plant, "--scenario", "circle", "--robot", str(true)]
+        true, believed, settings = point_files(axis, value, folder, config)
+        keys = point_values(axis, value, config.robot())
+        emu = ["--clock", "lockstep", "--plant", plant, "--scenario", "circle"]
+        emu += ["--robot", str(true), *config.emulator_args(files=False, skip=tuple(keys[0]))]
         host = ["--trajectory", "circle", "--scenario", "circle", "--controller", controller]
         host += ["--duration", f"{duration_s:g}", "--robot", str(believed), "--config", str(settings)]
+        host += config.host_args(files=False, skip=(*keys[1], *keys[2]))
         summary = host_on_emulator(folder / "out", emu, host, f"atlas {axis}={value:g} ({plant})")
         files = {name: (folder / "out" / name).read_text() for name in ("log.csv", "summary.json")}
     return summary["tracking"], files
@@ -98,9 +112,10 @@ def stack_task(
     duration_s: float,
     controller: str = "proposed",
     keep_logs: bool = False,
+    config: dict | None = None,
 ) -> dict:
     """run_point's indices: the full-stack task of the sweep runner. With keep_logs the run's
     outputs travel back too, under "files" (the runner writes them out and keeps them apart)."""
-    tracking, files = run_point(axis, value, plant, duration_s, controller)
+    tracking, files = run_point(axis, value, plant, duration_s, controller, Configuration.from_params(config))
     result = {"I_x": tracking["I_x"], "I_y": tracking["I_y"]}
     return result | {"files": files} if keep_logs else result

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from experiments.batch import Conditions, Fleet, run_batch
+from experiments.configuration import DEFAULTS, Configuration
 from host.control.gains import Settings, load_settings
 from host.control.registry import CONTROLLERS
 from model.config_file import did_you_mean
@@ -335,7 +336,10 @@ def selected_axes(names: str | None) -> tuple[str, ...]:
 
 
 def plan(
-    quick: bool, controllers: tuple[str, ...] = ATLAS_CONTROLLERS, axes_run: tuple[str, ...] = tuple(AXES)
+    quick: bool,
+    controllers: tuple[str, ...] = ATLAS_CONTROLLERS,
+    axes_run: tuple[str, ...] = tuple(AXES),
+    robot: RobotParams | None = None,
 ) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
     """The axis values, the maps and the batch passes of the atlas (without the tuning): every
     axis, or those of axes_run (then no map, unless both of its axes are among them)."""
@@ -347,15 +351,17 @@ def plan(
     pts = [point()]
     pts += [point(**{axis: v}) for axis, values in axes.items() for v in values]
     pts += [point(**{xa: x, ya: y}) for xa, xv, ya, yv in maps.values() for x in xv for y in yv]
-    return axes, maps, passes_for(pts, controllers)
+    return axes, maps, passes_for(pts, controllers, robot)
 
 
-def passes_for(points: list[Point], controllers: tuple[str, ...]) -> list[Pass]:
+def passes_for(
+    points: list[Point], controllers: tuple[str, ...], robot: RobotParams | None = None
+) -> list[Pass]:
     """The batch passes that run every controller at every point: one per sampling period and
     plant substep count, so that a robot needing short plant substeps (a high gear ratio, a light
     body) does not slow the others down."""
     groups: dict[tuple[float, int], set[Point]] = {}
-    robot, scenario = load_robot(), load_scenario(SCENARIO)
+    robot, scenario = robot or load_robot(), load_scenario(SCENARIO)
     for p in points:
         period = dict(p).get("sampling_period", NOMINAL_PERIOD_S)
         rest = tuple((k, v) for k, v in p if k != "sampling_period")
@@ -407,9 +413,12 @@ def tuned_settings(settings: Settings, override) -> Settings:
     return settings
 
 
-def run_pass(p: Pass, duration_s: float | None, seed: int = 0) -> dict[str, list[dict[str, float]]]:
-    """A pass's metrics: per controller, a list over the pass's points."""
-    settings = load_settings()
+def run_pass(
+    p: Pass, duration_s: float | None, seed: int = 0, config: Configuration = DEFAULTS
+) -> dict[str, list[dict[str, float]]]:
+    """A pass's metrics: per controller, a list over the pass's points, with config's settings
+    and robot."""
+    settings = config.settings()
     per = (
         [tuned_settings(settings, o) for o in p.overrides] if p.overrides else [settings] * len(p.controllers)
     )
@@ -419,11 +428,14 @@ def run_pass(p: Pass, duration_s: float | None, seed: int = 0) -> dict[str, list
         period_s=p.period_s,
         duration_s=duration_s,
         settings=per,
+        robot=config.robot(),
         seed=seed,
     )
 
 
-def pass_params(p: Pass, duration_s: float | None, seed: int) -> dict[str, Any]:
+def pass_params(
+    p: Pass, duration_s: float | None, seed: int, config: Configuration = DEFAULTS
+) -> dict[str, Any]:
     """A pass as the JSON-able parameters of pass_task, for the sweep runner."""
     return {
         "controllers": list(p.controllers),
@@ -432,11 +444,11 @@ def pass_params(p: Pass, duration_s: float | None, seed: int) -> dict[str, Any]:
         "overrides": [[[f, g, list(fs)] for f, g, fs in o] for o in p.overrides],
         "duration_s": duration_s,
         "seed": seed,
-    }
+    } | config.params()
 
 
 def pass_task(
-    controllers, period_s, points, overrides, duration_s, seed
+    controllers, period_s, points, overrides, duration_s, seed, config=None
 ) -> dict[str, list[dict[str, float]]]:
     """run_pass from pass_params' parameters: the atlas's task for the sweep runner."""
     p = Pass(
@@ -445,7 +457,7 @@ def pass_task(
         tuple(tuple((a, float(v)) for a, v in pt) for pt in points),
         tuple(tuple((f, g, tuple(fs)) for f, g, fs in o) for o in overrides),
     )
-    return run_pass(p, duration_s, seed)
+    return run_pass(p, duration_s, seed, Configuration.from_params(config))
 
 
 def empty_metrics() -> dict[str, None]:

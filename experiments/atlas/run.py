@@ -11,9 +11,9 @@ from pathlib import Path
 from experiments.atlas import full_stack as atlas_full_stack
 from experiments.atlas import points as atlas
 from experiments.atlas.report import draw_figures, write_report
+from experiments.configuration import DEFAULTS, Configuration
 from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
 from experiments.full_stack import FullStackError
-from host.control.gains import load_settings
 from model.config_file import display_path
 
 ATLAS_SEED = 13  # each task's seed is drawn from this and the task's index
@@ -30,18 +30,20 @@ def run_atlas(
     keep_logs: Path | None = None,
     controllers: tuple[str, ...] = atlas.ATLAS_CONTROLLERS,
     axes: tuple[str, ...] = tuple(atlas.AXES),
+    config: Configuration = DEFAULTS,
 ) -> dict:
     """Everything the atlas measures, into out; returns results.json's content. duration_s
     overrides the runs' length (default 140 s, 10 s with quick); controllers, a subset of
     atlas.ATLAS_CONTROLLERS, are the ones run (the full-stack subset runs those of them it has);
     axes, a subset of atlas.AXES, are the axes run (with their tuning and full-stack points, and
-    the maps whose two axes are both among them); the tasks run on the sweep runner
+    the maps whose two axes are both among them); config, the settings and robot every point
+    starts from; the tasks run on the sweep runner
     (experiments.dask_runner): a local cluster of `workers`, or the one at `scheduler`."""
     out.mkdir(parents=True, exist_ok=True)
     duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
     axes_run = axes
-    axes, maps, passes = atlas.plan(quick, controllers, axes_run)
-    tuning = atlas.tuning_passes(load_settings(), controllers, axes_run)
+    axes, maps, passes = atlas.plan(quick, controllers, axes_run, config.robot())
+    tuning = atlas.tuning_passes(config.settings(), controllers, axes_run)
     points = [
         pt
         for pt in (atlas_full_stack.QUICK_POINTS if quick else atlas_full_stack.POINTS)
@@ -56,14 +58,15 @@ def run_atlas(
     ]
     every = [*passes, *(p for _, p in tuning)]
     tasks = [
-        Task(atlas.pass_task, atlas.pass_params(p, duration, task_seed(ATLAS_SEED, i)))
+        Task(atlas.pass_task, atlas.pass_params(p, duration, task_seed(ATLAS_SEED, i), config))
         for i, p in enumerate(every)
     ]
     tasks += [
         Task(
             atlas_full_stack.stack_task,
             {"axis": a, "value": v, "plant": plant, "duration_s": d, "controller": c}
-            | ({"keep_logs": True} if keep_logs else {}),
+            | ({"keep_logs": True} if keep_logs else {})
+            | config.params(),
         )
         for a, v, plant, c, d in stack_jobs
     ]
@@ -89,6 +92,7 @@ def run_atlas(
         "quick": quick,
         "controllers": list(controllers),
         "axes": list(axes_run),
+        "configuration": config.record(),
         "tuning": {
             "points": list(atlas.BEST_POINTS),
             "factors": list(atlas.TUNING_FACTORS),
@@ -142,6 +146,7 @@ def main(
     keep_logs: Path | None = None,
     controllers: str | None = None,
     axes: str | None = None,
+    config: Configuration = DEFAULTS,
 ) -> int:
     try:
         chosen = atlas.selected_controllers(controllers)
@@ -166,6 +171,7 @@ def main(
             keep_logs=keep_logs,
             controllers=chosen,
             axes=axes_run,
+            config=config,
         )
     except (FullStackError, SweepError) as exc:
         print(f"\natlas: error: {exc}", file=sys.stderr)

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from experiments.batch import Fleet, run_batch
+from experiments.configuration import DEFAULTS, Configuration
 from experiments.dask_runner import SweepError, Task, run_sweep
-from model.robot import load_robot
 from model.scenario import Scenario, load_scenario
 
 # What the robots are drawn from, uniformly (the initial offset uniformly over the disc).
@@ -45,22 +45,31 @@ def sweep_fleet(scenario: Scenario, n: int, seed: int) -> Fleet:
     return Fleet(mass, inertia, amplitude, pose, payload)
 
 
-def sweep_task(controller: str, n: int, seed: int, scenario: str, duration_s: float, payload: bool) -> dict:
+def sweep_task(
+    controller: str, n: int, seed: int, scenario: str, duration_s: float, payload: bool, config=None
+) -> dict:
     """One controller on the n robots of sweep_fleet over the named scenario (its duration and,
     with payload, its payload events): each robot's I_x, I_y and max_error_m. A sweep task."""
     sc = load_scenario(scenario)
     sc = replace(sc, duration_s=duration_s, payload=sc.payload if payload else ())
-    res = run_batch(controller, load_robot(), sc, sweep_fleet(sc, n, seed))
+    cfg = Configuration.from_params(config)
+    res = run_batch(controller, cfg.robot(), sc, sweep_fleet(sc, n, seed), settings=cfg.settings())
     return {"I_x": res.index_x.tolist(), "I_y": res.index_y.tolist(), "max_error_m": res.max_error_m.tolist()}
 
 
 def sweep_robots(
-    names: tuple[str, ...], n: int, scenario: Scenario, out: Path, scheduler: str | None = None
+    names: tuple[str, ...],
+    n: int,
+    scenario: Scenario,
+    out: Path,
+    scheduler: str | None = None,
+    config: Configuration = DEFAULTS,
 ) -> dict[str, dict[str, list[float]]]:
     """Every controller on the same n robots over the scenario, a task per controller on the
     sweep runner (its files in out/); per controller, each robot's I_x, I_y and max_error_m."""
     params = {"n": n, "seed": scenario.seed, "scenario": scenario.name, "duration_s": scenario.duration_s}
     params["payload"] = bool(scenario.payload)
+    params |= config.params()
     tasks = [Task(sweep_task, {"controller": name, **params}) for name in names]
     outcome = run_sweep(tasks, out, label="sweep", scheduler=scheduler)
     if outcome.failed:

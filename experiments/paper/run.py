@@ -28,6 +28,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from experiments.configuration import DEFAULTS, Configuration
 from experiments.dask_runner import SweepError
 from experiments.full_stack import FullStackError, experiment_full_stack
 from experiments.paper.analysis import (
@@ -42,12 +43,12 @@ from experiments.paper.figures import RESULTS, draw_figures, log_path
 from experiments.paper.monte_carlo import SWEEP_RANGES, sweep_robots
 from experiments.paper.report import report
 from experiments.simulate import simulate
-from host.control.gains import Settings, load_settings
+from host.control.gains import Settings
 from host.control.registry import CONTROLLERS, make_controller
 from host.outputs import RunLog, read_log, write_json
 from host.progress import Progress
 from model.config_file import display_path
-from model.robot import RobotParams, load_robot
+from model.robot import RobotParams
 from model.scenario import Scenario, load_scenario
 
 QUICK_SWEEP_RUNS = 50
@@ -88,7 +89,7 @@ def _square(out: Path, robot: RobotParams, settings: Settings, square: Scenario,
     return {**sq.metrics.as_dict(), **square_corners(sq, square)}
 
 
-def _experiment(out: Path, experiment: Scenario, progress: Progress) -> dict:
+def _experiment(out: Path, experiment: Scenario, progress: Progress, config: Configuration) -> dict:
     """The experiment on the full stack, its outputs into out/experiment."""
 
     def on_time(t_s: float) -> None:
@@ -97,14 +98,16 @@ def _experiment(out: Path, experiment: Scenario, progress: Progress) -> dict:
         )
 
     on_time(0.0)
-    summary = experiment_full_stack(out / "experiment", experiment.duration_s, on_time)
+    summary = experiment_full_stack(out / "experiment", experiment.duration_s, on_time, config)
     return experiment_errors(summary, read_log(log_path(out, "experiment")))
 
 
-def _sweep(n: int, circle: Scenario, progress: Progress, out: Path, scheduler: str | None) -> dict:
+def _sweep(
+    n: int, circle: Scenario, progress: Progress, out: Path, scheduler: str | None, config: Configuration
+) -> dict:
     """Every controller on the same n robots over the circle: statistics and per-robot indices."""
     progress.update(55.0, f"sweep: {n} robots × {len(CONTROLLERS)} controllers, vectorised")
-    robots = sweep_robots(CONTROLLERS, n, circle, out / "sweep", scheduler)
+    robots = sweep_robots(CONTROLLERS, n, circle, out / "sweep", scheduler, config)
     progress.update(98.0, "sweep done")
     return {
         "runs_per_controller": n,
@@ -117,11 +120,16 @@ def _sweep(n: int, circle: Scenario, progress: Progress, out: Path, scheduler: s
 
 
 def run_paper(
-    out: Path, *, sweep_runs: int = 1000, quick: bool = False, scheduler: str | None = None
+    out: Path,
+    *,
+    sweep_runs: int = 1000,
+    quick: bool = False,
+    scheduler: str | None = None,
+    config: Configuration = DEFAULTS,
 ) -> dict:
-    """Everything, into out; returns results.json's content."""
+    """Everything, into out, with config's settings and robot; returns results.json's content."""
     out.mkdir(parents=True, exist_ok=True)
-    robot, settings = load_robot(), load_settings()
+    robot, settings = config.robot(), config.settings()
     circle, square = load_scenario("circle"), load_scenario("square")
     experiment = load_scenario("experiment")
     if quick:  # a smoke run: shorter everything
@@ -132,6 +140,7 @@ def run_paper(
     progress = Progress(100.0, "paper")
     results: dict = {
         "quick": quick,
+        "configuration": config.record(),
         "machine_cores": os.cpu_count(),
         "circle_setup": scenario_setup(circle),
         "square_setup": scenario_setup(square),
@@ -140,8 +149,9 @@ def run_paper(
     started = time.monotonic()
     results |= _circle(out, robot, settings, circle, progress)
     results["square"] = _square(out, robot, settings, square, progress)
-    results["experiment"] = _experiment(out, experiment, progress)
-    results["sweep"] = _sweep(QUICK_SWEEP_RUNS if quick else sweep_runs, circle, progress, out, scheduler)
+    results["experiment"] = _experiment(out, experiment, progress, config)
+    n = QUICK_SWEEP_RUNS if quick else sweep_runs
+    results["sweep"] = _sweep(n, circle, progress, out, scheduler, config)
 
     progress.update(98.0, "figures and report")
     results["elapsed_s"] = time.monotonic() - started
@@ -153,9 +163,11 @@ def run_paper(
     return results
 
 
-def main(out: Path, sweep_runs: int, quick: bool, scheduler: str | None = None) -> int:
+def main(
+    out: Path, sweep_runs: int, quick: bool, scheduler: str | None = None, config: Configuration = DEFAULTS
+) -> int:
     try:
-        results = run_paper(out, sweep_runs=sweep_runs, quick=quick, scheduler=scheduler)
+        results = run_paper(out, sweep_runs=sweep_runs, quick=quick, scheduler=scheduler, config=config)
     except (FullStackError, SweepError) as exc:
         print(f"\npaper: error: {exc}", file=sys.stderr)
         return 1

@@ -11,9 +11,12 @@ from host.control.kinematic import KinematicGains
 from host.control.mlp import INPUTS, MlpGains
 from host.control.neuron import NeuronGains
 from host.control.neuron_actuator import VC_RATES, ActuatorNeuronGains
-from model.config_file import REPO_ROOT, TomlTable, display_path, read_toml
+from model import config_file, robot
+from model.config_file import REPO_ROOT, Override, TomlTable, read_table
 
 DEFAULT_SETTINGS = REPO_ROOT / "config" / "controller.toml"
+# the settings file's tables, for routing `--set` overrides
+SECTIONS = ("loop", "kinematic", "proposed", "mlp", "pi", "computed_torque", "proposed_actuator")
 
 
 @dataclass(frozen=True)
@@ -38,9 +41,10 @@ class Settings:
     source: str = ""
 
 
-def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
-    path = Path(path)
-    top = TomlTable(display_path(path), read_toml(path))
+def load_settings(path: str | Path = DEFAULT_SETTINGS, overrides: tuple[Override, ...] = ()) -> Settings:
+    """Read and check a settings file (default config/controller.toml), with `--set` overrides
+    of its SECTIONS put in place."""
+    top = read_table(Path(path), overrides)
     loop_t = top.table("loop", _keys(LoopSettings))
     loop = LoopSettings(
         period_ms=_bounded_int(loop_t, "period_ms", 1, 255),
@@ -95,6 +99,15 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS) -> Settings:
     for table in (loop_t, kin_t, prop_t, mlp_t, pi_t, ct_t, act_t, top):
         table.finish()
     return Settings(loop, kinematic, proposed, mlp, pi, computed_torque, proposed_actuator, top.file)
+
+
+def split_overrides(texts) -> tuple[tuple[Override, ...], tuple[Override, ...]]:
+    """The `--set section.key=value` texts of a command line, parsed, as (those of the settings
+    file, those of the robot file), by section. Raises ConfigError naming a bad one."""
+    split = config_file.split_overrides(
+        config_file.parse_overrides(texts), {"settings": SECTIONS, "robot": robot.SECTIONS}
+    )
+    return split["settings"], split["robot"]
 
 
 def _keys(gains_class) -> tuple[str, ...]:

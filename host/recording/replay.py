@@ -5,11 +5,11 @@ port, and the host's own ControlLoop, session and controller answer them: the sa
 run, so with the same code and config every PWM comes out as recorded. The replay does not wait:
 where the run's host timed out waiting (an MCU reboot, a HELLO asked again after damage on the
 wire) it goes on at once, and may differ from there on. The robot's motion is the recorded one,
-so with --controller or --config the new commands say what that controller would have commanded
+so with --controller, --config or --set the new commands say what that controller would have commanded
 at each recorded state, not where it would have driven the robot.
 
 A replay with the recorded controller and config is a regression check: exit 0 when every
-command is identical, 1 at a difference (the first is shown). With --controller or --config it
+command is identical, 1 at a difference (the first is shown). With --controller, --config or --set it
 is a what-if question: it exits 0 and summarises how the commands differ (how many, the first,
 the largest duty difference), and writes its log.csv to runs/replay-RUN-CONTROLLER (not inside
 the recorded run's folder). Bad input exits 2.
@@ -17,6 +17,7 @@ the recorded run's folder). Bad input exits 2.
 
 from __future__ import annotations
 
+import json
 import sys
 import tempfile
 from collections.abc import Iterable, Sequence
@@ -26,6 +27,7 @@ from pathlib import Path
 import serial
 
 import protocol as p
+from host.control.gains import split_overrides
 from host.outputs import RunLog
 from host.recording.channels import CONFIG_FILES, CONTROLLER, WIRE_TO_HOST, WIRE_TO_MCU
 from host.recording.mcap_reader import Recording, RecordingError, read_recording
@@ -86,7 +88,13 @@ class ReplayArgs:
     mcap: Path
     controller: str | None  # None: the recorded one
     config: Path | None  # None: the recorded config/controller.toml
-    out: Path | None  # the replay's log.csv goes here (default with --controller or --config)
+    out: Path | None  # the replay's log.csv goes here (default with --controller, --config or --set)
+    overrides: tuple[str, ...] = ()  # `--set section.key=value`, over the recorded ones
+
+    @property
+    def what_if(self) -> bool:
+        """Another controller or other settings: a question, not a regression check."""
+        return bool(self.controller or self.config or self.overrides)
 
 
 def replay(args: ReplayArgs) -> int:
@@ -116,7 +124,7 @@ def replay(args: ReplayArgs) -> int:
         return _usage(f"the recording cannot be replayed: {exc}")
     recorded = pwms(b"".join(data for _, data in recording.chunks(WIRE_TO_MCU)))
     replayed = pwms(bytes(port.written))
-    what_if = bool(args.controller or args.config)
+    what_if = args.what_if
     out = args.out
     if out is None and what_if:
         out = Path("runs") / f"replay-{args.mcap.resolve().parent.name}-{setup.controller.name}"
@@ -168,7 +176,13 @@ def _summarise(recorded: Sequence[p.Pwm], replayed: Sequence[p.Pwm], rows, k: in
 
 
 def _setup(recording: Recording, args: ReplayArgs) -> Setup:
-    """The recorded config, robot and scenario files, or --config and --controller instead."""
+    """The recorded config, robot and scenario files with the recorded `--set` overrides, or
+    --config and --controller instead; then --set over them. A --config replaces the recorded
+    settings, their overrides included."""
+    recorded = tuple(json.loads(recording.facts.get("overrides", "[]")))
+    if args.config:
+        settings_set, _ = split_overrides(recorded)
+        recorded = tuple(t for t in recorded if t not in {o.text for o in settings_set})
     with tempfile.TemporaryDirectory(prefix="replay-") as tmp:
         files = {}
         for name in CONFIG_FILES:
@@ -182,6 +196,7 @@ def _setup(recording: Recording, args: ReplayArgs) -> Setup:
             files["trajectory.toml"],
             files["scenario.toml"],
             args.controller or recording.facts["controller"],
+            recorded + args.overrides,
         )
 
 
