@@ -170,6 +170,7 @@ def test_one_axis_runs_alone_with_its_tuning_point_and_no_map(tmp_path):
     assert list(results["axes"]) == ["payload"] and results["maps"] == {}
     assert list(results["best"]) == ["payload=4"] and results["full_stack"] == []
     assert results["setup"]["axes"] == ["payload"]
+    assert results["setup"]["configuration"]["overrides"] == []  # what the points started from
     assert (tmp_path / "axis_payload.png").stat().st_size > 1000 and not (
         tmp_path / "axis_gear_ratio.png"
     ).exists()

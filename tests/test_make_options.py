@@ -34,3 +34,21 @@ def test_help_lists_each_targets_variables():
     ):
         assert variable in text, variable
     assert "make clean       remove build/" in text
+
+
+def test_run_and_the_experiments_take_config_robot_and_set():
+    run = " ".join(_dry("run", "CONFIG=my.toml", "ROBOT=bot.toml", "SET=proposed.kv=2 motor.ra_ohm=2.5").split())
+    emulator, host = run.split(" -- ")
+    # the emulator simulates the robot: the robot file and its sections' overrides only
+    assert "--robot bot.toml --set 'motor.ra_ohm=2.5'" in emulator and "proposed.kv" not in emulator
+    assert "--config my.toml --robot bot.toml --set 'proposed.kv=2' --set 'motor.ra_ohm=2.5'" in host
+    for target in ("paper", "atlas", "sweep"):
+        dry = " ".join(_dry(target, "CONFIG=my.toml", "SET=pi.kp=3").split())
+        assert "--config my.toml --set 'pi.kp=3'" in dry, target
+
+
+def test_the_emulators_set_filter_names_the_robot_files_sections():
+    from model.robot import SECTIONS
+
+    makefile = (REPO / "Makefile").read_text()
+    assert f"$(filter {' '.join(s + '.%' for s in SECTIONS)},$(SET))" in makefile
