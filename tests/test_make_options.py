@@ -37,7 +37,9 @@ def test_help_lists_each_targets_variables():
 
 
 def test_run_and_the_experiments_take_config_robot_and_set():
-    run = " ".join(_dry("run", "CONFIG=my.toml", "ROBOT=bot.toml", "SET=proposed.kv=2 motor.ra_ohm=2.5").split())
+    run = " ".join(
+        _dry("run", "CONFIG=my.toml", "ROBOT=bot.toml", "SET=proposed.kv=2 motor.ra_ohm=2.5").split()
+    )
     emulator, host = run.split(" -- ")
     # the emulator simulates the robot: the robot file and its sections' overrides only
     assert "--robot bot.toml --set 'motor.ra_ohm=2.5'" in emulator and "proposed.kv" not in emulator

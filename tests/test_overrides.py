@@ -16,7 +16,7 @@ from experiments.atlas import points as atlas
 from experiments.configuration import DEFAULTS, Configuration
 from host.control.gains import load_settings, split_overrides
 from host.recording.mcap_reader import read_recording
-from model.config_file import ConfigError, parse_override
+from model.config_file import ConfigError
 from model.robot import load_robot
 
 
@@ -52,7 +52,9 @@ def test_a_settings_override_changes_exactly_the_field_named(text, field, value)
 
 
 def test_a_robot_override_changes_exactly_the_field_named_and_the_last_one_wins():
-    settings_set, robot_set = split_overrides(["motor.ra_ohm=9", "encoder.encoder_cpr=64", "motor.ra_ohm=2.5"])
+    settings_set, robot_set = split_overrides(
+        ["motor.ra_ohm=9", "encoder.encoder_cpr=64", "motor.ra_ohm=2.5"]
+    )
     got = load_robot(overrides=robot_set)
     assert settings_set == () and _changed(load_robot(), got) == ["ra_ohm", "encoder_cpr"]
     assert got.ra_ohm == 2.5 and got.encoder_cpr == 64
@@ -90,7 +92,11 @@ def test_a_bad_override_exits_2_before_anything_runs(tmp_path):
     ):
         bad = "motor.ra_ohmm=2" if command[0] == "sim_mcu" else "pi.kpp=2"
         r = subprocess.run(
-            [sys.executable, "-m", *command, "--set", bad], cwd=REPO, capture_output=True, text=True, timeout=60
+            [sys.executable, "-m", *command, "--set", bad],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
         assert r.returncode == 2 and f"--set {bad}: unknown key" in r.stderr, (command, r.stderr)
         assert "Traceback" not in r.stderr and not any(tmp_path.iterdir()), command
@@ -145,7 +151,11 @@ def test_an_atlas_task_carries_its_configuration_to_the_worker():
     expected = atlas.run_points("pi", list(p.points), duration_s=1.0, settings=settings, robot=robot, seed=7)
     assert got == expected[0] and got != atlas.pass_task(**atlas.pass_params(p, 1.0, 7))["pi"][0]
     assert config.record()["overrides"] == ["pi.kp=0.5", "robot.mass_kg=6"]
-    assert DEFAULTS.record() == {"settings": "config/controller.toml", "robot": "config/robot.toml", "overrides": []}
+    assert DEFAULTS.record() == {
+        "settings": "config/controller.toml",
+        "robot": "config/robot.toml",
+        "overrides": [],
+    }
 
 
 def test_a_full_stack_point_passes_the_overrides_but_those_its_files_set():
