@@ -47,11 +47,13 @@ help:
 	@echo "make firmware-8bit  the firmware for an 8052 under ucsim (sdcc): build/mcs51/"
 	@echo "make conformance PORT=... [BAUD=115200] [RESET_CMD=...]  check a device against protocol v1"
 	@echo "make variants    broken firmware builds for the conformance tests"
-	@echo "make paper       the paper's results: PAPER_OUT=runs/paper QUICK=1 SCHEDULER=tcp://..."
+	@echo "make paper       the paper's results: PAPER_OUT=runs/paper QUICK=1 SCHEDULER=tls://..."
 	@echo "make atlas       where each controller breaks: ATLAS_OUT=runs/atlas QUICK=1 CONTROLLERS=a,b AXES=a,b"
-	@echo "                   SCHEDULER=tcp://... RESUME=1"
+	@echo "                   SCHEDULER=tls://... RESUME=1"
 	@echo "make sweep       a sweep from a TOML spec: SPEC=sweeps/example.toml SWEEP_OUT=runs/sweep"
-	@echo "                   SCHEDULER=tcp://... RESUME=1"
+	@echo "                   SCHEDULER=tls://... RESUME=1"
+	@echo "                 paper, atlas, sweep on a cluster: SCHEDULER=tls://HOST:8786 TLS_CA=ca.pem"
+	@echo "                   TLS_CERT=client.pem TLS_KEY=client.key (experiments/README.md); none: local"
 	@echo "make bench       speed and timing figures: BENCH_QUICK=1 for a short run"
 	@echo "make fuzz        the fuzzers, FUZZ_SECONDS=60 each"
 	@echo "make faults      tracking under byte faults on the wire (0-20 %)"
@@ -289,20 +291,25 @@ mutation: $(STAMP) $(SIM)
 	$(PY) bench/mutation/py.py --out $(MUTATION_OUT)
 	$(PY) bench/mutation/table.py $(MUTATION_OUT)
 
+# A running Dask cluster for paper, atlas and sweep: SCHEDULER=tls://HOST:8786 with the client's
+# certificate files (experiments/README.md), or tcp:// on a trusted link; none: a local cluster.
+CLUSTER = $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(TLS_CA),--tls-ca $(TLS_CA)) \
+	$(if $(TLS_CERT),--tls-cert $(TLS_CERT)) $(if $(TLS_KEY),--tls-key $(TLS_KEY))
+
 # The robustness atlas: every controller along each axis, two maps, the full-stack subset.
 ATLAS_OUT ?= runs/atlas
 atlas: $(STAMP) $(SIM)
-	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume) $(if $(CONTROLLERS),--controllers $(CONTROLLERS)) $(if $(AXES),--axes $(AXES))
+	$(PY) -m experiments atlas --out $(ATLAS_OUT) $(if $(QUICK),--quick) $(CLUSTER) $(if $(RESUME),--resume) $(if $(CONTROLLERS),--controllers $(CONTROLLERS)) $(if $(AXES),--axes $(AXES))
 
-# A sweep from a TOML spec (sweeps/example.toml), on a local Dask cluster or SCHEDULER=tcp://HOST:8786.
+# A sweep from a TOML spec (sweeps/example.toml), on a local Dask cluster or one at SCHEDULER.
 SPEC ?= sweeps/example.toml
 SWEEP_OUT ?= runs/sweep
 sweep: $(STAMP) $(SIM)
-	$(PY) -m experiments sweep --spec $(SPEC) --out $(SWEEP_OUT) $(if $(SCHEDULER),--scheduler $(SCHEDULER)) $(if $(RESUME),--resume)
+	$(PY) -m experiments sweep --spec $(SPEC) --out $(SWEEP_OUT) $(CLUSTER) $(if $(RESUME),--resume)
 
 PAPER_OUT ?= runs/paper
 paper: $(STAMP) $(SIM)
-	$(PY) -m experiments paper --out $(PAPER_OUT) $(if $(QUICK),--quick) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
+	$(PY) -m experiments paper --out $(PAPER_OUT) $(if $(QUICK),--quick) $(CLUSTER)
 
 clean:
 	rm -rf $(BUILD) .pytest_cache .ruff_cache .hypothesis

@@ -9,10 +9,25 @@ figures   every figure of a finished `paper` or `atlas` folder redrawn from its 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
+from experiments.cluster_security import scheduler_settings
 from model.cli import OneLineParser, UsageError
+
+
+def _cluster_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--scheduler",
+        help="a running Dask scheduler, tls://HOST:8786 or tcp://HOST:8786 (default: a local cluster)",
+    )
+    for flag, what in (("ca", "the cluster's CA"), ("cert", "the client's certificate"), ("key", "its key")):
+        p.add_argument(
+            f"--tls-{flag}",
+            type=Path,
+            help=f"{what}, PEM, for a tls:// scheduler (default: Dask's distributed.comm.tls config)",
+        )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -24,7 +39,6 @@ def _parser() -> argparse.ArgumentParser:
     )
     paper.add_argument("--sweep-runs", type=int, default=1000, help="robots per controller in the sweep")
     paper.add_argument("--quick", action="store_true", help="a short smoke run, not the paper's set-up")
-    paper.add_argument("--scheduler", help="run the sweep on the Dask scheduler at tcp://HOST:8786")
     atlas = sub.add_parser("atlas", help="where each controller breaks: the robustness atlas")
     atlas.add_argument(
         "--out", type=Path, default=Path("runs/atlas"), help="output folder (default runs/atlas)"
@@ -42,10 +56,9 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument(
         "--out", type=Path, default=Path("runs/sweep"), help="output folder (default runs/sweep)"
     )
-    for p in (atlas, sweep):  # both run on the sweep runner
-        p.add_argument(
-            "--scheduler", help="a running Dask scheduler, tcp://HOST:8786 (default: a local cluster)"
-        )
+    for p in (paper, atlas, sweep):  # each runs on the sweep runner
+        _cluster_options(p)
+    for p in (atlas, sweep):
         p.add_argument(
             "--workers", type=int, help="worker processes of the local cluster (default: one per core)"
         )
@@ -71,37 +84,54 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"--workers must be at least 1, got {args.workers}")
         if args.command == "paper" and args.sweep_runs < 1:
             raise UsageError(f"--sweep-runs must be at least 1, got {args.sweep_runs}")
+        link = {}
+        if args.command != "figures":
+            link = scheduler_settings(args.scheduler, args.tls_ca, args.tls_cert, args.tls_key)
     except UsageError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
-        if args.command == "atlas":
-            from experiments.atlas.run import main as atlas_main
-
-            return atlas_main(
-                args.out,
-                args.quick,
-                args.scheduler,
-                args.workers,
-                args.resume,
-                args.keep_logs,
-                args.controllers,
-                args.axes,
-            )
-        if args.command == "sweep":
-            from experiments.spec_sweep import main as sweep_main
-
-            return sweep_main(args.spec, args.out, args.scheduler, args.workers, args.resume, args.keep_logs)
-        if args.command == "figures":
-            from experiments.paper.figures import main as figures_main
-
-            return figures_main(args.folder)
-        from experiments.paper.run import main as paper_main
-
-        return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler)
+        with _dask_config(link):
+            return _run(args)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _dask_config(settings: dict) -> contextlib.AbstractContextManager:
+    """Dask's config holding the scheduler link's settings while the experiment runs."""
+    if not settings:
+        return contextlib.nullcontext()
+    import dask
+
+    return dask.config.set(settings)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.command == "atlas":
+        from experiments.atlas.run import main as atlas_main
+
+        return atlas_main(
+            args.out,
+            args.quick,
+            args.scheduler,
+            args.workers,
+            args.resume,
+            args.keep_logs,
+            args.controllers,
+            args.axes,
+        )
+    if args.command == "sweep":
+        from experiments.spec_sweep import main as sweep_main
+
+        return sweep_main(args.spec, args.out, args.scheduler, args.workers, args.resume, args.keep_logs)
+    if args.command == "figures":
+        from experiments.paper.figures import main as figures_main
+
+        return figures_main(args.folder)
+    from experiments.paper.run import main as paper_main
+
+    return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler)
 
 
 if __name__ == "__main__":

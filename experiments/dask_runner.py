@@ -2,8 +2,10 @@
 and gathered with as_completed, each result written to disk the moment it arrives.
 
 By default the cluster is an embedded LocalCluster on 127.0.0.1, one single-threaded worker
-process per core; `scheduler="tcp://HOST:8786"` uses a running cluster instead. What travels is
-a task's parameters out and its result back (small JSON-able values), never logs or files.
+process per core; `scheduler="tls://HOST:8786"` (or tcp://) uses a running cluster instead, a
+tls:// one with the certificates of Dask's config (distributed.comm.tls.*, which
+experiments.cluster_security checks and the --tls-* flags set). What travels is a task's
+parameters out and its result back (small JSON-able values), never logs or files.
 
 A task is a top-level function and its parameters. Results go to OUT/tasks/NNNNN.json (written
 to a temporary name, then renamed, so a killed sweep leaves only whole files). With resume, a
