@@ -34,3 +34,15 @@ def test_help_lists_each_targets_variables():
     ):
         assert variable in text, variable
     assert "make clean       remove build/" in text
+
+
+def test_paper_atlas_and_sweep_take_a_tls_scheduler_and_its_files():
+    tls = ["SCHEDULER=tls://10.0.0.5:8786", "TLS_CA=ca.pem", "TLS_CERT=client.pem", "TLS_KEY=client.key"]
+    for target in ("paper", "atlas", "sweep"):
+        assert (
+            "--scheduler tls://10.0.0.5:8786 --tls-ca ca.pem --tls-cert client.pem --tls-key client.key"
+            in _dry(target, *tls)
+        ), target
+        assert "--tls-" not in _dry(target)
+    text = subprocess.run(["make", "help"], cwd=REPO, capture_output=True, text=True, timeout=60).stdout
+    assert all(v in text for v in ("TLS_CA=", "TLS_CERT=", "TLS_KEY="))

@@ -8,8 +8,10 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import socket
+import ssl
 import subprocess
 import sys
 import threading
@@ -19,9 +21,11 @@ from pathlib import Path
 import pytest
 from simhost import REPO
 
+from experiments import spec_sweep
 from experiments.atlas import full_stack as atlas_full_stack
 from experiments.atlas import points as atlas
 from experiments.atlas.run import run_atlas
+from experiments.cluster_security import scheduler_settings
 from experiments.dask_runner import Task, run_sweep
 
 DASK = Path(sys.executable).parent / "dask"
@@ -49,10 +53,17 @@ def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> None:
 
 
 class Cluster:
-    def __init__(self, workers: int) -> None:
+    """A scheduler and workers on 127.0.0.1; over tls:// when given the cluster's TLS files
+    (ca, cert, key: PEM paths), which the scheduler and the workers both present."""
+
+    def __init__(self, workers: int, tls: tuple[Path, Path, Path] | None = None) -> None:
         port = _free_port()
-        self.address = f"tcp://127.0.0.1:{port}"
+        self.address = f"{'tls' if tls else 'tcp'}://127.0.0.1:{port}"
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+        secure = []
+        if tls:
+            for flag, path in zip(("--tls-ca-file", "--tls-cert", "--tls-key"), tls, strict=True):
+                secure += [flag, str(path)]
         self.scheduler = _start(
             [
                 str(DASK),
@@ -61,6 +72,8 @@ class Cluster:
                 "127.0.0.1",
                 "--port",
                 str(port),
+                *(["--protocol", "tls"] if tls else []),
+                *secure,
                 "--no-dashboard",
                 "--dashboard-address",
                 "127.0.0.1:0",
@@ -70,15 +83,25 @@ class Cluster:
         self.workers = [
             _start(
                 [str(DASK), "worker", self.address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard"]
-                + ["--host", "127.0.0.1", "--name", f"w{i}"],
+                + ["--host", "127.0.0.1", "--name", f"w{i}", *secure],
                 **quiet,
             )
             for i in range(workers)
         ]
         from dask.distributed import Client
+        from distributed.security import Security
 
-        with Client(self.address, timeout=30) as client:
-            client.wait_for_workers(workers, timeout=60)
+        security = None
+        if tls:  # the nodes' own files do for a client too
+            security = Security(
+                tls_ca_file=str(tls[0]), tls_client_cert=str(tls[1]), tls_client_key=str(tls[2])
+            )
+        try:
+            with Client(self.address, timeout=30, security=security) as client:
+                client.wait_for_workers(workers, timeout=60)
+        except BaseException:
+            self.close()
+            raise
 
     def close(self) -> None:
         for proc in [*self.workers, self.scheduler]:
@@ -247,3 +270,151 @@ def test_a_failing_task_is_retried_once_reported_with_its_parameters_and_the_swe
     assert len(list(attempts.glob("2-*"))) == 2  # tried, then retried once
     assert all(len(list(attempts.glob(f"{n}-*"))) == 1 for n in (0, 1, 3))
     assert json.loads((tmp_path / "out" / "failed.json").read_text())[0]["index"] == 2
+
+
+# --- a cluster over tls:// (experiments.cluster_security) ---
+
+TINY_SPEC = """engine = "batch"
+controllers = ["proposed"]
+seed = 5
+duration_s = 2.0
+[axes]
+motor_model_error = [1.2]
+"""
+
+
+def _openssl(command: str, folder: Path) -> None:
+    subprocess.run(["openssl", *command.split()], cwd=folder, check=True, capture_output=True, timeout=30)
+
+
+def _certificates(folder: Path) -> dict[str, Path]:
+    """A CA with a node certificate (scheduler and workers) and a client certificate, made as in
+    experiments/README.md, and a second CA with a client certificate of its own."""
+    folder.mkdir()
+    (folder / "leaf.ext").write_text(
+        "basicConstraints=CA:FALSE\nkeyUsage=digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n"
+    )
+    ec = "-newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes"
+    for ca, leaves in (("ca", ("node", "client")), ("other-ca", ("rogue",))):
+        _openssl(f"req -x509 {ec} -days 1 -subj /CN={ca} -keyout {ca}.key -out {ca}.pem", folder)
+        for name in leaves:
+            _openssl(f"req -new {ec} -subj /CN={name} -keyout {name}.key -out {name}.csr", folder)
+            _openssl(
+                f"x509 -req -in {name}.csr -CA {ca}.pem -CAkey {ca}.key -CAcreateserial -days 1 "
+                f"-extfile leaf.ext -out {name}.pem",
+                folder,
+            )
+    return {p.stem if p.suffix == ".pem" else p.name: p for p in folder.iterdir()}
+
+
+@pytest.fixture(scope="module")
+def tls_cluster(tmp_path_factory):
+    if shutil.which("openssl") is None:
+        pytest.skip("needs the openssl command")
+    certs = _certificates(tmp_path_factory.mktemp("tls") / "certs")
+    c = Cluster(1, tls=(certs["ca"], certs["node"], certs["node.key"]))
+    yield c, certs
+    c.close()
+
+
+def _tls_flags(certs: dict[str, Path], client: str) -> list[str]:
+    return [
+        "--tls-ca",
+        str(certs["ca"]),
+        "--tls-cert",
+        str(certs[client]),
+        "--tls-key",
+        str(certs[f"{client}.key"]),
+    ]
+
+
+def test_a_sweep_runs_on_a_tls_cluster_with_the_certificates_from_flags_or_dask_config(tls_cluster, tmp_path):
+    import dask
+
+    from experiments.__main__ import main
+
+    cluster, certs = tls_cluster
+    spec = tmp_path / "spec.toml"
+    spec.write_text(TINY_SPEC)
+    sweep = ["sweep", "--spec", str(spec), "--scheduler", cluster.address]
+    assert main([*sweep, "--out", str(tmp_path / "flags"), *_tls_flags(certs, "client")]) == 0
+    config = {
+        "distributed.comm.tls.ca-file": str(certs["ca"]),
+        "distributed.comm.tls.client.cert": str(certs["client"]),
+        "distributed.comm.tls.client.key": str(certs["client.key"]),
+    }
+    with dask.config.set(config):  # as distributed.yaml or DASK_DISTRIBUTED__COMM__TLS__... would
+        assert main([*sweep, "--out", str(tmp_path / "config")]) == 0
+    tasks, _ = spec_sweep.tasks_for(spec_sweep.load_spec(spec))
+    here = [t.function(**t.params) for t in tasks]  # the same tasks computed in this process
+    for out in ("flags", "config"):
+        stored = [
+            json.loads(f.read_text())["result"] for f in sorted((tmp_path / out / "tasks").glob("*.json"))
+        ]
+        assert stored == json.loads(json.dumps(here))
+    assert (tmp_path / "flags/results.json").read_bytes() == (tmp_path / "config/results.json").read_bytes()
+
+
+def test_a_tls_cluster_refuses_a_client_without_its_certificate(tls_cluster, tmp_path, capsys):
+    from experiments.__main__ import main
+
+    cluster, certs = tls_cluster
+    port = int(cluster.address.rsplit(":", 1)[1])
+
+    def first_byte(client: str | None) -> bytes:
+        """A TLS connection that trusts the cluster's CA, with the client certificate or none."""
+        ctx = ssl.create_default_context(cafile=str(certs["ca"]))
+        ctx.check_hostname = False  # the CA is the cluster's own; Dask checks no host names either
+        if client:
+            ctx.load_cert_chain(certs[client], certs[f"{client}.key"])
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as raw, ctx.wrap_socket(raw) as conn:
+            return conn.recv(1)
+
+    assert first_byte("client")  # with the certificate the scheduler talks
+    with pytest.raises(ssl.SSLError, match="CERTIFICATE_REQUIRED"):
+        first_byte(None)
+    spec = tmp_path / "spec.toml"
+    spec.write_text(TINY_SPEC)
+    out = tmp_path / "out"
+    rogue = ["sweep", "--spec", str(spec), "--out", str(out), "--scheduler", cluster.address]
+    assert main([*rogue, *_tls_flags(certs, "rogue")]) == 1  # signed by another CA
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+    assert not list((out / "tasks").glob("*.json"))
+
+
+def test_tls_settings_are_checked_before_anything_runs(tmp_path, capsys):
+    from experiments.__main__ import main
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(TINY_SPEC)
+    sweep = ["sweep", "--spec", str(spec), "--out", str(tmp_path / "out")]
+    cases = [
+        (["--scheduler", "tls://127.0.0.1:1"], "needs --tls-ca and --tls-cert"),
+        (
+            [
+                "--scheduler",
+                "tls://127.0.0.1:1",
+                "--tls-ca",
+                str(spec),
+                "--tls-cert",
+                str(tmp_path / "no.pem"),
+            ],
+            f"--tls-cert: cannot read {tmp_path / 'no.pem'}",
+        ),
+        (["--scheduler", "tls://127.0.0.1:1", "--tls-ca", str(spec), "--tls-cert", str(spec)], "not a PEM"),
+        (["--scheduler", "tcp://127.0.0.1:1", "--tls-ca", str(spec)], "for a tls:// --scheduler"),
+    ]
+    for flags, message in cases:
+        assert main([*sweep, *flags]) == 2, flags
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_tcp_scheduler_on_another_host_warns_and_loopback_does_not(capsys):
+    assert scheduler_settings("tcp://192.0.2.1:8786", None, None, None) == {}
+    err = capsys.readouterr().err
+    assert "unencrypted and unauthenticated" in err and err.count("\n") == 1
+    for local in ("tcp://127.0.0.1:8786", "tcp://[::1]:8786", "localhost:8786"):
+        scheduler_settings(local, None, None, None)
+    assert capsys.readouterr().err == ""
