@@ -32,6 +32,26 @@ class _Counters(ctypes.Structure):
     ]
 
 
+class _Costs(ctypes.Structure):
+    """emu_costs_t: the cost model, in instruction cycles (csrc/emu_api.h)."""
+
+    _fields_ = [
+        (name, ctypes.c_uint32)
+        for name in (
+            "pass",
+            "sfr_access",
+            "rx_byte",
+            "rx_frame",
+            "rx_discard",
+            "tx_byte",
+            "tx_frame",
+            "isr_entry",
+            "isr_tick",
+            "isr_rx_byte",
+        )
+    ]
+
+
 # emu_plant_fn: (plant, dt_s, u_r_V, u_l_V, angles_rad out) -> 0, or nonzero to stop
 PLANT_STEP = ctypes.CFUNCTYPE(
     ctypes.c_int,
@@ -81,6 +101,7 @@ _SIGNATURES = {
     "emu_set_encoder": ([ctypes.c_uint32, ctypes.c_int64], None),
     "emu_set_supply": ([ctypes.c_double], None),
     "emu_get_counters": ([ctypes.POINTER(_Counters)], None),
+    "emu_get_costs": ([ctypes.POINTER(_Costs)], None),
 }
 
 
@@ -152,3 +173,9 @@ class Mcu:
         c = _Counters()
         self._lib.emu_get_counters(ctypes.byref(c))
         return {name: getattr(c, name) for name, _ in _Counters._fields_}
+
+    def costs(self) -> dict[str, int]:
+        """The cost model in force, in instruction cycles per unit of work (emu_costs_t)."""
+        c = _Costs()
+        self._lib.emu_get_costs(ctypes.byref(c))
+        return {name: getattr(c, name) for name, _ in _Costs._fields_}

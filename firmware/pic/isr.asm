@@ -1,0 +1,269 @@
+; hal_isr() of firmware/hal.c in PIC16F877 assembly, written as a tight mid-range interrupt
+; is, path for path and variable for variable, with the HAL's variables where the XC8 build
+; places them (firmware/README.md, RAM), so that gpsim can count its cycles per path
+; (python -m sim_mcu.pic16.gpsim; firmware/README.md, the interrupt's budget). After it, the
+; part of hal_init() the interrupt depends on and a super-loop stand-in.
+;
+;   gpasm -o build/pic/isr.hex firmware/pic/isr.asm
+
+        list    p=16f877, r=dec        ; numbers are decimal unless 0x
+        #include <p16f877.inc>
+        errorlevel -302                 ; "not in bank 0": every bank select below is deliberate
+
+        __config _HS_OSC & _WDT_OFF & _PWRTE_ON & _BODEN_ON & _LVP_OFF & _CP_OFF
+
+RING_MASK       equ     0x1F            ; RING_SIZE 32
+RING_FULL_MASK  equ     0xE0            ; (head - tail) >= 32 <=> a bit of 7..5 is set
+DIR_RIGHT       equ     1               ; RB1: right direction latch, 1 = reverse
+DIR_LEFT        equ     2               ; RB2: left direction latch, 1 = reverse
+        ifdef   TICKS_PER_SAMPLE            ; gpasm -D TICKS_PER_SAMPLE=n
+SAMPLE_TICKS    equ     TICKS_PER_SAMPLE
+        else
+SAMPLE_TICKS    equ     32              ; period_ms 16 x HAL_TICKS_PER_MS 2
+        endif
+
+; Common RAM (any bank): the context save, then the interrupt's locals.
+        cblock  0x70
+        w_save, status_save, pclath_save, fsr_save
+        isr_t0, isr_hi, isr_lo, isr_portb, isr_pr_lo, isr_pr_hi
+        endc
+; Bank 1, after the decoder's 48 bytes (0xA0-0xCF): the HAL's interrupt-side scalars.
+        cblock  0xD0
+        count_r:2, count_l:2, latched_l:2, latched_r:2, tmr1_last:2
+        rx_lost, sample_count, sample_left, sample_ticks, tick_count, tmr0_last
+        endc
+; Bank 3: rx_ring, reached through FSR with IRP set (0x190-0x1AF), head and tail after it.
+        cblock  0x190
+        rx_buf:32, rx_head, rx_tail
+        endc
+
+        org     0x0000
+        goto    init
+
+        org     0x0004
+isr:
+        movwf   w_save                  ; context: W, STATUS, PCLATH, FSR
+        swapf   STATUS, W               ; SWAPF leaves the flags alone
+        clrf    STATUS                  ; bank 0, IRP 0
+        movwf   status_save
+        movf    PCLATH, W
+        movwf   pclath_save
+        clrf    PCLATH                  ; the gotos below are in page 0
+        movf    FSR, W
+        movwf   fsr_save
+rx_loop:                                ; while (RCIF): drain the 2-byte FIFO
+        btfss   PIR1, RCIF
+        goto    rx_done
+        bsf     STATUS, RP0
+        bsf     STATUS, RP1             ; bank 3: the ring's indices
+        movf    rx_tail, W
+        subwf   rx_head, W
+        andlw   RING_FULL_MASK
+        btfss   STATUS, Z
+        goto    rx_full
+rx_put:
+        movf    rx_head, W              ; buf[head & RING_MASK] = RCREG; head++
+        andlw   RING_MASK
+        addlw   low rx_buf
+        movwf   FSR
+        incf    rx_head, F
+        bcf     STATUS, RP0
+        bcf     STATUS, RP1             ; bank 0 for RCREG
+        bsf     STATUS, IRP             ; INDF reaches 0x190-0x1AF
+        movf    RCREG, W
+        movwf   INDF
+        goto    rx_loop
+rx_full:
+        bcf     STATUS, RP1             ; bank 1
+        incf    rx_lost, F
+        bcf     STATUS, RP0
+        movf    RCREG, W                ; the byte is read (the FIFO pops) and dropped
+        goto    rx_loop
+rx_done:
+        btfss   RCSTA, OERR             ; an overrun stops the receiver until CREN toggles
+        goto    tick_test
+rx_oerr:
+        bsf     STATUS, RP0
+        incf    rx_lost, F
+        bcf     STATUS, RP0
+        bcf     RCSTA, CREN
+        bsf     RCSTA, CREN
+tick_test:
+        btfss   PIR1, TMR2IF
+        goto    isr_exit
+tick:                                   ; the counters and the latches at one instant
+        movf    TMR0, W
+        movwf   isr_t0
+        movf    TMR1H, W
+        movwf   isr_hi
+        movf    TMR1L, W
+        movwf   isr_lo
+        movf    PORTB, W
+        movwf   isr_portb
+        bcf     PIR1, TMR2IF
+t1_check:
+        movf    TMR1H, W                ; TMR1L carried into TMR1H between the reads: again
+        xorwf   isr_hi, W
+        btfsc   STATUS, Z
+        goto    t1_read
+t1_reread:
+        movf    TMR1H, W
+        movwf   isr_hi
+        movf    TMR1L, W
+        movwf   isr_lo
+t1_read:
+        bsf     STATUS, RP0             ; bank 1 to the end
+        movf    tmr1_last, W            ; pulses_right = t1 - tmr1_last; tmr1_last = t1
+        subwf   isr_lo, W
+        movwf   isr_pr_lo
+        movf    tmr1_last+1, W
+        btfss   STATUS, C
+        incf    tmr1_last+1, W          ; the low byte's borrow
+        subwf   isr_hi, W
+        movwf   isr_pr_hi
+        movf    isr_lo, W
+        movwf   tmr1_last
+        movf    isr_hi, W
+        movwf   tmr1_last+1
+        btfsc   isr_portb, DIR_RIGHT    ; count_r -= or += pulses_right
+        goto    right_rev
+        movf    isr_pr_lo, W
+        addwf   count_r, F
+        btfsc   STATUS, C
+        incf    count_r+1, F
+        movf    isr_pr_hi, W
+        addwf   count_r+1, F
+        goto    left
+right_rev:
+        movf    isr_pr_lo, W
+        subwf   count_r, F
+        btfss   STATUS, C
+        decf    count_r+1, F
+        movf    isr_pr_hi, W
+        subwf   count_r+1, F
+left:
+        movf    tmr0_last, W            ; pulses_left = t0 - tmr0_last, in W
+        subwf   isr_t0, W
+        btfsc   isr_portb, DIR_LEFT     ; count_l -= or += pulses_left
+        goto    left_rev
+        addwf   count_l, F
+        btfsc   STATUS, C
+        incf    count_l+1, F
+        goto    left_done
+left_rev:
+        subwf   count_l, F
+        btfss   STATUS, C
+        decf    count_l+1, F
+left_done:
+        movf    isr_t0, W
+        movwf   tmr0_last
+        incf    tick_count, F
+        decfsz  sample_left, F
+        goto    isr_exit
+latch:                                  ; a sample instant: latch both counts
+        movf    sample_ticks, W
+        movwf   sample_left
+        movf    count_r, W
+        movwf   latched_r
+        movf    count_r+1, W
+        movwf   latched_r+1
+        movf    count_l, W
+        movwf   latched_l
+        movf    count_l+1, W
+        movwf   latched_l+1
+        incf    sample_count, F
+isr_exit:
+        movf    fsr_save, W
+        movwf   FSR
+        movf    pclath_save, W
+        movwf   PCLATH
+        swapf   status_save, W
+        movwf   STATUS                  ; the interrupted code's bank and flags
+        swapf   w_save, F
+        swapf   w_save, W               ; W back without touching Z
+isr_ret:
+        retfie
+
+; hal_init()'s registers for the interrupt's sources, in its order.
+init:
+        bsf     STATUS, RP0             ; bank 1
+        movlw   0x06
+        movwf   ADCON1                  ; PORTA and PORTE digital
+        movlw   0xFF
+        movwf   TRISA                   ; RA4/T0CKI: left encoder A
+        movwf   TRISB                   ; RB1, RB2: direction latches
+        movlw   0xC1
+        movwf   TRISC                   ; RC7/RX, RC6/TX, RC0/T1CKI in
+        movlw   (1 << NOT_RBPU) | (1 << T0CS) | (1 << PSA)
+        movwf   OPTION_REG              ; TMR0 counts T0CKI rising edges, no prescaler
+        movlw   .249
+        movwf   PR2                     ; 250 Tcy PWM period
+        movlw   .10
+        movwf   SPBRG                   ; BRGH = 1: 113,636 baud
+        movlw   (1 << TXEN) | (1 << BRGH)
+        movwf   TXSTA
+        clrf    count_r
+        clrf    count_r+1
+        clrf    count_l
+        clrf    count_l+1
+        clrf    latched_r
+        clrf    latched_r+1
+        clrf    latched_l
+        clrf    latched_l+1
+        clrf    tmr1_last
+        clrf    tmr1_last+1
+        clrf    tmr0_last
+        clrf    rx_lost
+        clrf    sample_count
+        clrf    tick_count
+        movlw   SAMPLE_TICKS
+        movwf   sample_ticks
+        movwf   sample_left
+        bsf     STATUS, RP1             ; bank 3
+        clrf    rx_head
+        clrf    rx_tail
+        clrf    STATUS                  ; bank 0
+        clrf    TMR0
+        clrf    TMR1H
+        clrf    TMR1L
+        movlw   (1 << TMR1CS) | (1 << TMR1ON)
+        movwf   T1CON                   ; TMR1 counts T1CKI rising edges, synchronised
+        movlw   (.9 << TOUTPS0) | (1 << TMR2ON)
+        movwf   T2CON                   ; postscale 1:10: TMR2IF every 2,500 Tcy
+        movlw   (1 << SPEN) | (1 << CREN)
+        movwf   RCSTA
+        bsf     STATUS, RP0
+        movlw   (1 << RCIE) | (1 << TMR2IE)
+        movwf   PIE1
+        bcf     STATUS, RP0
+        clrf    TMR2
+        bcf     PIR1, TMR2IF
+        movlw   (1 << PEIE) | (1 << GIE)
+        movwf   INTCON
+
+; The super-loop stand-in: it keeps interrupts off for about 700 Tcy in every 5,000, as
+; hal_take_samples() and hal_uart_take_overruns() do for a few cycles, but long enough for
+; two received bytes to wait in the FIFO now and then; and it empties the ring.
+main_loop:
+        bcf     INTCON, GIE
+        movlw   .233                    ; 233 x 3 Tcy
+        movwf   0x20
+di_wait:
+        decfsz  0x20, F
+        goto    di_wait
+        bsf     INTCON, GIE
+        movlw   .255
+        movwf   0x21
+ei_wait:                                ; about 4,300 Tcy
+        nop
+        nop
+        decfsz  0x21, F
+        goto    ei_wait
+        bsf     STATUS, RP0
+        bsf     STATUS, RP1
+        movf    rx_head, W              ; the consumer's side: take every byte
+        movwf   rx_tail
+        clrf    STATUS
+        goto    main_loop
+
+        end
