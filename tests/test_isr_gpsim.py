@@ -6,7 +6,9 @@ bytes sent on RC7/RX, and splits each interrupt's cycles into the cost model's t
 every instruction's cycles and the scenario is fixed, so the counts are exact: they are pinned here
 as firmware/README.md states them. The emulator's model (emu_costs_t) must never be below them (the
 emulator must not make the chip look faster than it is) and may exceed them by at most 20 %, the
-hand count's margin: a larger gap means the budget's figures no longer describe the chip.
+hand count's margin: a larger gap means the budget's figures no longer describe the chip. The run
+also checks that the assembly does hal_isr()'s job (the ring, the counts, the latches); broken
+variants of it are refused.
 Skipped, saying why, without gpasm or gpsim (`.ci/run` installs gputils and gpsim).
 """
 
@@ -65,10 +67,23 @@ def test_the_emulators_cost_model_is_never_below_gpsim_and_within_its_margin(cos
     )
 
 
-def test_an_interrupt_that_loses_received_bytes_is_refused(tmp_path: Path):
-    # The ring's head never advances: every byte lands in the same slot, and the check sees it.
-    broken = DEFAULT_ASM.read_text().replace("        incf    rx_head, F\n", "        nop\n", 1)
-    assert broken != DEFAULT_ASM.read_text()
-    (tmp_path / "isr.asm").write_text(broken)
-    with pytest.raises(GpsimError, match="the ring holds"):
+@pytest.mark.parametrize(
+    ("line", "instead", "error"),
+    [
+        # every byte lands in the same slot
+        pytest.param("        incf    rx_head, F\n", "        nop\n", "the ring holds", id="head-stuck"),
+        pytest.param(
+            "btfsc   isr_portb, DIR_RIGHT",
+            "btfss   isr_portb, DIR_RIGHT",
+            "arithmetic",
+            id="right-direction-inverted",
+        ),
+        pytest.param("        movwf   latched_l+1\n", "        nop\n", "arithmetic", id="half-a-latch"),
+    ],
+)
+def test_an_interrupt_that_does_not_do_hal_isrs_job_is_refused(line, instead, error, tmp_path: Path):
+    source = DEFAULT_ASM.read_text()
+    assert line in source
+    (tmp_path / "isr.asm").write_text(source.replace(line, instead, 1))
+    with pytest.raises(GpsimError, match=error):
         measure(tmp_path / "isr.asm")

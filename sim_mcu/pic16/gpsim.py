@@ -170,6 +170,8 @@ _SYMBOL = re.compile(r"^(\w+) +([0-9A-F]{8})$", re.MULTILINE)
 class _Interrupt:
     at: dict[str, list[int]]  # label -> the cycles at which the interrupt reached it
     portb: int = 0  # PORTB as the tick read it
+    tmr0: int = 0  # ... and the counters
+    tmr1: int = 0
 
     @property
     def total(self) -> int:
@@ -229,6 +231,10 @@ def _run(cod: Path) -> tuple[list[_Interrupt], dict[int, int]]:
                     session.command("isr_hi = isr_hi ^ 0xff")
             elif label == "isr_ret" and "tick" in irq.at:
                 irq.portb = _value(session.command("isr_portb")[0], "isr_portb")
+                irq.tmr0 = _value(session.command("isr_t0")[0], "isr_t0")
+                irq.tmr1 = _value(session.command("isr_hi")[0], "isr_hi") << 8 | _value(
+                    session.command("isr_lo")[0], "isr_lo"
+                )
         dump, _ = session.command("dump r")
     finally:
         session.close()
@@ -281,10 +287,28 @@ def _split(interrupts: list[_Interrupt]) -> IsrCycles:
     return IsrCycles(entry + VECTOR_TCY, rx_byte, tick, latch, reread, len(done))
 
 
+def _expected_counts(interrupts: list[_Interrupt]) -> tuple[int, int, int, int]:
+    """hal_isr()'s arithmetic on the counter values each tick read: count_r, count_l and their
+    values at the last sample instant."""
+    count_r = count_l = last_r = last_l = tmr0_last = tmr1_last = 0
+    for irq in interrupts:
+        if "tick" not in irq.at:
+            continue
+        right_rev, left_rev = irq.directions
+        pulses_r, pulses_l = (irq.tmr1 - tmr1_last) & 0xFFFF, (irq.tmr0 - tmr0_last) & 0xFF
+        count_r = (count_r - pulses_r if right_rev else count_r + pulses_r) & 0xFFFF
+        count_l = (count_l - pulses_l if left_rev else count_l + pulses_l) & 0xFFFF
+        tmr0_last, tmr1_last = irq.tmr0, irq.tmr1
+        if "latch" in irq.at:
+            last_r, last_l = count_r, count_l
+    return count_r, count_l, last_r, last_l
+
+
 def _check_state(interrupts: list[_Interrupt], ram: dict[int, int], symbols: dict[str, int]) -> None:
-    """The assembly does the interrupt's job: a slot of the ring for every byte sent, in order,
-    and every tick and sample instant counted. gpsim 0.31 hands the second RCREG read of a full
-    FIFO the first byte again (on the chip it is the second byte), so such a slot may hold either."""
+    """The assembly does the interrupt's job: a slot of the ring for every byte sent, in order;
+    every tick and sample instant counted; the running and latched counts as hal_isr() makes them
+    from the counters it read. gpsim 0.31 hands the second RCREG read of a full FIFO the first
+    byte again (on the chip it is the second byte), so such a slot may hold either."""
     second = {
         sum(irq.n_bytes for irq in interrupts[:i]) + 1 for i, irq in enumerate(interrupts) if irq.n_bytes == 2
     }
@@ -296,6 +320,12 @@ def _check_state(interrupts: list[_Interrupt], ram: dict[int, int], symbols: dic
     if ram[symbols["tick_count"]] != ticks or ram[symbols["sample_count"]] != ticks // SAMPLE_TICKS:
         raise GpsimError(
             f"tick_count {ram[symbols['tick_count']]}, sample_count {ram[symbols['sample_count']]} after {ticks} ticks"
+        )
+    names = ("count_r", "count_l", "latched_r", "latched_l")
+    got = tuple(ram[symbols[name]] | ram[symbols[name] + 1] << 8 for name in names)
+    if got != _expected_counts(interrupts):
+        raise GpsimError(
+            f"{', '.join(names)} are {got}, hal_isr()'s arithmetic gives {_expected_counts(interrupts)}"
         )
 
 
