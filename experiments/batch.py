@@ -7,7 +7,7 @@ the analytic plant, with the very same functions, stepped on arrays: the plant's
 disturbance and payload events,
 the encoder counts (sim_mcu.plants.interface.encoder_counts, 16-bit wrapped, count_delta across the wrap),
 odometry (host.control.odometry), the controller every period (the registry's controller, reset
-for N robots), and its demand saturated and quantized to a duty (host.control.actuator), held for
+for N robots; a controller for one robot only, a copy per robot, stepped in turn), and its demand saturated and quantized to a duty (host.control.actuator), held for
 the period. Each robot has its own mass, inertia, disturbance amplitude, payload and initial pose;
 the controllers are given the nominal RobotParams (except computed torque, which knows each
 robot's own m and I, as it is the ideal reference). The indices are the paper's, on the true pose
@@ -29,6 +29,7 @@ indices on the nominal circle.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -164,6 +165,57 @@ def _sliced(value, block: slice, n: int):
     return value
 
 
+def _item(value, k: int, n: int):
+    """Robot k's share of a per-robot value as Python numbers: arrays of shape (N,) indexed,
+    tuples, NamedTuples and dataclasses (RobotParams) item by item, the rest as is."""
+    if isinstance(value, np.ndarray) and value.shape[:1] == (n,):
+        return value[k].item()
+    if isinstance(value, (tuple, list)):
+        items = [_item(v, k, n) for v in value]
+        return type(value)(*items) if hasattr(value, "_fields") else type(value)(items)
+    if isinstance(value, RobotParams):
+        return replace(value, **{f.name: _item(getattr(value, f.name), k, n) for f in fields(value)})
+    return value
+
+
+def _resets_for(ctrl, robots: int) -> str:
+    """Reset ctrl for robots at once; "" when it did, else why it steps one robot at a time: it
+    says so (batch = False) or its reset(robots=N) raised."""
+    if not getattr(ctrl, "batch", True):
+        return "it declares batch = False"
+    try:
+        ctrl.reset(robots)
+    except Exception as exc:  # noqa: BLE001 - a plug-in's reset may refuse N robots any way it likes
+        return f"its reset(robots={robots}) raised {type(exc).__name__}: {exc}"
+    return ""
+
+
+_SAID: set[str] = set()  # the controllers the one-at-a-time note was printed for, in this process
+
+
+def _say_once(name: str, why: str) -> None:
+    if name not in _SAID:
+        _SAID.add(name)
+        print(f"batch: controller {name!r} runs one robot at a time ({why})", file=sys.stderr, flush=True)
+
+
+class _OneByOne:
+    """A controller for one robot, run on each robot of a block in turn: a copy per robot, each
+    stepped on its robot's floats (a robot that lost its SAMPLE is not stepped)."""
+
+    def __init__(self, controllers: list) -> None:
+        self.controllers = controllers  # reset for one robot by make_controller
+
+    def step(self, m: Measurement, lost) -> tuple[np.ndarray, np.ndarray]:
+        n = len(self.controllers)
+        u = np.zeros((2, n))
+        for k, ctrl in enumerate(self.controllers):
+            if lost is None or not lost[k]:
+                cmd = ctrl.step(_item(m, k, n))
+                u[:, k] = cmd.u_r_V, cmd.u_l_V
+        return u[0], u[1]
+
+
 class _Team:
     """Controllers, each stepping its own contiguous block of the fleet (one block: the whole)."""
 
@@ -180,7 +232,10 @@ class _Team:
             )
             mass, inertia = (_sliced(k, block, n) for k in known)
             ctrl = make_controller(name, robot, s, true_mass_kg=mass, true_inertia_kgm2=inertia)
-            ctrl.reset(size)
+            refused = _resets_for(ctrl, size)
+            if refused:
+                _say_once(name, refused)
+                ctrl = _OneByOne([make_controller(name, _item(robot, k, size), s) for k in range(size)])
             self.blocks.append((name, ctrl, block))
 
     def step(self, m: Measurement, lost: np.ndarray | None):
@@ -195,6 +250,8 @@ class _Team:
 
     def _step_block(self, i: int, m: Measurement, lost):
         _, ctrl, _ = self.blocks[i]
+        if isinstance(ctrl, _OneByOne):
+            return ctrl.step(m, lost)
         before = dict(vars(ctrl)) if lost is not None else None
         cmd = ctrl.step(m)
         if lost is not None:
@@ -245,7 +302,7 @@ def run_batch(
     pwm_max: int = PWM_MAX,
     conditions: Conditions = Conditions(),
 ) -> BatchResult:
-    """Run the named controller (host.control.registry.CONTROLLERS) on every robot of the fleet
+    """Run the named controller (host.control.registry.CONTROLLERS, or a plug-in spec) on every robot of the fleet
     (default: the nominal robot) over the scenario; the reference is the scenario's. robot is the
     true robot (its fields may be arrays of shape (N,): a gear ratio or an encoder per robot);
     conditions says what else differs from the nominal run. Several controllers (a sequence of

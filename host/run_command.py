@@ -4,7 +4,8 @@ Prints a live progress bar, then a summary table; writes log.csv (as it goes), s
 plot.png and run.mcap (host/recording/recorder.py; not with --no-record) into the output folder, and with
 --live serves the run's channels to Foxglove as it goes (host/recording/live.py). Exit codes: 0 done, 1 the link died or the MCU failed during
 the run (everything up to then is saved), 2 bad input or a device that cannot be set up
-(nothing was run), 130 Ctrl-C and 143 SIGTERM or SIGHUP (the motors are stopped and everything is
+(nothing was run), or a controller that commanded a voltage that is not a finite number (the
+run stops there, its motors stopped, everything up to then saved), 130 Ctrl-C and 143 SIGTERM or SIGHUP (the motors are stopped and everything is
 saved).
 """
 
@@ -44,7 +45,7 @@ from host.run import (
     hello,
     log_columns,
 )
-from host.session import ControlSession
+from host.session import ControllerFault, ControlSession
 from model.config_file import REPO_ROOT, ConfigError, display_path
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario, scenario_note
@@ -173,7 +174,7 @@ def run(args: RunArgs) -> int:
         except LinkError as exc:
             print(f"host run: error: {exc}", file=sys.stderr)
             return EXIT_USAGE
-        out = args.out or default_out(args.trajectory, args.controller)
+        out = args.out or default_out(args.trajectory, setup.controller.name)
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -270,6 +271,8 @@ def _run_session(link, session, setup, duration, out, args, recording: Recording
         outcome, code = "interrupted (Ctrl-C)", EXIT_INTERRUPTED
     except Terminated as exc:
         outcome, code = f"terminated ({exc})", EXIT_TERMINATED
+    except ControllerFault as exc:  # a plug-in's NaN: its sample is not sent, STOP is
+        outcome, code = f"failed: {exc}; the motors were stopped", EXIT_USAGE
     except LinkDead as exc:
         outcome, code = f"failed: {exc}", EXIT_FAILED
     except LinkError as exc:  # the MCU could not be set up: nothing ran

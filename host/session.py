@@ -72,6 +72,10 @@ class Metrics:
         }
 
 
+class ControllerFault(ValueError):
+    """The controller commanded a voltage that is not a finite number: the run must stop."""
+
+
 class Step(NamedTuple):
     duty_r: int
     duty_l: int
@@ -136,6 +140,11 @@ class ControlSession:
 
         ref = reference_at(self.reference, self.t_s)
         cmd = self.controller.step(Measurement(self.t_s, dt, self.pose, ds, dth, ref, velocity))
+        if not (math.isfinite(cmd.u_r_V) and math.isfinite(cmd.u_l_V)):
+            raise ControllerFault(
+                f"controller {self.controller.name!r} commanded u_r {cmd.u_r_V!r} V, u_l {cmd.u_l_V!r} V "
+                f"at sample {self.metrics.n} (t = {self.t_s:.3f} s)"
+            )
         supply = self.robot.supply_V
         duty_r = to_duty(cmd.u_r_V, supply, self.pwm_max)
         duty_l = to_duty(cmd.u_l_V, supply, self.pwm_max)
