@@ -25,13 +25,21 @@ def _parser() -> argparse.ArgumentParser:
     paper.add_argument("--sweep-runs", type=int, default=1000, help="robots per controller in the sweep")
     paper.add_argument("--quick", action="store_true", help="a short smoke run, not the paper's set-up")
     paper.add_argument("--scheduler", help="run the sweep on the Dask scheduler at tcp://HOST:8786")
+    paper.add_argument(
+        "--controller",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="a plug-in controller (module:factory, path/to/file.py:factory) run beside the baselines; repeatable",
+    )
     atlas = sub.add_parser("atlas", help="where each controller breaks: the robustness atlas")
     atlas.add_argument(
         "--out", type=Path, default=Path("runs/atlas"), help="output folder (default runs/atlas)"
     )
     atlas.add_argument("--quick", action="store_true", help="3 values per axis, 10 s runs: a smoke run")
     atlas.add_argument(
-        "--controllers", help="comma-separated atlas controllers to run (default: all, ablations included)"
+        "--controllers",
+        help="comma-separated atlas controllers or plug-in specs to run (default: all, ablations included)",
     )
     atlas.add_argument(
         "--axes",
@@ -98,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
             return figures_main(args.folder)
         from experiments.paper.run import main as paper_main
 
-        return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler)
+        return paper_main(args.out, args.sweep_runs, args.quick, args.scheduler, tuple(args.controller))
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -26,8 +26,11 @@ from experiments.atlas import points as atlas
 from experiments.atlas.report import plot_axis
 from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
 from experiments.full_stack import FullStackError
-from host.control.registry import CONTROLLERS
+from host.control.gains import load_settings
+from host.control.plugins import is_spec, resolve
+from host.control.registry import CONTROLLERS, make_controller
 from model.config_file import ConfigError, TomlTable, display_path, read_toml
+from model.robot import load_robot
 
 ENGINES = ("batch", "full_stack")
 FULL_STACK_AXES = ("motor_model_error", "gear_ratio", "payload", "sampling_period")
@@ -51,16 +54,30 @@ def load_spec(path: Path) -> SweepSpec:
     controllers = tuple(top.data.get("controllers", ()))
     top.used.add("controllers")
     known = (*CONTROLLERS, *atlas.ABLATIONS)
-    if not controllers or any(c not in known for c in controllers):
-        raise top.error("controllers", f"must be a non-empty list of {', '.join(known)}; got {controllers!r}")
-    if engine == "full_stack" and any(
-        c in atlas.ABLATIONS or c in ("mlp", "computed-torque") for c in controllers
+    if not controllers or any(
+        not isinstance(c, str) or (c not in known and not is_spec(c)) for c in controllers
     ):
         raise top.error(
             "controllers",
-            "on the full stack: proposed, proposed-ec, proposed-actuator or pi "
-            "(the others need a velocity or are ablations)",
+            f"must be a non-empty list of {', '.join(known)} or plug-in specs (module:factory, "
+            f"path/to/file.py:factory); got {controllers!r}",
         )
+    plugins = [c for c in controllers if c not in known]
+    try:  # each plug-in built and checked once, here, so that a bad one runs nothing
+        needs_velocity = {
+            c for c in plugins if make_controller(c, load_robot(), load_settings()).needs_velocity
+        }
+    except ValueError as exc:
+        raise top.error("controllers", str(exc)) from None
+    if engine == "full_stack" and any(
+        c in atlas.ABLATIONS or c in ("mlp", "computed-torque") or c in needs_velocity for c in controllers
+    ):
+        raise top.error(
+            "controllers",
+            "on the full stack: proposed, proposed-ec, proposed-actuator, pi or a plug-in that needs no "
+            "velocity (the others need a velocity or are ablations)",
+        )
+    controllers = tuple(resolve(c) for c in controllers)  # a file path travels to the workers whole
     table = top.table("axes")
     axes = {}
     for name in list(table.data):

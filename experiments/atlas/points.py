@@ -41,7 +41,8 @@ import numpy as np
 
 from experiments.batch import Conditions, Fleet, run_batch
 from host.control.gains import Settings, load_settings
-from host.control.registry import CONTROLLERS
+from host.control.plugins import PluginError, identity, is_spec, resolve
+from host.control.registry import CONTROLLERS, make_controller
 from model.config_file import did_you_mean
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario
@@ -325,8 +326,32 @@ def _selected(names: str | None, known: tuple[str, ...], what: str) -> tuple[str
 
 
 def selected_controllers(names: str | None) -> tuple[str, ...]:
-    """The atlas controllers a comma-separated list names (all for None)."""
-    return _selected(names, ATLAS_CONTROLLERS, "atlas controller")
+    """The atlas controllers a comma-separated list names (all for None), then its plug-in specs
+    (host/control/plugins.py) in the list's order, each resolved to travel to the workers."""
+    if names is None:
+        return ATLAS_CONTROLLERS
+    wanted = [n.strip() for n in names.split(",") if n.strip()]
+    specs = [n for n in wanted if n not in ATLAS_CONTROLLERS and is_spec(n)]
+    named = ",".join(n for n in wanted if n not in specs)
+    known = _selected(named, ATLAS_CONTROLLERS, "atlas controller") if named or not specs else ()
+    return (*known, *(resolve(spec) for spec in specs))
+
+
+def controller_identities(controllers: tuple[str, ...], settings: Settings) -> dict[str, dict]:
+    """Per controller (built-in, ablation or plug-in spec): its label in the results (a plug-in's
+    own name) and its identity (host.control.plugins.identity: name, module, source sha256,
+    gains). Builds and checks each plug-in once, so that a bad one is refused before anything
+    runs: a ValueError (PluginError) naming it, or a label that another controller has."""
+    robot, out, labels = load_robot(), {}, {}
+    for spec in controllers:
+        name, s = base_controller(spec, settings)
+        controller = make_controller(name, robot, s)
+        label = spec if spec in ATLAS_CONTROLLERS else controller.name
+        if label in labels.values() or (spec not in ATLAS_CONTROLLERS and label in ATLAS_CONTROLLERS):
+            raise PluginError(f"controller {spec!r}: its name {label!r} is another controller's; rename it")
+        labels[spec] = label
+        out[spec] = {**identity(spec, controller), "name": label}
+    return out
 
 
 def selected_axes(names: str | None) -> tuple[str, ...]:
@@ -491,7 +516,45 @@ def assemble(
             grid = [[at(c, point(**{xa: x, ya: y})) for x in xv] for y in yv]
             entry[c] = {k: [[cell[k] for cell in row] for row in grid] for k in ("I_x", "I_y", "diverged")}
         result_maps[name] = entry
-    return {"nominal": nominal, "axes": result_axes, "maps": result_maps}
+    return {
+        "nominal": nominal,
+        "axes": result_axes,
+        "maps": result_maps,
+        "scores": benchmark_scores(result_axes, controllers),
+    }
+
+
+# --- the benchmark's score -------------------------------------------------------------------------
+
+SCORE_WITHIN = 0.10  # a controller "is as good as the best" within this relative margin
+
+
+def axis_score(entry: dict, controllers: tuple[str, ...]) -> dict[str, float]:
+    """Per controller, the share of the axis's values at which its index I_x + I_y is within
+    SCORE_WITHIN of the smallest of all the controllers at that value; a diverged or missing run
+    is never within. 1: never worse than the best by more than 10 %; 0: never that close."""
+    values = entry["values"]
+
+    def index(c: str, k: int) -> float | None:
+        ix, iy, bad = entry[c]["I_x"][k], entry[c]["I_y"][k], entry[c]["diverged"][k]
+        return None if bad or ix is None or iy is None else ix + iy
+
+    hits = dict.fromkeys(controllers, 0)
+    for k in range(len(values)):
+        got = {c: index(c, k) for c in controllers}
+        best = min((i for i in got.values() if i is not None), default=None)
+        for c, i in got.items():
+            hits[c] += best is not None and i is not None and i <= (1.0 + SCORE_WITHIN) * best
+    return {c: hits[c] / len(values) for c in controllers}
+
+
+def benchmark_scores(result_axes: dict, controllers: tuple[str, ...]) -> dict:
+    """The benchmark: axis_score on every axis, their mean per controller, and the controllers
+    ranked by that mean (best first; ties in the run's order)."""
+    per_axis = {axis: axis_score(entry, controllers) for axis, entry in result_axes.items()}
+    mean = {c: float(np.mean([per_axis[a][c] for a in per_axis])) if per_axis else 0.0 for c in controllers}
+    ranking = sorted(controllers, key=lambda c: -mean[c])
+    return {"within": SCORE_WITHIN, "axes": per_axis, "mean": mean, "ranking": ranking}
 
 
 def assemble_best(tuning: list[tuple[str, Pass]], outcomes) -> dict:

@@ -304,6 +304,66 @@ def _section_breaking(results: dict) -> list[str]:
     return [*lines, ""]
 
 
+def _score_line(results: dict) -> str:
+    within = results["scores"]["within"]
+    return (
+        f"Score on an axis: the share of its values at which the controller's I_x + I_y is within {within:.0%} "
+        "of the best controller's at that value (a diverged run never is; experiments/atlas/points.py, "
+        "axis_score); mean: over the axes run. It ranks the controllers run together, nothing more."
+    )
+
+
+def _section_ranking(results: dict) -> list[str]:
+    sc = results["scores"]
+    axes = list(sc["axes"])
+    lines = [
+        "## Ranking",
+        "",
+        _score_line(results),
+        "",
+        "| rank | controller | mean score | " + " | ".join(axes) + " |",
+        "|---|---|---|" + "---|" * len(axes),
+    ]
+    for k, c in enumerate(sc["ranking"], 1):
+        cells = [f"{sc['axes'][a][c]:.2f}" for a in axes]
+        lines.append(f"| {k} | {c} | {sc['mean'][c]:.2f} | " + " | ".join(cells) + " |")
+    return [*lines, "", *_identities(results), ""]
+
+
+def _identities(results: dict) -> list[str]:
+    """Each controller's code: its module and the first 12 digits of its source's sha256."""
+    ids = results["setup"].get("identities", {})
+    if not ids:
+        return []
+    cells = [f"{c} = `{i['module']}` ({(i['sha256'] or 'no source')[:12]})" for c, i in ids.items()]
+    return [
+        "Code (module, sha256 of its source; gains in results.json, setup.identities): "
+        + "; ".join(cells)
+        + "."
+    ]
+
+
+def write_summary(results: dict) -> str:
+    """summary.md: one table to paste, a row per controller (ranked): its breaking points
+    (low / high) and score on each axis, and its mean score."""
+    sc = results["scores"]
+    axes = list(sc["axes"])
+    setup = results["setup"]
+    lines = [
+        f"Robustness atlas ({'quick, ' if setup['quick'] else ''}{setup['duration_s']:g} s runs of the "
+        "paper's circle): breaking points low / high (– none in range) and score per axis.",
+        "",
+        "| controller | mean score | "
+        + " | ".join(f"{a} (nominal {results['axes'][a]['nominal']:g})" for a in axes)
+        + " |",
+        "|---|---|" + "---|" * len(axes),
+    ]
+    for c in sc["ranking"]:
+        cells = [f"{_breaking_cell(results['axes'][a], c)} · {sc['axes'][a][c]:.2f}" for a in axes]
+        lines.append(f"| {c} | {sc['mean'][c]:.2f} | " + " | ".join(cells) + " |")
+    return "\n".join([*lines, "", _score_line(results), ""])
+
+
 def _section_best(results: dict) -> list[str]:
     tuning = results["setup"]["tuning"]
     factors = ", ".join(f"{f:.3g}" for f in tuning["factors"])
@@ -409,6 +469,7 @@ def write_report(results: dict, elapsed_s: float) -> str:
         ]
     sections = (
         _section_nominal,
+        _section_ranking,
         _section_adaptive,
         _section_actuator,
         _section_breaking,

@@ -10,10 +10,11 @@ from pathlib import Path
 
 from experiments.atlas import full_stack as atlas_full_stack
 from experiments.atlas import points as atlas
-from experiments.atlas.report import draw_figures, write_report
+from experiments.atlas.report import draw_figures, write_report, write_summary
 from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
 from experiments.full_stack import FullStackError
 from host.control.gains import load_settings
+from host.control.plugins import PluginError
 from model.config_file import display_path
 
 ATLAS_SEED = 13  # each task's seed is drawn from this and the task's index
@@ -33,10 +34,14 @@ def run_atlas(
 ) -> dict:
     """Everything the atlas measures, into out; returns results.json's content. duration_s
     overrides the runs' length (default 140 s, 10 s with quick); controllers, a subset of
-    atlas.ATLAS_CONTROLLERS, are the ones run (the full-stack subset runs those of them it has);
+    atlas.ATLAS_CONTROLLERS and plug-in specs (resolved: atlas.selected_controllers), are the ones
+    run (the full-stack subset runs those of them it has, and every plug-in that needs no
+    velocity);
     axes, a subset of atlas.AXES, are the axes run (with their tuning and full-stack points, and
     the maps whose two axes are both among them); the tasks run on the sweep runner
     (experiments.dask_runner): a local cluster of `workers`, or the one at `scheduler`."""
+    identities = atlas.controller_identities(controllers, load_settings())  # a bad plug-in: nothing runs
+    label = {spec: ident["name"] for spec, ident in identities.items()}
     out.mkdir(parents=True, exist_ok=True)
     duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
     axes_run = axes
@@ -49,8 +54,8 @@ def run_atlas(
     ]
     stack_jobs = [
         (a, v, plant, controller, duration or 140.0)
-        for controller in atlas_full_stack.CONTROLLERS
-        if controller in controllers
+        for controller in controllers
+        if controller in atlas_full_stack.CONTROLLERS or _on_the_wire(controller, identities)
         for a, v in points
         for plant in atlas_full_stack.PLANTS
     ]
@@ -75,11 +80,15 @@ def run_atlas(
         f"atlas: {outcome.ran} of {len(tasks)} tasks run, {len(tasks) - outcome.ran - len(outcome.failed)} taken from {display_path(out)}/tasks"
     )
     outcomes = [
-        r if r is not None else {c: [atlas.empty_metrics() for _ in p.points] for c in p.controllers}
+        {label[c]: m for c, m in r.items()}
+        if r is not None
+        else {label[c]: [atlas.empty_metrics() for _ in p.points] for c in p.controllers}
         for r, p in zip(outcome.results[: len(every)], every, strict=True)
     ]
     stack = [r or {"I_x": None, "I_y": None} for r in outcome.results[len(every) :]]
-    results = atlas.assemble(axes, maps, passes, outcomes[: len(passes)], controllers)
+    stack_jobs = [(a, v, plant, label[c], d) for a, v, plant, c, d in stack_jobs]
+    labels = tuple(label[c] for c in controllers)
+    results = atlas.assemble(axes, maps, passes, outcomes[: len(passes)], labels)
     results["best"] = atlas.assemble_best(tuning, outcomes[len(passes) :])
     results["full_stack"] = _full_stack_rows(results, stack_jobs, stack)
     results["failed_tasks"] = outcome.failed
@@ -87,7 +96,8 @@ def run_atlas(
         "scenario": atlas.SCENARIO,
         "duration_s": duration or 140.0,
         "quick": quick,
-        "controllers": list(controllers),
+        "controllers": list(labels),
+        "identities": {label[c]: identities[c] for c in controllers},
         "axes": list(axes_run),
         "tuning": {
             "points": list(atlas.BEST_POINTS),
@@ -98,7 +108,13 @@ def run_atlas(
     (out / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False) + "\n")
     draw_figures(results, out)
     (out / "report.md").write_text(write_report(results, time.perf_counter() - started))
+    (out / "summary.md").write_text(write_summary(results))
     return results
+
+
+def _on_the_wire(spec: str, identities: dict) -> bool:
+    """A plug-in runs the full-stack subset too, unless it needs a velocity (the robot has none)."""
+    return spec not in atlas.ATLAS_CONTROLLERS and not identities[spec]["needs_velocity"]
 
 
 def _full_stack_rows(results: dict, jobs: list, outcomes: list) -> list[dict]:
@@ -147,7 +163,8 @@ def main(
         chosen = atlas.selected_controllers(controllers)
     except ValueError as exc:
         print(
-            f"atlas: error: --controllers: {exc}; known: {', '.join(atlas.ATLAS_CONTROLLERS)}",
+            f"atlas: error: --controllers: {exc}; known: {', '.join(atlas.ATLAS_CONTROLLERS)} "
+            "(or a plug-in module:factory or path/to/file.py:factory)",
             file=sys.stderr,
         )
         return 2
@@ -167,14 +184,17 @@ def main(
             controllers=chosen,
             axes=axes_run,
         )
+    except PluginError as exc:  # raised before anything runs or is written
+        print(f"atlas: error: --controllers: {exc}", file=sys.stderr)
+        return 2
     except (FullStackError, SweepError) as exc:
         print(f"\natlas: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:
         print(f"\natlas: error: {exc.filename or out}: {exc.strerror}", file=sys.stderr)
         return 2
-    for name in chosen[:3]:
+    for name in results["setup"]["controllers"][:3]:
         nominal = results["nominal"][name]
         print(f"nominal ({name}): I_x {nominal['I_x']:.4f} I_y {nominal['I_y']:.4f}")
-    print(f"report: {display_path(out)}/report.md, results.json and the figures")
+    print(f"report: {display_path(out)}/report.md, summary.md, results.json and the figures")
     return 0

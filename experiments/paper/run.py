@@ -43,6 +43,7 @@ from experiments.paper.monte_carlo import SWEEP_RANGES, sweep_robots
 from experiments.paper.report import report
 from experiments.simulate import simulate
 from host.control.gains import Settings, load_settings
+from host.control.plugins import PluginError, is_spec, resolve
 from host.control.registry import CONTROLLERS, make_controller
 from host.outputs import RunLog, read_log, write_json
 from host.progress import Progress
@@ -65,12 +66,21 @@ def _write_log(path: Path, rows: list[dict[str, float]]) -> None:
         log.close()
 
 
-def _circle(out: Path, robot: RobotParams, settings: Settings, circle: Scenario, progress: Progress) -> dict:
-    """Every controller on the paper's circle: Table 1 and the baselines' table."""
+def _circle(
+    out: Path,
+    robot: RobotParams,
+    settings: Settings,
+    circle: Scenario,
+    progress: Progress,
+    plugins: dict[str, str],
+) -> dict:
+    """Every controller on the paper's circle: Table 1 and the baselines' table (the plug-ins,
+    {spec: name}, among the baselines)."""
     table = {}
-    for i, name in enumerate(CONTROLLERS):
-        progress.update(2.0 * i, f"circle: {name}, in-process")
-        res = simulate(make_controller(name, robot, settings), robot, circle)
+    for i, spec in enumerate((*CONTROLLERS, *plugins)):
+        name = plugins.get(spec, spec)
+        progress.update(2.0 * min(i, 5), f"circle: {name}, in-process")
+        res = simulate(make_controller(spec, robot, settings), robot, circle)
         if name in PAPER_TABLE1:  # the paper's two, the two with a figure
             _write_log(log_path(out, f"circle_{name}"), res.rows)
         table[name] = table1_row(name, res, settings)
@@ -101,10 +111,16 @@ def _experiment(out: Path, experiment: Scenario, progress: Progress) -> dict:
     return experiment_errors(summary, read_log(log_path(out, "experiment")))
 
 
-def _sweep(n: int, circle: Scenario, progress: Progress, out: Path, scheduler: str | None) -> dict:
-    """Every controller on the same n robots over the circle: statistics and per-robot indices."""
-    progress.update(55.0, f"sweep: {n} robots × {len(CONTROLLERS)} controllers, vectorised")
-    robots = sweep_robots(CONTROLLERS, n, circle, out / "sweep", scheduler)
+def _sweep(
+    n: int, circle: Scenario, progress: Progress, out: Path, scheduler: str | None, plugins: dict[str, str]
+) -> dict:
+    """Every controller (and plug-in, {spec: name}) on the same n robots over the circle:
+    statistics and per-robot indices."""
+    names = (*CONTROLLERS, *plugins)
+    progress.update(55.0, f"sweep: {n} robots × {len(names)} controllers, vectorised")
+    robots = {
+        plugins.get(k, k): v for k, v in sweep_robots(names, n, circle, out / "sweep", scheduler).items()
+    }
     progress.update(98.0, "sweep done")
     return {
         "runs_per_controller": n,
@@ -117,11 +133,27 @@ def _sweep(n: int, circle: Scenario, progress: Progress, out: Path, scheduler: s
 
 
 def run_paper(
-    out: Path, *, sweep_runs: int = 1000, quick: bool = False, scheduler: str | None = None
+    out: Path,
+    *,
+    sweep_runs: int = 1000,
+    quick: bool = False,
+    scheduler: str | None = None,
+    controllers: tuple[str, ...] = (),
 ) -> dict:
-    """Everything, into out; returns results.json's content."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Everything, into out; returns results.json's content. controllers: plug-in specs run
+    beside the baselines (on the circle and in the sweep); each is built and checked before
+    anything runs (a PluginError naming it)."""
     robot, settings = load_robot(), load_settings()
+    for s in controllers:
+        if not is_spec(s):
+            raise PluginError(
+                f"{s!r} is not a plug-in spec (module:factory, path/to/file.py:factory, an entry point)"
+            )
+    plugins = {resolve(s): make_controller(s, robot, settings).name for s in controllers}
+    taken = [n for n in plugins.values() if n in CONTROLLERS]
+    if taken or len(set(plugins.values())) < len(plugins):
+        raise PluginError(f"a plug-in controller's name {(taken or list(plugins.values()))[0]!r} is taken")
+    out.mkdir(parents=True, exist_ok=True)
     circle, square = load_scenario("circle"), load_scenario("square")
     experiment = load_scenario("experiment")
     if quick:  # a smoke run: shorter everything
@@ -138,10 +170,12 @@ def run_paper(
         "experiment_setup": scenario_setup(experiment),
     }
     started = time.monotonic()
-    results |= _circle(out, robot, settings, circle, progress)
+    results |= _circle(out, robot, settings, circle, progress, plugins)
     results["square"] = _square(out, robot, settings, square, progress)
     results["experiment"] = _experiment(out, experiment, progress)
-    results["sweep"] = _sweep(QUICK_SWEEP_RUNS if quick else sweep_runs, circle, progress, out, scheduler)
+    results["sweep"] = _sweep(
+        QUICK_SWEEP_RUNS if quick else sweep_runs, circle, progress, out, scheduler, plugins
+    )
 
     progress.update(98.0, "figures and report")
     results["elapsed_s"] = time.monotonic() - started
@@ -153,9 +187,16 @@ def run_paper(
     return results
 
 
-def main(out: Path, sweep_runs: int, quick: bool, scheduler: str | None = None) -> int:
+def main(
+    out: Path, sweep_runs: int, quick: bool, scheduler: str | None = None, controllers: tuple[str, ...] = ()
+) -> int:
     try:
-        results = run_paper(out, sweep_runs=sweep_runs, quick=quick, scheduler=scheduler)
+        results = run_paper(
+            out, sweep_runs=sweep_runs, quick=quick, scheduler=scheduler, controllers=controllers
+        )
+    except PluginError as exc:  # a plug-in refused before anything ran
+        print(f"paper: error: --controller: {exc}", file=sys.stderr)
+        return 2
     except (FullStackError, SweepError) as exc:
         print(f"\npaper: error: {exc}", file=sys.stderr)
         return 1

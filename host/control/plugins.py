@@ -194,6 +194,7 @@ def identity(spec: str, controller: Any) -> dict[str, Any]:
         "module": module if not module.startswith("neuro_robot_plugin_") else Path(source or "").stem,
         "source": source,
         "sha256": digest,
+        "needs_velocity": bool(controller.needs_velocity),
         "gains": {
             k: _plain(getattr(controller, k)) for k in ("kinematic", "gains") if hasattr(controller, k)
         },

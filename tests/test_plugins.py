@@ -1,0 +1,200 @@
+"""Plug-in controllers (host/control/plugins.py): the two examples of examples/controllers/ on the
+full stack in lockstep, in the batch engine and through the quick atlas; bad plug-ins refused in
+one line with exit 2 before anything runs; a NaN command stopping the run at its sample."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+from simhost import REPO, Sim
+
+from experiments.atlas import points as atlas
+from experiments.atlas.run import main as atlas_main
+from experiments.atlas.run import run_atlas
+from experiments.batch import Fleet, run_batch
+from experiments.simulate import simulate
+from host.control.gains import load_settings
+from host.control.plugins import PluginError, resolve
+from host.control.registry import make_controller
+from host.outputs import read_log
+from model.robot import load_robot
+from model.scenario import load_scenario
+
+KANAYAMA = "examples/controllers/kanayama_pi.py:make_controller"
+MINIMAL = "examples/controllers/minimal.py:make_controller"
+ROBOT, SETTINGS, CIRCLE = load_robot(), load_settings(), load_scenario("circle")
+
+BAD = {
+    "raises.py": "def make_controller(robot, settings):\n    raise RuntimeError('gain k must be positive')\n",
+    "no_step.py": (
+        "class C:\n    name = 'c'\n    log_fields = ()\n    needs_velocity = False\n"
+        "    def reset(self, robots=None): pass\n\ndef make_controller(robot, settings):\n    return C()\n"
+    ),
+    "shape.py": (
+        "class C:\n    name = 'c'\n    log_fields = ()\n    needs_velocity = False\n"
+        "    def reset(self, robots=None): pass\n    def step(self, m): return (1.0, 1.0)\n\n"
+        "def make_controller(robot, settings):\n    return C()\n"
+    ),
+}
+
+
+def _host_run(port, out, *args, timeout_s=120):
+    cmd = [sys.executable, "-m", "host", "run", "--port", str(port), "--out", str(out), *args]
+    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=timeout_s)
+
+
+@pytest.mark.parametrize("spec", [KANAYAMA, MINIMAL])
+def test_an_example_controller_tracks_the_circle_on_the_full_stack_in_lockstep(tmp_path, spec):
+    sim = Sim(tmp_path, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
+    try:
+        r = _host_run(
+            sim.link, tmp_path / "out", "--trajectory", "circle", "--controller", spec, "--duration", "2"
+        )
+    finally:
+        sim.close()
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["controller"] == make_controller(spec, ROBOT, SETTINGS).name
+    assert summary["tracking"]["samples"] >= 2.0 / 0.016 and summary["loop"]["lost_samples"] == 0
+    # the same law in-process on the same plant model: the wire changes the indices little
+    inproc = simulate(make_controller(spec, ROBOT, SETTINGS), ROBOT, CIRCLE, duration_s=2.0).metrics
+    assert summary["tracking"]["I_x"] == pytest.approx(inproc.index_x, rel=0.05)
+    assert summary["tracking"]["I_y"] == pytest.approx(inproc.index_y, rel=0.05)
+
+
+def test_a_one_robot_controller_runs_robot_by_robot_in_the_batch_and_says_so_once(capsys):
+    fleet = Fleet.nominal(ROBOT, CIRCLE, 3)
+    fleet = Fleet(
+        fleet.mass_kg * [1.0, 2.0, 0.5], fleet.inertia_kgm2, fleet.disturbance_amplitude, fleet.initial_pose
+    )
+    batch = run_batch(MINIMAL, ROBOT, CIRCLE, fleet, duration_s=2.0)
+    run_batch(MINIMAL, ROBOT, CIRCLE, fleet, duration_s=2.0)
+    said = capsys.readouterr().err
+    assert said.count("runs one robot at a time (it declares batch = False)") == 1  # said once
+    alone = run_batch(MINIMAL, ROBOT, CIRCLE, Fleet.nominal(ROBOT, CIRCLE, 1), duration_s=2.0)
+    # the same robot alone; the fleet's lightest body sets shorter plant substeps for all
+    assert batch.index_x[0] == pytest.approx(alone.index_x[0], rel=1e-6)
+    assert batch.index_x[1] != batch.index_x[2]  # each robot its own mass
+    vector = run_batch(KANAYAMA, ROBOT, CIRCLE, fleet, duration_s=2.0)  # numpy: one pass for all
+    one = run_batch(KANAYAMA, ROBOT, CIRCLE, Fleet.nominal(ROBOT, CIRCLE, 1), duration_s=2.0)
+    assert vector.index_x[0] == pytest.approx(one.index_x[0], rel=1e-6)
+    assert "kanayama" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("no_such_module:make_controller", "no module named 'no_such_module'"),
+        ("{tmp}/missing.py:make_controller", "no file"),
+        ("{tmp}/raises.py:make_controller", "the factory raised RuntimeError: gain k must be positive"),
+        ("{tmp}/no_step.py:make_controller", "lacks step"),
+        ("{tmp}/shape.py:make_controller", "step() must return a Command: got tuple"),
+        ("{tmp}/raises.py:build", "has no callable 'build'"),
+    ],
+)
+def test_a_bad_plugin_gets_one_line_and_exit_2_and_nothing_runs(tmp_path, spec, message):
+    for name, text in BAD.items():
+        (tmp_path / name).write_text(text)
+    spec = spec.replace("{tmp}", str(tmp_path))
+    r = _host_run("/nonexistent/robot", tmp_path / "out", "--controller", spec, timeout_s=30)
+    assert r.returncode == 2 and r.stderr.startswith("host run: error: controller ")
+    assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "out").exists()  # refused before the port was even opened
+    with pytest.raises(PluginError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        make_controller(spec, ROBOT, SETTINGS)
+
+
+def test_a_nan_command_stops_the_motors_and_names_its_sample(tmp_path):
+    (tmp_path / "nan.py").write_text(
+        "import math\nfrom examples_path import *\n"
+        if False
+        else "import math\n"
+        "class C:\n    name = 'nan-at-10'\n    log_fields = ()\n    needs_velocity = False\n"
+        "    def reset(self, robots=None): self.k = 0\n"
+        "    def step(self, m):\n"
+        "        from host.control.interface import Command\n"
+        "        self.k += 1\n"
+        "        u = math.nan if self.k > 10 else 1.0\n"
+        "        return Command(u, u, (0.0, 0.0, 0.0), (0.0, 0.0), {})\n"
+        "def make_controller(robot, settings):\n    return C()\n"
+    )
+    sim = Sim(tmp_path, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
+    try:
+        r = _host_run(
+            sim.link,
+            tmp_path / "out",
+            "--controller",
+            f"{tmp_path}/nan.py:make_controller",
+            "--duration",
+            "2",
+        )
+    finally:
+        sim.close()
+    assert r.returncode == 2
+    errors = [line for line in r.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and "commanded u_r nan V, u_l nan V at sample 10 (t = 0.160 s)" in errors[0], (
+        r.stderr
+    )
+    assert "the motors were stopped" in errors[0]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["outcome"].startswith("failed: controller 'nan-at-10'")
+    assert summary["link"]["mcu_stats"] is not None  # the link lived on: STOP and STATS went through
+    rows = read_log(tmp_path / "out" / "log.csv")
+    assert len(rows) == 10 and all(math.isfinite(row["u_r"]) for row in rows)  # nothing lost
+
+
+def test_an_installed_package_adds_its_controller_by_entry_point(tmp_path, monkeypatch):
+    (tmp_path / "demo_ctrl.py").write_text((REPO / "examples" / "controllers" / "minimal.py").read_text())
+    info = tmp_path / "demo_ctrl-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: demo-ctrl\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[neuro_robot.controllers]\ndemo = demo_ctrl:make_controller\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert make_controller("demo", ROBOT, SETTINGS).name == "minimal"
+    with pytest.raises(ValueError, match="unknown controller 'dem'; did you mean 'demo'"):
+        make_controller("dem", ROBOT, SETTINGS)
+
+
+def test_both_examples_run_through_the_quick_atlas_ranked_and_traced(tmp_path):
+    chosen = atlas.selected_controllers(f"pi,{KANAYAMA},{MINIMAL}")
+    assert chosen == ("pi", resolve(KANAYAMA), resolve(MINIMAL)) and chosen[1].startswith("/")
+    results = run_atlas(
+        tmp_path, quick=True, duration_s=2.0, workers=1, controllers=chosen, axes=("dead_zone",)
+    )
+    assert results["failed_tasks"] == [] and results["full_stack"] == []
+    names = ["pi", "kanayama-pi", "minimal"]
+    assert results["setup"]["controllers"] == names and set(results["nominal"]) == set(names)
+    ids = results["setup"]["identities"]
+    source = REPO / "examples" / "controllers" / "kanayama_pi.py"
+    assert ids["kanayama-pi"]["sha256"] == hashlib.sha256(source.read_bytes()).hexdigest()
+    assert (
+        ids["kanayama-pi"]["gains"]["gains"]["ky_1_m2"] == 25.0 and ids["pi"]["gains"]["gains"]["kp"] == 2.0
+    )
+    scores = results["scores"]
+    assert sorted(scores["ranking"]) == sorted(names) and max(scores["mean"].values()) == 1.0
+    summary = (tmp_path / "summary.md").read_text()
+    table = [line for line in summary.splitlines() if line.startswith("| ")]
+    assert len(table) == 1 + len(names) and table[1].startswith(f"| {scores['ranking'][0]} | 1.00 |")
+    assert "## Ranking" in (tmp_path / "report.md").read_text()
+
+
+def test_a_bad_plugin_in_the_atlas_is_refused_before_anything_is_written(tmp_path, capsys):
+    (tmp_path / "shape.py").write_text(BAD["shape.py"])
+    out = tmp_path / "atlas"
+    assert atlas_main(out, True, controllers=f"pi,{tmp_path}/shape.py:make_controller") == 2
+    assert "step() must return a Command" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_score_is_the_share_of_values_within_10_percent_of_the_best():
+    entry = {
+        "values": [1.0, 2.0, 3.0, 4.0],
+        "a": {"I_x": [1.0, 1.0, 1.0, 1.0], "I_y": [0.0] * 4, "diverged": [False] * 4},
+        "b": {"I_x": [1.09, 2.0, 0.5, None], "I_y": [0.0] * 4, "diverged": [False] * 4},
+        "c": {"I_x": [0.5, 0.5, 0.5, 0.5], "I_y": [0.0] * 4, "diverged": [True, False, False, False]},
+    }
+    assert atlas.axis_score(entry, ("a", "b", "c")) == {"a": 0.25, "b": 0.5, "c": 0.75}
