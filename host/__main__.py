@@ -35,7 +35,11 @@ def _parser() -> argparse.ArgumentParser:
         help=f"the reference of scenarios/NAME.toml (or a .toml path): {', '.join(available_scenarios())}",
     )
     run.add_argument("--duration", type=float, help="seconds (default: the scenario's duration_s)")
-    run.add_argument("--controller", default="proposed", help=f"one of {', '.join(CONTROLLERS)}")
+    run.add_argument(
+        "--controller",
+        default="proposed",
+        help=f"one of {', '.join(CONTROLLERS)}, or a plug-in: module:factory, path/to/file.py:factory",
+    )
     run.add_argument(
         "--scenario",
         help="initial pose from this scenario (default: the trajectory's); the emulator reads it too",
@@ -59,7 +63,9 @@ def _parser() -> argparse.ArgumentParser:
         help="re-run the controller on a recorded run and compare its commands, or send them to a device",
     )
     replay.add_argument("mcap", type=Path, metavar="RUN.mcap")
-    replay.add_argument("--controller", help=f"another controller: one of {', '.join(CONTROLLERS)}")
+    replay.add_argument(
+        "--controller", help=f"another controller: one of {', '.join(CONTROLLERS)}, or a plug-in spec"
+    )
     replay.add_argument("--config", type=Path, help="other controller settings (default: the recorded ones)")
     replay.add_argument(
         "--out",

@@ -26,6 +26,7 @@ from foxglove.messages import LogLevel
 import protocol as p
 from host.control.gains import Settings, load_settings
 from host.control.interface import Controller
+from host.control.plugins import is_spec, resolve
 from host.control.registry import make_controller
 from host.outputs import RunLog, plot_run, read_log, write_json
 from host.progress import Progress
@@ -209,6 +210,8 @@ def _mcap_file(out: Path, setup: Setup, args: RunArgs, duration_s: float, channe
         "columns": ",".join(log_columns(setup.controller)),
         "started": dt.datetime.now().astimezone().isoformat(timespec="seconds"),
     }
+    if is_spec(args.controller):  # what replay loads it by
+        facts["controller_spec"] = resolve(args.controller)
     files = dict(
         zip(
             CONFIG_FILES,

@@ -65,6 +65,9 @@ def test_an_example_controller_tracks_the_circle_on_the_full_stack_in_lockstep(t
     inproc = simulate(make_controller(spec, ROBOT, SETTINGS), ROBOT, CIRCLE, duration_s=2.0).metrics
     assert summary["tracking"]["I_x"] == pytest.approx(inproc.index_x, rel=0.05)
     assert summary["tracking"]["I_y"] == pytest.approx(inproc.index_y, rel=0.05)
+    replay = [sys.executable, "-m", "host", "replay", str(tmp_path / "out" / "run.mcap")]
+    again = subprocess.run(replay, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert again.returncode == 0, again.stderr  # the recorded spec, reloaded: the same commands
 
 
 def test_a_one_robot_controller_runs_robot_by_robot_in_the_batch_and_says_so_once(capsys):

@@ -1,5 +1,5 @@
 """Controllers from outside the package, named by a spec string (the contract they implement is
-host/control/interface.py's):
+written in host/control/interface.py):
 
     package.module:factory        a module on the Python path
     path/to/file.py:factory       a file, relative to the current folder or absolute

@@ -181,7 +181,7 @@ def _setup(recording: Recording, args: ReplayArgs) -> Setup:
             files["robot.toml"],
             files["trajectory.toml"],
             files["scenario.toml"],
-            args.controller or recording.facts["controller"],
+            args.controller or recording.facts.get("controller_spec", recording.facts["controller"]),
         )
 
 
