@@ -2,7 +2,8 @@
 by a TOML file (sweeps/example.toml shows every key), on the sweep runner.
 
 The spec lists the atlas axes to sweep (each one at a time through the nominal point, as in the
-atlas), the controllers, how many seeds, the sweep's seed and the engine:
+atlas), the controllers (names, or plug-in specs: host/control/plugins.py, a file path relative
+to the current folder), how many seeds, the sweep's seed and the engine:
 - "batch": the batch engine; a task is one batch pass (every controller at every point of one
   sampling period) for one seed, the seed drawing the lost SAMPLEs;
 - "full_stack": the firmware in the emulator and the host over the pty (lockstep); a task is one
