@@ -114,9 +114,7 @@ def test_a_bad_plugin_gets_one_line_and_exit_2_and_nothing_runs(tmp_path, spec, 
 
 def test_a_nan_command_stops_the_motors_and_names_its_sample(tmp_path):
     (tmp_path / "nan.py").write_text(
-        "import math\nfrom examples_path import *\n"
-        if False
-        else "import math\n"
+        "import math\n"
         "class C:\n    name = 'nan-at-10'\n    log_fields = ()\n    needs_velocity = False\n"
         "    def reset(self, robots=None): self.k = 0\n"
         "    def step(self, m):\n"
