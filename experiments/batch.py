@@ -128,6 +128,59 @@ class BatchResult:
 DIVERGED_ERROR_M = 1.0
 OVERSPEED_LIMIT_S = 1.0
 
+# --- the plant's pieces, on arrays of N robots ---------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Drive:
+    """The constants of (23) per robot, before dividing by m or I − m d²: force per volt of
+    (u_r + u_l), torque per volt of (u_r − u_l), and the back-EMF damping of v and ω (floats, or
+    arrays of shape (N,) when the robot's fields are)."""
+
+    force_per_V: object
+    torque_per_V: object
+    damp_v: object
+    damp_w: object
+
+    @classmethod
+    def of(cls, robot: RobotParams) -> Drive:
+        r, big_r = robot.wheel_radius_m, robot.half_axle_m
+        return cls(
+            robot.torque_gain / r,
+            robot.torque_gain * big_r / r,
+            2.0 * robot.damping / r**2,
+            2.0 * robot.damping * big_r**2 / r**2,
+        )
+
+    def coefficients(self, mass_kg, inertia_kgm2, d_m: float, amplitude, u_r_V, u_l_V):
+        """rk4's (av, aw, kv, kw, dv, dw) for these voltages, masses and disturbance amplitudes."""
+        jr = inertia_kgm2 - mass_kg * d_m * d_m
+        return (
+            self.force_per_V * (u_r_V + u_l_V) / mass_kg,
+            self.torque_per_V * (u_r_V - u_l_V) / jr,
+            self.damp_v / mass_kg,
+            self.damp_w / jr,
+            amplitude / mass_kg,
+            amplitude / jr,
+        )
+
+
+def karnopp_band(robot: RobotParams, friction_V, tau_v_s, h_s: float):
+    """Karnopp's band, rad/s of wheel speed: a wheel slower than the speed friction alone takes
+    off it in one substep h_s (its voltage over the wheel's N·Kb, at the rate 1/τv) counts as
+    standing, so friction holds it instead of flipping its direction from substep to substep."""
+    return friction_V / (robot.gear_ratio * robot.kb_V_s_per_rad) * np.minimum(1.0, h_s / tau_v_s)
+
+
+def voltage_at_motor(u_V, xi_rad_s, dead_zone_V, friction_V, band_rad_s):
+    """The driver's dead zone, then the Coulomb friction as the voltage it takes away: against
+    the motion of a turning wheel (speed xi_rad_s), against the drive (up to all of it) of a
+    standing one."""
+    u = np.where(np.abs(u_V) <= dead_zone_V, 0.0, u_V - np.sign(u_V) * dead_zone_V)
+    standing = np.sign(u) * np.maximum(np.abs(u) - friction_V, 0.0)
+    return np.where(np.abs(xi_rad_s) > band_rad_s, u - np.sign(xi_rad_s) * friction_V, standing)
+
+
 # --- the loop ------------------------------------------------------------------------------------
 
 
@@ -275,10 +328,7 @@ def run_batch(
     h = period_s / nsub
 
     r, big_r, d = robot.wheel_radius_m, robot.half_axle_m, robot.com_offset_m
-    force_per_V = robot.torque_gain / r
-    torque_per_V = robot.torque_gain * big_r / r
-    damp_v = 2.0 * robot.damping / r**2
-    damp_w = 2.0 * robot.damping * big_r**2 / r**2
+    drive = Drive.of(robot)
     wf = scenario.disturbance.frequency_rad_s
     amp = np.asarray(fleet.disturbance_amplitude, float)
     disturbed = bool(wf) and bool(np.any(amp))
@@ -316,28 +366,12 @@ def run_batch(
         return encoder_counts(right, cpr, ARRAY), encoder_counts(left, cpr, ARRAY)
 
     def coefficients(u_r, u_l):
-        jr = inertia - mass * d * d
-        return (
-            force_per_V * (u_r + u_l) / mass,
-            torque_per_V * (u_r - u_l) / jr,
-            damp_v / mass,
-            damp_w / jr,
-            amp / mass,
-            amp / jr,
-        )
+        return drive.coefficients(mass, inertia, d, amp, u_r, u_l)
 
-    # Karnopp's band: a wheel slower than the speed friction alone takes off it in one substep
-    # (its voltage over the wheel's N·Kb, at the rate 1/τv) counts as standing, so friction holds
-    # it instead of flipping its direction from substep to substep.
-    tau_v = time_constants_s(robot, mass, inertia)[0]
-    band = friction_V / (robot.gear_ratio * robot.kb_V_s_per_rad) * np.minimum(1.0, h / tau_v)
+    band = karnopp_band(robot, friction_V, time_constants_s(robot, mass, inertia)[0], h)
 
     def at_motor(u, xi):
-        """The driver's dead zone, then the Coulomb friction as the voltage it takes away: against
-        the motion of a turning wheel, against the drive (up to all of it) of a standing one."""
-        u = np.where(np.abs(u) <= dead_zone, 0.0, u - np.sign(u) * dead_zone)
-        standing = np.sign(u) * np.maximum(np.abs(u) - friction_V, 0.0)
-        return np.where(np.abs(xi) > band, u - np.sign(xi) * friction_V, standing)
+        return voltage_at_motor(u, xi, dead_zone, friction_V, band)
 
     c_r, c_l = counts()
     sx, sy, su, emax = zero.copy(), zero.copy(), zero.copy(), zero.copy()

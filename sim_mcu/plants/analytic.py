@@ -296,7 +296,8 @@ def rk4(
     """n classical RK4 substeps of length h from t0_s of (9) and (23) written out:
         v' = av − kv v − dv sin(wf t),  ω' = aw − kw ω − dw sin(wf t),
     state (x, y, θ, s, v, ω) and coefficients (av, aw, kv, kw, dv, dw) held over the substeps;
-    for one robot (floats) or N (arrays of shape (N,), ops ARRAY). Returns the new state."""
+    for one robot (floats) or N (arrays of shape (N,), ops ARRAY). t0_s is one time for all, or
+    with ops ARRAY an array of each robot's own time. Returns the new state."""
     av, aw, kv, kw, dv, dw = coefficients
     d = d_m
     wf = wf_rad_s
@@ -305,14 +306,15 @@ def rk4(
     h6 = h / 6.0
     x, y, th, s, v, w = state
     s0 = s1 = s2 = 0.0
+    wave = math.sin if isinstance(t0_s, int | float) else sin
     if disturbed:
-        s2 = math.sin(wf * t0_s)
+        s2 = wave(wf * t0_s)
     for i in range(n):
         t = t0_s + i * h
         if disturbed:  # a substep starts where the previous one ended
             s0 = s2
-            s1 = math.sin(wf * (t + hh))
-            s2 = math.sin(wf * (t + h))
+            s1 = wave(wf * (t + hh))
+            s2 = wave(wf * (t + h))
         # stage 1
         c, sn = cos(th), sin(th)
         x1 = v * c - d * w * sn
