@@ -1,5 +1,6 @@
 """The in-process figures of `make bench`: controller step cost, codec throughput (Python and C),
-the in-process simulation's real-time factor and the vectorised batch's robot-steps per second."""
+the in-process simulation's real-time factor, the vectorised batch's robot-steps per second and
+the Gymnasium environments' steps per second."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import statistics
 import subprocess
 import time
 from pathlib import Path
+
+import numpy as np
 
 import protocol as p
 from experiments.simulate import simulate
@@ -176,4 +179,28 @@ def timer_lateness(seconds: float, slack_s: float, sleep_s: float = REALTIME_CHU
         "max_ms": 1e3 * late[-1],
         "slack_ms": 1e3 * slack_s,
         "over_slack": sum(x > slack_s for x in late),
+    }
+
+
+def gym_steps_per_s(n: int | None, seconds: float) -> dict[str, float]:
+    """neuro_robot/Tracking-v0 on the nominal robot (randomize=False, the batch's conditions) over
+    the first `seconds` of the circle, every robot holding 7.8 V on both motors (about what the
+    circle takes; no policy is timed): env steps per second of the single env (n None) or of the
+    vector env of n robots, and robot-steps per second (robots × plant substeps, as the batch
+    counts them). Reset not timed."""
+    from experiments.gym.envs import TrackingEnv, TrackingVectorEnv
+
+    env = TrackingEnv(randomize=False) if n is None else TrackingVectorEnv(n, randomize=False)
+    robots = 1 if n is None else n
+    action = np.full((2,) if n is None else (n, 2), 7.8, np.float32)
+    steps = round(seconds / 0.016)
+    env.reset(seed=0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        env.step(action)
+    elapsed = time.perf_counter() - start
+    return {
+        "env_steps_per_s": steps / elapsed,
+        "robot_steps_per_s": steps * robots * env.fleet.nsub / elapsed,
+        "elapsed_s": elapsed,
     }

@@ -17,10 +17,12 @@ timed just before and just after that figure's section, so that it holds on a no
      2 workers, for batch passes and for full-stack runs, and the speed-up
   8. recording and the live view (bench/record_cost.py): the response latency in real time without
      recording, recording run.mcap, and recording with a live client subscribed to every channel
+  9. the Gymnasium environments (experiments.gym): env steps per second, single and vector for
+     N = 1, 100, 10,000, and the vector env's robot-steps per second against the batch's
 
 Writes bench/results.json (see RESULT KEYS in the table's footer). BENCH_QUICK=1 runs every
 section with short durations (about a minute in all). Options: --only SECTION,... (controller,
-codec, inprocess, lockstep, realtime, batch, sweep, recording), --out FILE, --codec-bench PROGRAM, --profile DIR
+codec, inprocess, lockstep, realtime, batch, sweep, recording, gym), --out FILE, --codec-bench PROGRAM, --profile DIR
 (cProfile stats of both processes of the lockstep runs).
 """
 
@@ -43,7 +45,7 @@ import record_cost  # noqa: E402
 import reference  # noqa: E402
 import stack  # noqa: E402
 
-SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch", "sweep", "recording")
+SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch", "sweep", "recording", "gym")
 PERIODS_MS = [16, 8, 6, 5, 4, 3]
 BATCH_N = (1, 100, 10_000)
 
@@ -53,10 +55,10 @@ def durations(quick: bool) -> dict[str, float]:
     if quick:
         return {"capture": 3, "codec": 0.3, "inprocess": 20, "inprocess_pymunk": 5, "lockstep": 20,
                 "realtime": 10, "period": 3, "batch_small": 2, "batch_large": 0.3, "sweep_batch": 2,
-                "sweep_stack": 5, "recording": 8, "recording_rounds": 1}  # fmt: skip
+                "sweep_stack": 5, "recording": 8, "recording_rounds": 1, "gym_small": 2, "gym_large": 0.3}  # fmt: skip
     return {"capture": 10, "codec": 1.0, "inprocess": None, "inprocess_pymunk": 20, "lockstep": None,
             "realtime": None, "period": 10, "batch_small": 10, "batch_large": 2, "sweep_batch": 10,
-            "sweep_stack": 20, "recording": 30, "recording_rounds": 2}  # fmt: skip
+            "sweep_stack": 20, "recording": 30, "recording_rounds": 2, "gym_small": 10, "gym_large": 2}  # fmt: skip
 
 
 class Bench:
@@ -256,6 +258,31 @@ class Bench:
             f"    p99 added: recording {added['record']:+.3f} ms, recording + live {added['record_live']:+.3f} ms"
         )
 
+    def gym(self) -> None:
+        out: dict[str, float] = {}
+        got = micro.gym_steps_per_s(None, self.d["gym_small"])
+        out["single"] = got["env_steps_per_s"]
+        self.cost("gym_env_steps_per_s.single", 1.0 / got["env_steps_per_s"])
+        print(f"    single env:      {got['env_steps_per_s']:12,.0f} env steps/s")
+        robot_steps = {}
+        for n in BATCH_N:
+            seconds = self.d["gym_large"] if n >= 10_000 else self.d["gym_small"]
+            got = micro.gym_steps_per_s(n, seconds)
+            out[f"vector_{n}"] = got["env_steps_per_s"]
+            robot_steps[str(n)] = got["robot_steps_per_s"]
+            self.cost(f"gym_env_steps_per_s.vector_{n}", 1.0 / got["env_steps_per_s"])
+            print(
+                f"    vector N = {n:6d}: {got['env_steps_per_s']:12,.1f} env steps/s, "
+                f"{got['robot_steps_per_s']:12,.0f} robot-steps/s"
+            )
+        # the batch engine beside it, same robots and length, so that the ratio sees the same load
+        batch = micro.batch_steps_per_s(10_000, self.d["gym_large"])["robot_steps_per_s"]
+        ratio = robot_steps["10000"] / batch
+        print(f"    batch N =  10000: {batch:12,.0f} robot-steps/s; vector env / batch = {ratio:.2f}x")
+        self.results["gym_env_steps_per_s"] = out
+        self.results["gym_robot_steps_per_s"] = robot_steps | {"batch_10000": batch}
+        self.results["gym_vector_over_batch_10000"] = ratio
+
 
 # --- the table -------------------------------------------------------------------------------
 
@@ -359,6 +386,18 @@ ROWS = [
         "{:,.0f}",
         lambda v: v >= 1e6,
         ">= 1e6",
+    ),
+    ("gym_env_steps_per_s.single", "gym, single env (env steps/s)", "{:,.0f}", None, ""),
+    ("gym_env_steps_per_s.vector_1", "gym, vector env, N = 1 (env steps/s)", "{:,.0f}", None, ""),
+    ("gym_env_steps_per_s.vector_100", "gym, vector env, N = 100 (env steps/s)", "{:,.0f}", None, ""),
+    ("gym_env_steps_per_s.vector_10000", "gym, vector env, N = 10,000 (env steps/s)", "{:,.1f}", None, ""),
+    ("gym_robot_steps_per_s.10000", "  N = 10,000 (robot-steps/s)", "{:,.0f}", None, ""),
+    (
+        "gym_vector_over_batch_10000",
+        "  / the batch's, N = 10,000, side by side",
+        "{:.2f}x",
+        lambda v: v >= 0.5,
+        ">= 0.5x",
     ),
 ]
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 
 import micro  # noqa: E402
@@ -56,3 +58,10 @@ def test_table_marks_missed_targets_and_lists_them(tmp_path):
 def test_sweep_runner_rate_is_measured_on_a_real_local_cluster():
     got = micro.sweep_tasks_per_s("batch", 1, 2, 0.5)
     assert got["tasks"] == 2 and got["failed"] == 0 and got["tasks_per_s"] > 0
+
+
+def test_gym_rates_count_env_steps_and_robot_steps():
+    single, vector = micro.gym_steps_per_s(None, 0.048), micro.gym_steps_per_s(4, 0.048)
+    assert single["env_steps_per_s"] > 0 and vector["env_steps_per_s"] > 0
+    # 3 env steps of 4 robots, 16 substeps each on the nominal robot
+    assert vector["robot_steps_per_s"] == pytest.approx(vector["env_steps_per_s"] * 4 * 16)
