@@ -182,15 +182,15 @@ def timer_lateness(seconds: float, slack_s: float, sleep_s: float = REALTIME_CHU
     }
 
 
-def gym_steps_per_s(n: int | None, seconds: float) -> dict[str, float]:
-    """neuro_robot/Tracking-v0 on the nominal robot (randomize=False, the batch's conditions) over
-    the first `seconds` of the circle, every robot holding 7.8 V on both motors (about what the
-    circle takes; no policy is timed): env steps per second of the single env (n None) or of the
-    vector env of n robots, and robot-steps per second (robots × plant substeps, as the batch
-    counts them). Reset not timed."""
+def gym_steps_per_s(n: int | None, seconds: float, randomize: bool = False) -> dict[str, float]:
+    """neuro_robot/Tracking-v0 over the first `seconds` of the circle, on the nominal robot (the
+    batch's conditions) or with config/gym.toml's draws (randomize), every robot holding 7.8 V
+    on both motors (about what the circle takes; no policy is timed): env steps per second of the
+    single env (n None) or of the vector env of n robots, and robot-steps per second (robots ×
+    plant substeps, as the batch counts them). Reset not timed."""
     from experiments.gym.envs import TrackingEnv, TrackingVectorEnv
 
-    env = TrackingEnv(randomize=False) if n is None else TrackingVectorEnv(n, randomize=False)
+    env = TrackingEnv(randomize=randomize) if n is None else TrackingVectorEnv(n, randomize=randomize)
     robots = 1 if n is None else n
     action = np.full((2,) if n is None else (n, 2), 7.8, np.float32)
     steps = round(seconds / 0.016)

@@ -32,6 +32,7 @@ import argparse
 import datetime as dt
 import json
 import os
+import statistics
 import sys
 import time
 import traceback
@@ -55,10 +56,10 @@ def durations(quick: bool) -> dict[str, float]:
     if quick:
         return {"capture": 3, "codec": 0.3, "inprocess": 20, "inprocess_pymunk": 5, "lockstep": 20,
                 "realtime": 10, "period": 3, "batch_small": 2, "batch_large": 0.3, "sweep_batch": 2,
-                "sweep_stack": 5, "recording": 8, "recording_rounds": 1, "gym_small": 2, "gym_large": 0.3}  # fmt: skip
+                "sweep_stack": 5, "recording": 8, "recording_rounds": 1, "gym_small": 2, "gym_large": 0.3, "gym_rounds": 1}  # fmt: skip
     return {"capture": 10, "codec": 1.0, "inprocess": None, "inprocess_pymunk": 20, "lockstep": None,
             "realtime": None, "period": 10, "batch_small": 10, "batch_large": 2, "sweep_batch": 10,
-            "sweep_stack": 20, "recording": 30, "recording_rounds": 2, "gym_small": 10, "gym_large": 2}  # fmt: skip
+            "sweep_stack": 20, "recording": 30, "recording_rounds": 2, "gym_small": 10, "gym_large": 2, "gym_rounds": 3}  # fmt: skip
 
 
 class Bench:
@@ -264,10 +265,9 @@ class Bench:
         out["single"] = got["env_steps_per_s"]
         self.cost("gym_env_steps_per_s.single", 1.0 / got["env_steps_per_s"])
         print(f"    single env:      {got['env_steps_per_s']:12,.0f} env steps/s")
-        robot_steps = {}
-        for n in BATCH_N:
-            seconds = self.d["gym_large"] if n >= 10_000 else self.d["gym_small"]
-            got = micro.gym_steps_per_s(n, seconds)
+        robot_steps: dict[str, float] = {}
+        for n in BATCH_N[:-1]:
+            got = micro.gym_steps_per_s(n, self.d["gym_small"])
             out[f"vector_{n}"] = got["env_steps_per_s"]
             robot_steps[str(n)] = got["robot_steps_per_s"]
             self.cost(f"gym_env_steps_per_s.vector_{n}", 1.0 / got["env_steps_per_s"])
@@ -275,12 +275,34 @@ class Bench:
                 f"    vector N = {n:6d}: {got['env_steps_per_s']:12,.1f} env steps/s, "
                 f"{got['robot_steps_per_s']:12,.0f} robot-steps/s"
             )
-        # the batch engine beside it, same robots and length, so that the ratio sees the same load
-        batch = micro.batch_steps_per_s(10_000, self.d["gym_large"])["robot_steps_per_s"]
-        ratio = robot_steps["10000"] / batch
-        print(f"    batch N =  10000: {batch:12,.0f} robot-steps/s; vector env / batch = {ratio:.2f}x")
+        # N = 10,000 in rounds alternating with the batch engine on as many robots over as long,
+        # so that both see the same load; the medians are the figures
+        rounds = [
+            (
+                micro.gym_steps_per_s(10_000, self.d["gym_large"]),
+                micro.batch_steps_per_s(10_000, self.d["gym_large"]),
+            )
+            for _ in range(self.d["gym_rounds"])
+        ]
+        env = statistics.median(g["env_steps_per_s"] for g, _ in rounds)
+        mine = statistics.median(g["robot_steps_per_s"] for g, _ in rounds)
+        batch = statistics.median(b["robot_steps_per_s"] for _, b in rounds)
+        ratio = statistics.median(g["robot_steps_per_s"] / b["robot_steps_per_s"] for g, b in rounds)
+        out["vector_10000"], robot_steps["10000"], robot_steps["batch_10000"] = env, mine, batch
+        self.cost("gym_env_steps_per_s.vector_10000", 1.0 / env)
+        print(
+            f"    vector N =  10000: {env:12,.1f} env steps/s, {mine:12,.0f} robot-steps/s; batch beside it "
+            f"{batch:,.0f}; vector env / batch {ratio:.2f}x (median of {len(rounds)} rounds)"
+        )
+        got = micro.gym_steps_per_s(10_000, self.d["gym_large"], randomize=True)
+        out["vector_10000_randomized"] = got["env_steps_per_s"]
+        robot_steps["10000_randomized"] = got["robot_steps_per_s"]
+        print(
+            f"    vector N =  10000, config/gym.toml's draws: {got['env_steps_per_s']:,.1f} env steps/s, "
+            f"{got['robot_steps_per_s']:,.0f} robot-steps/s"
+        )
         self.results["gym_env_steps_per_s"] = out
-        self.results["gym_robot_steps_per_s"] = robot_steps | {"batch_10000": batch}
+        self.results["gym_robot_steps_per_s"] = robot_steps
         self.results["gym_vector_over_batch_10000"] = ratio
 
 
@@ -398,6 +420,13 @@ ROWS = [
         "{:.2f}x",
         lambda v: v >= 0.5,
         ">= 0.5x",
+    ),
+    (
+        "gym_env_steps_per_s.vector_10000_randomized",
+        "  N = 10,000, config/gym.toml's draws (env steps/s)",
+        "{:,.1f}",
+        None,
+        "",
     ),
 ]
 
