@@ -155,3 +155,12 @@ def test_the_factory_makes_a_controller_for_one_robot_or_n():
     ds, dth = np.array([one["v"] * 0.016] * 2), np.array([one["w"] * 0.016] * 2)
     cmd = ctrl.step(Measurement(np.full(2, one["t"]), 0.016, pose, ds, dth, ref))
     assert cmd.u_r_V.shape == (2,) and cmd.u_r_V[0] == pytest.approx(one["u_r_demand"], abs=1e-3)
+
+
+def test_a_nan_action_is_refused_with_the_robots_that_sent_it():
+    vec = gym.make_vec(MODULE_ID, num_envs=3, vectorization_mode="vector_entry_point", randomize=False)
+    vec.reset(seed=0)
+    actions = np.zeros((3, 2))
+    actions[2, 1] = np.nan
+    with pytest.raises(ValueError, match=r"robots \[2\] have NaN or inf"):
+        vec.step(actions)

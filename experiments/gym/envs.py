@@ -15,7 +15,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from experiments.gym.config import CONDITIONS, DEFAULT_TASK, load_task
-from experiments.gym.fleet import Fleet, draw_conditions, observation_fields
+from experiments.gym.fleet import TrackingFleet, draw_conditions, observation_fields
 from model.robot import load_robot
 from model.scenario import load_scenario
 
@@ -29,9 +29,9 @@ def _fleet(
     randomize: bool,
     true_velocity: bool,
     duration_s: float | None,
-) -> Fleet:
+) -> TrackingFleet:
     task = load_task(config)
-    return Fleet(
+    return TrackingFleet(
         n,
         load_robot(),
         load_scenario(scenario),
@@ -42,7 +42,7 @@ def _fleet(
     )
 
 
-def _spaces(fleet: Fleet) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+def _spaces(fleet: TrackingFleet) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     """(observation, action) spaces of one robot: observation_fields, and (u_r_V, u_l_V) within
     the supply."""
     dim = len(observation_fields(fleet.true_velocity))

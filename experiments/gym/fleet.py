@@ -96,7 +96,7 @@ def fleet_substeps(robot: RobotParams, scenario: Scenario, task: Task, period_s:
     return substeps(period_s, default_max_substep_s(min(taus)))
 
 
-class Fleet:
+class TrackingFleet:
     """N robots on the scenario's reference. reset(robots, conditions) starts those robots at
     the scenario's initial pose with the given conditions; step(actions) runs one period."""
 
@@ -213,6 +213,9 @@ class Fleet:
         error at the new sample (N,))."""
         supply, pwm = self.robot.supply_V, self.pwm_max
         actions = np.asarray(actions, float)
+        if not np.all(np.isfinite(actions)):
+            bad = np.flatnonzero(~np.all(np.isfinite(actions), axis=1))
+            raise ValueError(f"actions must be finite voltages; robots {bad[:10].tolist()} have NaN or inf")
         sent = [duty_voltage(to_duty(actions[:, i], supply, pwm, ARRAY), supply, pwm) for i in range(2)]
         t0 = self.t_table[self.k]
         r, big_r, d, h = self.robot.wheel_radius_m, self.robot.half_axle_m, self.robot.com_offset_m, self.h
