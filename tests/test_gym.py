@@ -164,3 +164,14 @@ def test_a_nan_action_is_refused_with_the_robots_that_sent_it():
     actions[2, 1] = np.nan
     with pytest.raises(ValueError, match=r"robots \[2\] have NaN or inf"):
         vec.step(actions)
+
+
+def test_reset_options_set_conditions_and_name_a_wrong_one():
+    env = TrackingEnv(duration_s=1.0)
+    _, info = env.reset(seed=4, options={"conditions": {"motor_model_error": 0.9, "coulomb_friction": 0.0}})
+    assert (info["conditions"]["motor_model_error"], info["conditions"]["coulomb_friction"]) == (0.9, 0.0)
+    assert env.fleet.plant.kt_Nm_per_A[0] == pytest.approx(load_robot().kt_Nm_per_A / 0.9)
+    with pytest.raises(ValueError, match="unknown condition 'paylaod'; did you mean 'payload'"):
+        env.reset(options={"conditions": {"paylaod": 2.0}})
+    with pytest.raises(ValueError, match=r"gear_ratio must be within the task's range \[130, 170\], got 300"):
+        env.reset(options={"conditions": {"gear_ratio": 300}})

@@ -5,6 +5,7 @@ reset with seed s + i does, and then steps as it does: same actions, same observ
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -14,12 +15,32 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from experiments.gym.config import CONDITIONS, DEFAULT_TASK, load_task
+from experiments.gym.config import CONDITIONS, DEFAULT_TASK, Task, load_task
 from experiments.gym.fleet import TrackingFleet, draw_conditions, observation_fields
+from model.config_file import did_you_mean
 from model.robot import load_robot
 from model.scenario import load_scenario
 
 PERIOD_S = 0.016  # the paper's sampling period
+
+
+def chosen_conditions(options: dict[str, Any] | None, task: Task) -> dict[str, float]:
+    """reset's options["conditions"]: values that replace the draw's for this reset (an atlas
+    point, to evaluate a policy there). Each must lie in the task's range, for which the plant's
+    substep was set."""
+    chosen = dict((options or {}).get("conditions", {}))
+    for name, value in chosen.items():
+        if name not in CONDITIONS:
+            known = ", ".join(CONDITIONS)
+            raise ValueError(f"unknown condition {name!r}{did_you_mean(name, CONDITIONS)} (known: {known})")
+        low, high = task.ranges[name]
+        number = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        if not (number and low <= value <= high):
+            raise ValueError(
+                f"condition {name} must be within the task's range [{low:g}, {high:g}], got {value!r} "
+                "(a task file with a wider range takes it: config=)"
+            )
+    return {name: float(value) for name, value in chosen.items()}
 
 
 def _fleet(
@@ -57,7 +78,8 @@ class TrackingEnv(gym.Env):
     action, the reward and the episode. Options: scenario (a name or a path), config (a
     config/gym.toml-like task file), randomize (False: the paper's robot at every reset),
     true_velocity (adds the plant's (v, ω) to the observation, a sensor the paper has not),
-    duration_s (default: the scenario's)."""
+    duration_s (default: the scenario's). reset(options={"conditions": {"payload": 2.0}}) sets
+    conditions instead of drawing them (chosen_conditions)."""
 
     metadata: dict[str, Any] = {"render_modes": []}
 
@@ -77,7 +99,7 @@ class TrackingEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        drawn = draw_conditions(self.np_random, self.fleet.task)
+        drawn = draw_conditions(self.np_random, self.fleet.task) | chosen_conditions(options, self.fleet.task)
         self.fleet.reset(np.array([0]), {k: np.array([v]) for k, v in drawn.items()})
         return self.fleet.observe()[0], {"conditions": drawn}
 
@@ -118,15 +140,17 @@ class TrackingVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] = []
         self._autoreset = np.zeros(num_envs, dtype=bool)
 
-    def _start(self, robots: np.ndarray) -> dict[str, np.ndarray]:
-        """Draw new conditions for robots (indices), each from its own generator, and restart them."""
-        drawn = [draw_conditions(self._rngs[i], self.fleet.task) for i in robots]
+    def _start(self, robots: np.ndarray, chosen: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+        """Draw new conditions for robots (indices), each from its own generator (chosen replaces
+        some for all), and restart them."""
+        drawn = [draw_conditions(self._rngs[i], self.fleet.task) | (chosen or {}) for i in robots]
         conditions = {name: np.array([d[name] for d in drawn]) for name in CONDITIONS}
         self.fleet.reset(robots, conditions)
         return conditions
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
-        """seed s: sub-environment i is seeded with s + i; a list gives each its own; None, fresh entropy."""
+        """seed s: sub-environment i is seeded with s + i; a list gives each its own; None, fresh
+        entropy. options["conditions"] as TrackingEnv's, for every robot at this reset only."""
         super().reset(seed=seed if isinstance(seed, int) else None)
         if seed is None or isinstance(seed, int):
             seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
@@ -136,7 +160,7 @@ class TrackingVectorEnv(VectorEnv):
                 raise ValueError(f"{len(seeds)} seeds for {self.num_envs} sub-environments")
         self._rngs = [seeding.np_random(s)[0] for s in seeds]
         self._autoreset[:] = False
-        conditions = self._start(np.arange(self.num_envs))
+        conditions = self._start(np.arange(self.num_envs), chosen_conditions(options, self.fleet.task))
         return self.fleet.observe(), {"conditions": conditions}
 
     def step(self, actions):
