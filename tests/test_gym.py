@@ -70,13 +70,15 @@ def test_the_vector_environment_steps_as_single_ones_through_autoresets(tmp_path
     ends = 0
     for step in range(40):
         actions = rng.uniform(-24.0, 24.0, (n, 2)).astype(np.float32)
-        obs_v, reward_v, term_v, trunc_v, _ = vec.step(actions)
+        obs_v, reward_v, term_v, trunc_v, info_v = vec.step(actions)
         for i, env in enumerate(singles):
             if done[i]:  # next-step autoreset: this step restarted it
                 o, _ = env.reset()
                 r, te, tr = 0.0, False, False
+                assert not info_v["_position_error_m"][i]
             else:
-                o, r, te, tr, _ = env.step(actions[i])
+                o, r, te, tr, info = env.step(actions[i])
+                assert info_v["position_error_m"][i] == info["position_error_m"]
             np.testing.assert_array_equal(obs_v[i], o)
             assert (reward_v[i], term_v[i], trunc_v[i]) == (r, te, tr)
             done[i] = te or tr

@@ -114,7 +114,8 @@ class TrackingEnv(gym.Env):
 class TrackingVectorEnv(VectorEnv):
     """num_envs robots of TrackingEnv in one numpy step (the same options). Next-step autoreset:
     the step after a sub-environment terminated or truncated resets it (a new draw from its own
-    generator) and returns its first observation with reward 0, ignoring its action."""
+    generator) and returns its first observation with reward 0, ignoring its action. The step's
+    info has TrackingEnv's keys as arrays, masked (Gymnasium's "_key") to the robots that stepped."""
 
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
@@ -173,4 +174,12 @@ class TrackingVectorEnv(VectorEnv):
             reward[restarting] = 0.0
             terminated[restarting] = truncated[restarting] = False
         self._autoreset = terminated | truncated
-        return self.fleet.observe(), reward, terminated, truncated, {}
+        stepped = np.ones(self.num_envs, dtype=bool)  # the info's mask: the robots that stepped
+        stepped[restarting] = False
+        info = {
+            "position_error_m": error,
+            "_position_error_m": stepped,
+            "voltage_V": sent.T,
+            "_voltage_V": stepped,
+        }
+        return self.fleet.observe(), reward, terminated, truncated, info
