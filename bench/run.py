@@ -17,10 +17,12 @@ timed just before and just after that figure's section, so that it holds on a no
      2 workers, for batch passes and for full-stack runs, and the speed-up
   8. recording and the live view (bench/record_cost.py): the response latency in real time without
      recording, recording run.mcap, and recording with a live client subscribed to every channel
+  9. the Gymnasium environments (experiments.gym): env steps per second, single and vector for
+     N = 1, 100, 10,000, and the vector env's robot-steps per second against the batch's
 
 Writes bench/results.json (see RESULT KEYS in the table's footer). BENCH_QUICK=1 runs every
 section with short durations (about a minute in all). Options: --only SECTION,... (controller,
-codec, inprocess, lockstep, realtime, batch, sweep, recording), --out FILE, --codec-bench PROGRAM, --profile DIR
+codec, inprocess, lockstep, realtime, batch, sweep, recording, gym), --out FILE, --codec-bench PROGRAM, --profile DIR
 (cProfile stats of both processes of the lockstep runs).
 """
 
@@ -30,6 +32,7 @@ import argparse
 import datetime as dt
 import json
 import os
+import statistics
 import sys
 import time
 import traceback
@@ -43,7 +46,7 @@ import record_cost  # noqa: E402
 import reference  # noqa: E402
 import stack  # noqa: E402
 
-SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch", "sweep", "recording")
+SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch", "sweep", "recording", "gym")
 PERIODS_MS = [16, 8, 6, 5, 4, 3]
 BATCH_N = (1, 100, 10_000)
 
@@ -53,10 +56,10 @@ def durations(quick: bool) -> dict[str, float]:
     if quick:
         return {"capture": 3, "codec": 0.3, "inprocess": 20, "inprocess_pymunk": 5, "lockstep": 20,
                 "realtime": 10, "period": 3, "batch_small": 2, "batch_large": 0.3, "sweep_batch": 2,
-                "sweep_stack": 5, "recording": 8, "recording_rounds": 1}  # fmt: skip
+                "sweep_stack": 5, "recording": 8, "recording_rounds": 1, "gym_small": 2, "gym_large": 0.3, "gym_rounds": 1}  # fmt: skip
     return {"capture": 10, "codec": 1.0, "inprocess": None, "inprocess_pymunk": 20, "lockstep": None,
             "realtime": None, "period": 10, "batch_small": 10, "batch_large": 2, "sweep_batch": 10,
-            "sweep_stack": 20, "recording": 30, "recording_rounds": 2}  # fmt: skip
+            "sweep_stack": 20, "recording": 30, "recording_rounds": 2, "gym_small": 10, "gym_large": 2, "gym_rounds": 3}  # fmt: skip
 
 
 class Bench:
@@ -256,6 +259,52 @@ class Bench:
             f"    p99 added: recording {added['record']:+.3f} ms, recording + live {added['record_live']:+.3f} ms"
         )
 
+    def gym(self) -> None:
+        out: dict[str, float] = {}
+        got = micro.gym_steps_per_s(None, self.d["gym_small"])
+        out["single"] = got["env_steps_per_s"]
+        self.cost("gym_env_steps_per_s.single", 1.0 / got["env_steps_per_s"])
+        print(f"    single env:      {got['env_steps_per_s']:12,.0f} env steps/s")
+        robot_steps: dict[str, float] = {}
+        for n in BATCH_N[:-1]:
+            got = micro.gym_steps_per_s(n, self.d["gym_small"])
+            out[f"vector_{n}"] = got["env_steps_per_s"]
+            robot_steps[str(n)] = got["robot_steps_per_s"]
+            self.cost(f"gym_env_steps_per_s.vector_{n}", 1.0 / got["env_steps_per_s"])
+            print(
+                f"    vector N = {n:6d}: {got['env_steps_per_s']:12,.1f} env steps/s, "
+                f"{got['robot_steps_per_s']:12,.0f} robot-steps/s"
+            )
+        # N = 10,000 in rounds alternating with the batch engine on as many robots over as long,
+        # so that both see the same load; the medians are the figures
+        rounds = [
+            (
+                micro.gym_steps_per_s(10_000, self.d["gym_large"]),
+                micro.batch_steps_per_s(10_000, self.d["gym_large"]),
+            )
+            for _ in range(self.d["gym_rounds"])
+        ]
+        env = statistics.median(g["env_steps_per_s"] for g, _ in rounds)
+        mine = statistics.median(g["robot_steps_per_s"] for g, _ in rounds)
+        batch = statistics.median(b["robot_steps_per_s"] for _, b in rounds)
+        ratio = statistics.median(g["robot_steps_per_s"] / b["robot_steps_per_s"] for g, b in rounds)
+        out["vector_10000"], robot_steps["10000"], robot_steps["batch_10000"] = env, mine, batch
+        self.cost("gym_env_steps_per_s.vector_10000", 1.0 / env)
+        print(
+            f"    vector N =  10000: {env:12,.1f} env steps/s, {mine:12,.0f} robot-steps/s; batch beside it "
+            f"{batch:,.0f}; vector env / batch {ratio:.2f}x (median of {len(rounds)} rounds)"
+        )
+        got = micro.gym_steps_per_s(10_000, self.d["gym_large"], randomize=True)
+        out["vector_10000_randomized"] = got["env_steps_per_s"]
+        robot_steps["10000_randomized"] = got["robot_steps_per_s"]
+        print(
+            f"    vector N =  10000, config/gym.toml's draws: {got['env_steps_per_s']:,.1f} env steps/s, "
+            f"{got['robot_steps_per_s']:,.0f} robot-steps/s"
+        )
+        self.results["gym_env_steps_per_s"] = out
+        self.results["gym_robot_steps_per_s"] = robot_steps
+        self.results["gym_vector_over_batch_10000"] = ratio
+
 
 # --- the table -------------------------------------------------------------------------------
 
@@ -359,6 +408,25 @@ ROWS = [
         "{:,.0f}",
         lambda v: v >= 1e6,
         ">= 1e6",
+    ),
+    ("gym_env_steps_per_s.single", "gym, single env (env steps/s)", "{:,.0f}", None, ""),
+    ("gym_env_steps_per_s.vector_1", "gym, vector env, N = 1 (env steps/s)", "{:,.0f}", None, ""),
+    ("gym_env_steps_per_s.vector_100", "gym, vector env, N = 100 (env steps/s)", "{:,.0f}", None, ""),
+    ("gym_env_steps_per_s.vector_10000", "gym, vector env, N = 10,000 (env steps/s)", "{:,.1f}", None, ""),
+    ("gym_robot_steps_per_s.10000", "  N = 10,000 (robot-steps/s)", "{:,.0f}", None, ""),
+    (
+        "gym_vector_over_batch_10000",
+        "  / the batch's, N = 10,000, side by side",
+        "{:.2f}x",
+        lambda v: v >= 0.5,
+        ">= 0.5x",
+    ),
+    (
+        "gym_env_steps_per_s.vector_10000_randomized",
+        "  N = 10,000, config/gym.toml's draws (env steps/s)",
+        "{:,.1f}",
+        None,
+        "",
     ),
 ]
 
