@@ -27,6 +27,7 @@ from model.scenario import load_scenario
 
 KANAYAMA = "examples/controllers/kanayama_pi.py:make_controller"
 MINIMAL = "examples/controllers/minimal.py:make_controller"
+POLICY = "experiments.gym.policy:make_controller"  # a Gymnasium policy through the adapter
 ROBOT, SETTINGS, CIRCLE = load_robot(), load_settings(), load_scenario("circle")
 
 BAD = {
@@ -48,7 +49,7 @@ def _host_run(port, out, *args, timeout_s=120):
     return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=timeout_s)
 
 
-@pytest.mark.parametrize("spec", [KANAYAMA, MINIMAL])
+@pytest.mark.parametrize("spec", [KANAYAMA, MINIMAL, POLICY])
 def test_an_example_controller_tracks_the_circle_on_the_full_stack_in_lockstep(tmp_path, spec):
     sim = Sim(tmp_path, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
     try:
@@ -162,13 +163,13 @@ def test_an_installed_package_adds_its_controller_by_entry_point(tmp_path, monke
 
 
 def test_both_examples_run_through_the_quick_atlas_ranked_and_traced(tmp_path):
-    chosen = atlas.selected_controllers(f"pi,{KANAYAMA},{MINIMAL}")
-    assert chosen == ("pi", resolve(KANAYAMA), resolve(MINIMAL)) and chosen[1].startswith("/")
+    chosen = atlas.selected_controllers(f"pi,{KANAYAMA},{MINIMAL},{POLICY}")
+    assert chosen == ("pi", resolve(KANAYAMA), resolve(MINIMAL), POLICY) and chosen[1].startswith("/")
     results = run_atlas(
         tmp_path, quick=True, duration_s=2.0, workers=1, controllers=chosen, axes=("dead_zone",)
     )
     assert results["failed_tasks"] == [] and results["full_stack"] == []
-    names = ["pi", "kanayama-pi", "minimal"]
+    names = ["pi", "kanayama-pi", "minimal", "tracking-law"]
     assert results["setup"]["controllers"] == names and set(results["nominal"]) == set(names)
     ids = results["setup"]["identities"]
     source = REPO / "examples" / "controllers" / "kanayama_pi.py"

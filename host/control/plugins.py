@@ -132,7 +132,10 @@ def load_controller(spec: str, robot: RobotParams, settings: Any) -> Controller:
         controller = factory(robot, settings)
     except Exception as exc:  # noqa: BLE001 - the factory's message is shown, whatever it raised
         raise PluginError(f"controller {spec!r}: the factory raised {_message(exc)}") from None
-    check(spec, controller)
+    if not any(isinstance(getattr(robot, f.name), np.ndarray) for f in dataclasses.fields(robot)):
+        # a robot of arrays is the batch engine's N robots: the probe is one robot's, so such a
+        # build is checked by the same spec's build for one robot, which every command does first
+        check(spec, controller)
     return controller
 
 
