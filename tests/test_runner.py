@@ -118,6 +118,7 @@ def cluster():
 def test_an_external_cluster_gives_the_local_results(cluster, tmp_path):
     logs = tmp_path / "logs"
     some = ("proposed", "proposed-actuator", "pi")  # both full-stack controllers
+    axes = ("motor_model_error", "sampling_period")  # the axes of the quick full-stack points
     remote = run_atlas(
         tmp_path / "remote",
         quick=True,
@@ -125,8 +126,9 @@ def test_an_external_cluster_gives_the_local_results(cluster, tmp_path):
         scheduler=cluster.address,
         keep_logs=logs,
         controllers=some,
+        axes=axes,
     )
-    local = run_atlas(tmp_path / "local", quick=True, duration_s=2.0, workers=2, controllers=some)
+    local = run_atlas(tmp_path / "local", quick=True, duration_s=2.0, workers=2, controllers=some, axes=axes)
     assert remote == local
     assert (tmp_path / "remote/results.json").read_bytes() == (tmp_path / "local/results.json").read_bytes()
     runs = (
