@@ -114,7 +114,8 @@ class BatchResult:
     final: dict[str, np.ndarray] = field(default_factory=dict)  # the controller's state at the end
     effort_V: np.ndarray | None = None  # RMS applied motor voltage over both motors
     saturated: np.ndarray | None = None  # fraction of samples with a duty at ±pwm_max
-    diverged: np.ndarray | None = None  # error over 1 m, a NaN, or a wheel over no-load speed > 1 s
+    # error over 1 m, a NaN, a wheel over no-load speed > 1 s, or a non-finite command (motors off)
+    diverged: np.ndarray | None = None
     weights_norm: np.ndarray | None = None  # ‖Û‖ (proposed), ‖W‖ (MLP) at the end; NaN for others
     odometry_index_x: np.ndarray | None = None  # I(xr − x) on the odometry pose, as the host sees it
     odometry_index_y: np.ndarray | None = None
@@ -435,6 +436,7 @@ def run_batch(
     ox, oy = zero.copy(), zero.copy()
     sat = np.zeros(n, dtype=np.int64)
     over_s, diverged = zero.copy(), np.zeros(n, dtype=bool)
+    faulted = np.zeros(n, dtype=bool)  # robots whose controller commanded a NaN or an infinity
     since = np.zeros(n)  # time since the last SAMPLE that reached the host
     silent = np.zeros(n, dtype=np.int64)  # periods without a PWM, for the watchdog
     history = np.zeros((4, 2, n))  # the duty voltages sent at samples k, k−1, k−2, k−3
@@ -462,6 +464,10 @@ def run_batch(
                 pose = advance(pose, ds, dth, ARRAY)
             ref = ref_at(t)
             u_r, u_l = team.step(Measurement(t, dt, pose, ds, dth, ref, (v, w)), lost if lossy else None)
+            bad = ~(np.isfinite(u_r) & np.isfinite(u_l))
+            if bad.any() or faulted.any():  # as the host does: motors off, the run a failure
+                faulted |= bad
+                u_r, u_l = np.where(faulted, 0.0, u_r), np.where(faulted, 0.0, u_l)
             duty_r = to_duty(u_r, supply, pwm_max, ARRAY)
             duty_l = to_duty(u_l, supply, pwm_max, ARRAY)
             sent = np.stack([duty_voltage(duty_r, supply, pwm_max), duty_voltage(duty_l, supply, pwm_max)])
@@ -485,7 +491,7 @@ def run_batch(
             np.maximum(emax, err, out=emax)
             fast = np.maximum(np.abs(v + big_r * w), np.abs(v - big_r * w)) / r > no_load_wheel
             over_s = np.where(fast, over_s + period_s, 0.0)
-            diverged |= (err > DIVERGED_ERROR_M) | ~np.isfinite(err) | (over_s > OVERSPEED_LIMIT_S)
+            diverged |= (err > DIVERGED_ERROR_M) | ~np.isfinite(err) | (over_s > OVERSPEED_LIMIT_S) | faulted
             if k == steps:
                 break
             i = 0

@@ -133,7 +133,7 @@ def tasks_for(
                         "duration_s": spec.duration_s,
                     }
                     extra = {"keep_logs": True} if keep_logs else {}
-                    params |= {"controller": c, **extra, **config.params()}
+                    params |= {"controller": c, **extra, **config.params(), **atlas.source_params([c])}
                     tasks.append(Task(atlas_full_stack.stack_task, params))
                     covers.append((axis, value, c, s))
     return tasks, covers

@@ -139,11 +139,19 @@ class ControlSession:
         self._counts = (count_r, count_l)
 
         ref = reference_at(self.reference, self.t_s)
-        cmd = self.controller.step(Measurement(self.t_s, dt, self.pose, ds, dth, ref, velocity))
-        if not (math.isfinite(cmd.u_r_V) and math.isfinite(cmd.u_l_V)):
+        at = f"at sample {self.metrics.n} (t = {self.t_s:.3f} s)"
+        try:  # whatever a (plug-in) controller does wrong stops the run as a NaN does, named
+            cmd = self.controller.step(Measurement(self.t_s, dt, self.pose, ds, dth, ref, velocity))
+            finite = math.isfinite(cmd.u_r_V) and math.isfinite(cmd.u_l_V)
+        except Exception as exc:  # noqa: BLE001 - shown in one line, the motors then stopped
+            text = str(exc).strip().splitlines()
             raise ControllerFault(
-                f"controller {self.controller.name!r} commanded u_r {cmd.u_r_V!r} V, u_l {cmd.u_l_V!r} V "
-                f"at sample {self.metrics.n} (t = {self.t_s:.3f} s)"
+                f"controller {self.controller.name!r} raised {type(exc).__name__}"
+                f"{': ' + text[0] if text else ''} {at}"
+            ) from exc
+        if not finite:
+            raise ControllerFault(
+                f"controller {self.controller.name!r} commanded u_r {cmd.u_r_V!r} V, u_l {cmd.u_l_V!r} V {at}"
             )
         supply = self.robot.supply_V
         duty_r = to_duty(cmd.u_r_V, supply, self.pwm_max)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -19,7 +20,7 @@ from experiments.atlas.run import run_atlas
 from experiments.batch import Fleet, run_batch
 from experiments.simulate import simulate
 from host.control.gains import load_settings
-from host.control.plugins import PluginError, resolve
+from host.control.plugins import PluginError, identity, resolve
 from host.control.registry import make_controller
 from host.outputs import read_log
 from model.robot import load_robot
@@ -39,6 +40,14 @@ BAD = {
     "shape.py": (
         "class C:\n    name = 'c'\n    log_fields = ()\n    needs_velocity = False\n"
         "    def reset(self, robots=None): pass\n    def step(self, m): return (1.0, 1.0)\n\n"
+        "def make_controller(robot, settings):\n    return C()\n"
+    ),
+    "arrays.py": (  # two voltages per wheel for one robot
+        "import numpy as np\nfrom host.control.interface import Command\n"
+        "class C:\n    name = 'arrays'\n    log_fields = ()\n    needs_velocity = False\n"
+        "    def reset(self, robots=None): pass\n"
+        "    def step(self, m):\n        u = np.array([1.0, 2.0])\n"
+        "        return Command(u, u, (0.0, 0.0, 0.0), (0.0, 0.0), {})\n\n"
         "def make_controller(robot, settings):\n    return C()\n"
     ),
 }
@@ -98,6 +107,7 @@ def test_a_one_robot_controller_runs_robot_by_robot_in_the_batch_and_says_so_onc
         ("{tmp}/raises.py:make_controller", "the factory raised RuntimeError: gain k must be positive"),
         ("{tmp}/no_step.py:make_controller", "lacks step"),
         ("{tmp}/shape.py:make_controller", "step() must return a Command: got tuple"),
+        ("{tmp}/arrays.py:make_controller", "u_r_V is array([1., 2.]), not a finite number of volts"),
         ("{tmp}/raises.py:build", "has no callable 'build'"),
     ],
 )
@@ -109,22 +119,50 @@ def test_a_bad_plugin_gets_one_line_and_exit_2_and_nothing_runs(tmp_path, spec, 
     assert r.returncode == 2 and r.stderr.startswith("host run: error: controller ")
     assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert not (tmp_path / "out").exists()  # refused before the port was even opened
-    with pytest.raises(PluginError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(PluginError, match=re.escape(message)):
         make_controller(spec, ROBOT, SETTINGS)
 
 
-def test_a_nan_command_stops_the_motors_and_names_its_sample(tmp_path):
-    (tmp_path / "nan.py").write_text(
-        "import math\n"
-        "class C:\n    name = 'nan-at-10'\n    log_fields = ()\n    needs_velocity = False\n"
-        "    def reset(self, robots=None): self.k = 0\n"
+def _failing_plugin(folder, how: str) -> str:
+    """A plug-in that commands 1 V for 10 samples, then a NaN ("nan") or raises ("raise")."""
+    fault = "u = math.nan" if how == "nan" else "u = 1.0 / 0.0"
+    (folder / f"{how}.py").write_text(
+        "import math\nimport numpy as np\n"
+        f"class C:\n    name = '{how}-at-10'\n    log_fields = ()\n    needs_velocity = False\n"
+        "    def reset(self, robots=None): self.k, self.n = 0, robots\n"
         "    def step(self, m):\n"
         "        from host.control.interface import Command\n"
         "        self.k += 1\n"
-        "        u = math.nan if self.k > 10 else 1.0\n"
+        "        u = 1.0\n"
+        f"        if self.k > 10: {fault}\n"
+        "        if self.n: u = np.full(self.n, u)\n"
         "        return Command(u, u, (0.0, 0.0, 0.0), (0.0, 0.0), {})\n"
         "def make_controller(robot, settings):\n    return C()\n"
     )
+    return f"{folder}/{how}.py:make_controller"
+
+
+def test_a_nan_command_in_the_batch_stops_that_robot_and_marks_it_diverged(tmp_path):
+    res = run_batch(_failing_plugin(tmp_path, "nan"), ROBOT, CIRCLE, duration_s=1.0)
+    # the host stops the motors at a NaN: so does the batch, and the run counts as a failure
+    assert bool(res.diverged.all()) and float(res.saturated.max()) == 0.0
+    assert float(res.effort_V.max()) < 1.0  # 1 V for 10 of 63 samples, then 0: not −24 V
+
+
+def test_a_step_that_raises_stops_the_motors_and_names_its_sample(tmp_path):
+    sim = Sim(tmp_path, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
+    try:
+        r = _host_run(sim.link, tmp_path / "out", "--controller", _failing_plugin(tmp_path, "raise"))
+    finally:
+        sim.close()
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    errors = [line for line in r.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and "raised ZeroDivisionError: float division by zero at sample 10" in errors[0]
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["outcome"].startswith("failed:")
+
+
+def test_a_nan_command_stops_the_motors_and_names_its_sample(tmp_path):
+    _failing_plugin(tmp_path, "nan")
     sim = Sim(tmp_path, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
     try:
         r = _host_run(
@@ -200,3 +238,24 @@ def test_the_score_is_the_share_of_values_within_10_percent_of_the_best():
         "c": {"I_x": [0.5, 0.5, 0.5, 0.5], "I_y": [0.0] * 4, "diverged": [True, False, False, False]},
     }
     assert atlas.axis_score(entry, ("a", "b", "c")) == {"a": 0.25, "b": 0.5, "c": 0.75}
+
+
+def test_a_policys_identity_hashes_the_users_file_not_only_the_adapters(tmp_path):
+    policy = tmp_path / "my_policy.py"
+    policy.write_text(
+        "import numpy as np\nfrom experiments.gym.policy import policy_factory\n"
+        "make_controller = policy_factory(lambda robot: (lambda obs: np.zeros(2)), name='zero')\n"
+    )
+    spec = f"{policy}:make_controller"
+    found = identity(spec, make_controller(spec, ROBOT, SETTINGS))
+    assert found["source"].endswith("experiments/gym/policy.py")  # the adapter's class
+    assert found["factory_source"] == str(policy)
+    assert found["factory_sha256"] == hashlib.sha256(policy.read_bytes()).hexdigest()
+    # and an atlas task of it is another task once the file changes (--resume runs it again)
+    p = atlas.Pass((spec,), atlas.NOMINAL_PERIOD_S, (atlas.point(),))
+    before = atlas.pass_params(p, 1.0, 0)["sources"]
+    policy.write_text(policy.read_text() + "# edited\n")
+    assert atlas.pass_params(p, 1.0, 0)["sources"] != before
+    assert "sources" not in atlas.pass_params(
+        atlas.Pass(("pi",), atlas.NOMINAL_PERIOD_S, (atlas.point(),)), 1.0, 0
+    )

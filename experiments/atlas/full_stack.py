@@ -113,9 +113,11 @@ def stack_task(
     controller: str = "proposed",
     keep_logs: bool = False,
     config: dict | None = None,
+    sources: dict | None = None,
 ) -> dict:
     """run_point's indices: the full-stack task of the sweep runner. With keep_logs the run's
-    outputs travel back too, under "files" (the runner writes them out and keeps them apart)."""
+    outputs travel back too, under "files" (the runner writes them out and keeps them apart);
+    sources, a plug-in's digest, only tells tasks apart."""
     tracking, files = run_point(axis, value, plant, duration_s, controller, Configuration.from_params(config))
     result = {"I_x": tracking["I_x"], "I_y": tracking["I_y"]}
     return result | {"files": files} if keep_logs else result

@@ -42,7 +42,7 @@ import numpy as np
 from experiments.batch import Conditions, Fleet, run_batch
 from experiments.configuration import DEFAULTS, Configuration
 from host.control.gains import Settings, load_settings
-from host.control.plugins import PluginError, identity, is_spec, resolve
+from host.control.plugins import PluginError, identity, is_spec, resolve, source_digests
 from host.control.registry import CONTROLLERS, make_controller
 from model.config_file import did_you_mean
 from model.robot import RobotParams, load_robot
@@ -338,12 +338,14 @@ def selected_controllers(names: str | None) -> tuple[str, ...]:
     return (*known, *(resolve(spec) for spec in specs))
 
 
-def controller_identities(controllers: tuple[str, ...], settings: Settings) -> dict[str, dict]:
+def controller_identities(
+    controllers: tuple[str, ...], settings: Settings, robot: RobotParams | None = None
+) -> dict[str, dict]:
     """Per controller (built-in, ablation or plug-in spec): its label in the results (a plug-in's
     own name) and its identity (host.control.plugins.identity: name, module, source sha256,
     gains). Builds and checks each plug-in once, so that a bad one is refused before anything
     runs: a ValueError (PluginError) naming it, or a label that another controller has."""
-    robot, out, labels = load_robot(), {}, {}
+    robot, out, labels = robot or load_robot(), {}, {}
     for spec in controllers:
         name, s = base_controller(spec, settings)
         controller = make_controller(name, robot, s)
@@ -462,20 +464,31 @@ def pass_params(
     p: Pass, duration_s: float | None, seed: int, config: Configuration = DEFAULTS
 ) -> dict[str, Any]:
     """A pass as the JSON-able parameters of pass_task, for the sweep runner."""
-    return {
-        "controllers": list(p.controllers),
-        "period_s": p.period_s,
-        "points": [[list(kv) for kv in pt] for pt in p.points],
-        "overrides": [[[f, g, list(fs)] for f, g, fs in o] for o in p.overrides],
-        "duration_s": duration_s,
-        "seed": seed,
-    } | config.params()
+    return (
+        {
+            "controllers": list(p.controllers),
+            "period_s": p.period_s,
+            "points": [[list(kv) for kv in pt] for pt in p.points],
+            "overrides": [[[f, g, list(fs)] for f, g, fs in o] for o in p.overrides],
+            "duration_s": duration_s,
+            "seed": seed,
+        }
+        | config.params()
+        | source_params(p.controllers)
+    )
+
+
+def source_params(controllers) -> dict[str, Any]:
+    """The plug-ins' source digests, for a task's parameters (none for built-ins only)."""
+    digests = source_digests(controllers)
+    return {"sources": digests} if digests else {}
 
 
 def pass_task(
-    controllers, period_s, points, overrides, duration_s, seed, config=None
+    controllers, period_s, points, overrides, duration_s, seed, config=None, sources=None
 ) -> dict[str, list[dict[str, float]]]:
-    """run_pass from pass_params' parameters: the atlas's task for the sweep runner."""
+    """run_pass from pass_params' parameters: the atlas's task for the sweep runner (sources,
+    the plug-ins' digests, only tell tasks apart)."""
     p = Pass(
         tuple(controllers),
         float(period_s),

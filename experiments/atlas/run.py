@@ -42,7 +42,9 @@ def run_atlas(
     the maps whose two axes are both among them); config, the settings and robot every point
     starts from; the tasks run on the sweep runner
     (experiments.dask_runner): a local cluster of `workers`, or the one at `scheduler`."""
-    identities = atlas.controller_identities(controllers, config.settings())  # a bad plug-in: nothing runs
+    identities = atlas.controller_identities(
+        controllers, config.settings(), config.robot()
+    )  # a bad plug-in: nothing runs
     label = {spec: ident["name"] for spec, ident in identities.items()}
     out.mkdir(parents=True, exist_ok=True)
     duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
@@ -71,7 +73,8 @@ def run_atlas(
             atlas_full_stack.stack_task,
             {"axis": a, "value": v, "plant": plant, "duration_s": d, "controller": c}
             | ({"keep_logs": True} if keep_logs else {})
-            | config.params(),
+            | config.params()
+            | atlas.source_params([c]),
         )
         for a, v, plant, c, d in stack_jobs
     ]

@@ -48,6 +48,7 @@ from host.control.plugins import PluginError, is_spec, resolve
 from host.control.registry import CONTROLLERS, make_controller
 from host.outputs import RunLog, read_log, write_json
 from host.progress import Progress
+from host.session import ControllerFault
 from model.config_file import display_path
 from model.robot import RobotParams
 from model.scenario import Scenario, load_scenario
@@ -213,8 +214,8 @@ def main(
             config=config,
             controllers=controllers,
         )
-    except PluginError as exc:  # a plug-in refused before anything ran
-        print(f"paper: error: --controller: {exc}", file=sys.stderr)
+    except (PluginError, ControllerFault) as exc:  # a plug-in refused, or stopped mid-run
+        print(f"\npaper: error: --controller: {exc}", file=sys.stderr)
         return 2
     except (FullStackError, SweepError) as exc:
         print(f"\npaper: error: {exc}", file=sys.stderr)

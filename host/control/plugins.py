@@ -168,12 +168,8 @@ def _command_problem(cmd: Any, log_fields: tuple[str, ...]) -> str:
     if not all(hasattr(cmd, f) for f in fields):
         return f"got {type(cmd).__name__}, which lacks {', '.join(f for f in fields if not hasattr(cmd, f))}"
     for f in ("u_r_V", "u_l_V"):
-        value = getattr(cmd, f)
-        if isinstance(value, np.ndarray) and value.dtype.kind == "f":  # a robot of array fields
-            finite = bool(np.all(np.isfinite(value)))
-        else:
-            finite = isinstance(value, numbers.Real) and math.isfinite(value)
-        if not finite:
+        value = getattr(cmd, f)  # one robot: one number of volts (the probe is one robot's)
+        if not (isinstance(value, numbers.Real) and math.isfinite(value)):
             return f"{f} is {value!r}, not a finite number of volts"
     for f, n in (("e", 3), ("vc", 2)):
         value = getattr(cmd, f)
@@ -189,19 +185,47 @@ def identity(spec: str, controller: Any) -> dict[str, Any]:
     file of its class with the file's sha256, and its gains (its `kinematic` and `gains`
     attributes, where it has them, as plain numbers)."""
     source = inspect.getsourcefile(type(controller))
-    digest = hashlib.sha256(Path(source).read_bytes()).hexdigest() if source else None
     module = type(controller).__module__
-    return {
+    found = {
         "spec": spec,
         "name": controller.name,
         "module": module if not module.startswith("neuro_robot_plugin_") else Path(source or "").stem,
         "source": source,
-        "sha256": digest,
+        "sha256": _digest(source),
         "needs_velocity": bool(controller.needs_velocity),
         "gains": {
             k: _plain(getattr(controller, k)) for k in ("kinematic", "gains") if hasattr(controller, k)
         },
     }
+    if is_spec(spec):  # the factory's own file too, where it is not the class's (a policy's, say)
+        factory_source = factory_file(spec)
+        if factory_source != source:
+            found |= {"factory_source": factory_source, "factory_sha256": _digest(factory_source)}
+    return found
+
+
+def factory_file(spec: str) -> str | None:
+    """The file a spec names: its .py file, or the source of its module (an entry point's too);
+    the file that holds the user's code even when the factory is built elsewhere
+    (experiments.gym.policy.policy_factory)."""
+    if ":" not in spec:
+        found = [ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP) if ep.name == spec]
+        spec = found[0].value if found else spec
+    where = spec.rpartition(":")[0]
+    if _is_file(where):
+        return str(Path(where).resolve())
+    module = sys.modules.get(where) or _load_module(spec, where)
+    return inspect.getsourcefile(module)
+
+
+def source_digests(specs) -> dict[str, str | None]:
+    """The sha256 of each plug-in spec's factory file (built-in names are left out): a task
+    that carries them is another task once a plug-in's code changes (--resume runs it again)."""
+    return {s: _digest(factory_file(s)) for s in specs if is_spec(s)}
+
+
+def _digest(path: str | None) -> str | None:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
 
 
 def _plain(value: Any) -> Any:
