@@ -14,6 +14,7 @@ import pytest
 from experiments.atlas import points as atlas
 from experiments.atlas.full_stack import with_values
 from experiments.atlas.run import run_atlas
+from experiments.configuration import Configuration
 from experiments.simulate import simulate
 from experiments.spec_sweep import run_spec_sweep
 from host.control.gains import load_settings
@@ -168,13 +169,14 @@ def test_an_unknown_atlas_controller_is_refused_by_name_and_nothing_runs(tmp_pat
 
 
 def test_one_axis_runs_alone_with_its_tuning_point_and_no_map(tmp_path):
+    same = Configuration.from_command_line(None, None, ["pi.kp=2.0"])  # the file's value: recorded only
     results = run_atlas(
-        tmp_path, quick=True, duration_s=2.0, controllers=("proposed", "pi"), axes=("payload",)
+        tmp_path, quick=True, duration_s=2.0, controllers=("proposed", "pi"), axes=("payload",), config=same
     )
     assert list(results["axes"]) == ["payload"] and results["maps"] == {}
     assert list(results["best"]) == ["payload=4"] and results["full_stack"] == []
     assert results["setup"]["axes"] == ["payload"]
-    assert results["setup"]["configuration"]["overrides"] == []  # what the points started from
+    assert results["setup"]["configuration"]["overrides"] == ["pi.kp=2.0"]  # what the points started from
     assert (tmp_path / "axis_payload.png").stat().st_size > 1000 and not (
         tmp_path / "axis_gear_ratio.png"
     ).exists()

@@ -15,8 +15,6 @@ from model import config_file, robot
 from model.config_file import REPO_ROOT, Override, TomlTable, read_table
 
 DEFAULT_SETTINGS = REPO_ROOT / "config" / "controller.toml"
-# the settings file's tables, for routing `--set` overrides
-SECTIONS = ("loop", "kinematic", "proposed", "mlp", "pi", "computed_torque", "proposed_actuator")
 
 
 @dataclass(frozen=True)
@@ -99,6 +97,10 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS, overrides: tuple[Override
     for table in (loop_t, kin_t, prop_t, mlp_t, pi_t, ct_t, act_t, top):
         table.finish()
     return Settings(loop, kinematic, proposed, mlp, pi, computed_torque, proposed_actuator, top.file)
+
+
+# the settings file's tables, one per field of Settings, for routing `--set` overrides
+SECTIONS = tuple(f.name for f in fields(Settings) if f.name != "source")
 
 
 def split_overrides(texts) -> tuple[tuple[Override, ...], tuple[Override, ...]]:
