@@ -19,6 +19,7 @@ from experiments.atlas.run import main as atlas_main
 from experiments.atlas.run import run_atlas
 from experiments.batch import Fleet, run_batch
 from experiments.simulate import simulate
+from experiments.spec_sweep import run_spec_sweep
 from host.control.gains import load_settings
 from host.control.plugins import PluginError, identity, resolve
 from host.control.registry import make_controller
@@ -78,6 +79,10 @@ def test_an_example_controller_tracks_the_circle_on_the_full_stack_in_lockstep(t
     replay = [sys.executable, "-m", "host", "replay", str(tmp_path / "out" / "run.mcap")]
     again = subprocess.run(replay, cwd=REPO, capture_output=True, text=True, timeout=60)
     assert again.returncode == 0, again.stderr  # the recorded spec, reloaded: the same commands
+    other = POLICY if spec != POLICY else KANAYAMA  # a what-if with another plug-in
+    what_if = replay + ["--controller", other, "--out", str(tmp_path / "what-if")]
+    asked = subprocess.run(what_if, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert asked.returncode == 0 and "what-if, " in asked.stdout, asked.stdout + asked.stderr
 
 
 def test_a_one_robot_controller_runs_robot_by_robot_in_the_batch_and_says_so_once(capsys):
@@ -259,3 +264,14 @@ def test_a_policys_identity_hashes_the_users_file_not_only_the_adapters(tmp_path
     assert "sources" not in atlas.pass_params(
         atlas.Pass(("pi",), atlas.NOMINAL_PERIOD_S, (atlas.point(),)), 1.0, 0
     )
+
+
+def test_a_sweep_spec_runs_a_plugin_beside_a_builtin(tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        f'engine = "batch"\ncontrollers = ["pi", "{MINIMAL}"]\nseeds = 1\nseed = 3\nduration_s = 1.0\n'
+        "[axes]\npayload = [2.0]\n"
+    )
+    rows = run_spec_sweep(spec, tmp_path / "out", workers=1)["rows"]
+    assert {r["controller"] for r in rows} == {"pi", resolve(MINIMAL)}
+    assert all(r["I_x"] is not None and r["I_x"] > 0 for r in rows)
