@@ -234,16 +234,22 @@ static void on_frame(void)
     }
 }
 
+/* Bytes decoded per pass at most: 4 zero bytes (frame ends) cost 4 x 1045 Tcy = 0.84 ms, so
+ * a pass under any traffic stays far inside the WDT's 7 ms minimum and the command watchdog
+ * is counted down at least every 1.2 ms (README.md, the bounded pass). */
+#define RX_BYTES_PER_PASS 4u
+
 static void receive(void)
 {
     uint8_t byte;
+    uint8_t n;
     uint8_t lost = hal_uart_take_overruns();
 
     if (lost != 0u) {
         fw.overruns = (uint16_t)(fw.overruns + lost);
         fw.status |= PROTO_STATUS_RX_ERROR;
     }
-    while (hal_uart_get(&byte)) {
+    for (n = 0; n < RX_BYTES_PER_PASS && hal_uart_get(&byte); n++) {
         switch (proto_decoder_push(&rx, byte)) {
         case PROTO_NONE:
             break;
@@ -329,6 +335,8 @@ static uint16_t next_boot_id(void)
 
 void fw_init(void)
 {
+    uint8_t cause = hal_reset_cause(); /* before hal_init(): its CLRWDT sets TO */
+
     hal_init(PROTO_PERIOD_MS_DEFAULT);
     proto_decoder_init(&rx, PROTO_RX_MCU);
     tx.len = 0;
@@ -346,7 +354,7 @@ void fw_init(void)
     fw.sample_sent = false;
     fw.last_was_sample = false;
     fw.applied_seq = 0;
-    fw.status = 0;
+    fw.status = (uint8_t)(cause << PROTO_STATUS_RESET_SHIFT); /* no other bit clears these */
     fw.pending = 0;
     fw.overruns = 0;
     fw.watchdog_trips = 0;
@@ -358,6 +366,7 @@ void fw_init(void)
 
 void fw_poll(void)
 {
+    hal_wdt_clear();
     receive();
     advance_clock();
     hal_pwm_service();

@@ -4,6 +4,14 @@
 #include "pic16f877.h"
 #include "ring.h"
 
+/* The configuration word (README.md, the watchdog): the WDT runs from reset. The emulation
+ * image has no #pragma config; emu_config_wdte is its WDTE bit, kept beside it. */
+#if defined(__XC8)
+#pragma config FOSC = HS, WDTE = ON, PWRTE = ON, BOREN = ON, LVP = OFF, CPD = OFF, WRT = OFF, CP = OFF
+#else
+const uint8_t emu_config_wdte = 1u;
+#endif
+
 #define PR2_PWM 249u            /* PWM period (PR2 + 1) * prescale 1 = 250 Tcy: 50 us, 20.0 kHz */
 #define T2CON_POSTSCALE_10 (9u << _T2CON_TOUTPS0_POSN) /* TMR2IF every 10th period: 500 us */
 #define SPBRG_115200 10u        /* BRGH = 1: 20 MHz / (16 * 11) = 113,636 baud */
@@ -61,7 +69,11 @@ void hal_init(uint8_t period_ms)
     SFR_WR(PORTC, 0x00);
     SFR_WR(TRISC, 0xC1);           /* RC7/RX, RC6/TX (USART), RC0/T1CKI in; RC1/CCP2, RC2/CCP1 out */
 
-    /* TMR0 counts rising edges on T0CKI, no prescaler (PSA to the WDT), pull-ups off. */
+    /* TMR0 counts rising edges on T0CKI, no prescaler: the prescaler is the WDT's (PSA = 1),
+     * at 1:1 (PS = 000), for its nominal 18 ms. The reset value left it the WDT's at 1:128;
+     * the count is cleared first so that the shorter ratio cannot time out at once. Pull-ups
+     * off. */
+    CLRWDT();
     SFR_WR(OPTION_REG, SFR_BIT(OPTION_REG, nRBPU) | SFR_BIT(OPTION_REG, T0CS) | SFR_BIT(OPTION_REG, PSA));
     SFR_WR(TMR0, 0);
     /* TMR1 counts rising edges on T1CKI, synchronised, prescale 1:1. */
@@ -198,7 +210,11 @@ uint8_t hal_uart_take_overruns(void)
 
 bool hal_uart_get(uint8_t *byte)
 {
-    return ring_get(&rx_ring, byte);
+    if (!ring_get(&rx_ring, byte)) {
+        return false;
+    }
+    EMU_RX_TAKEN(*byte);
+    return true;
 }
 
 bool hal_uart_tx_ready(void)
@@ -279,6 +295,31 @@ void hal_pwm_service(void)
     }
 }
 
+/* DS30292 Table 12-4: a power-on reset clears POR (BOR is then unknown), a brown-out BOR, a WDT
+ * time-out TO; an MCLR reset leaves all three as they were, set. Both PCON flags are set again
+ * so that the next reset tells its own cause. */
+uint8_t hal_reset_cause(void)
+{
+    uint8_t pcon = SFR_RD(PCON);
+    uint8_t status = SFR_RD(STATUS);
+    uint8_t cause = HAL_RESET_MCLR;
+
+    if (!(pcon & SFR_BIT(PCON, nPOR))) {
+        cause = HAL_RESET_POWER_ON;
+    } else if (!(pcon & SFR_BIT(PCON, nBOR))) {
+        cause = HAL_RESET_BROWN_OUT;
+    } else if (!(status & SFR_BIT(STATUS, nTO))) {
+        cause = HAL_RESET_WATCHDOG;
+    }
+    SFR_WR(PCON, SFR_BIT(PCON, nPOR) | SFR_BIT(PCON, nBOR));
+    return cause;
+}
+
+void hal_wdt_clear(void)
+{
+    CLRWDT();
+}
+
 uint8_t hal_eeprom_read(uint8_t addr)
 {
     SFR_WR(EEADR, addr);
@@ -293,7 +334,7 @@ void hal_eeprom_write(uint8_t addr, uint8_t value)
     bool gie = SFR_TEST(INTCON, GIE);
 
     while (SFR_TEST(EECON1, WR)) {
-        /* a previous write is still in progress */
+        CLRWDT(); /* a previous write is still in progress: 4 ms typical, at worst past the WDT's 7 ms minimum */
     }
     SFR_WR(EEADR, addr);
     SFR_WR(EEDATA, value);

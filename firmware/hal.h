@@ -44,6 +44,18 @@ void hal_pwm_set(uint8_t motor, int16_t duty);
 /* Called on every super-loop pass: completes a waiting reversal when it is due. */
 void hal_pwm_service(void);
 
+/* Why the chip last reset, from PCON and STATUS, numbered as SPEC.md's SAMPLE status bits 4..5.
+ * Call first in the boot: it re-arms the flags for the next reset, and CLRWDT sets TO. */
+#define HAL_RESET_POWER_ON 0u
+#define HAL_RESET_BROWN_OUT 1u
+#define HAL_RESET_WATCHDOG 2u
+#define HAL_RESET_MCLR 3u
+uint8_t hal_reset_cause(void);
+
+/* CLRWDT: once per super-loop pass. The watchdog resets the MCU when a pass overruns it
+ * (README.md, the watchdog). */
+void hal_wdt_clear(void);
+
 uint8_t hal_eeprom_read(uint8_t addr);
 void hal_eeprom_write(uint8_t addr, uint8_t value);
 

@@ -4,7 +4,7 @@
 
 #include "app.h"
 
-#pragma config FOSC = HS, WDTE = OFF, PWRTE = ON, BOREN = ON, LVP = OFF, CPD = OFF, WRT = OFF, CP = OFF
+/* The configuration word is in hal.c, beside the emulation image's copy of its WDTE bit. */
 
 void main(void)
 {

@@ -18,6 +18,8 @@
 #define SFR_CLR(r, b) (r##bits.b = 0)
 #define SFR_TEST(r, b) (r##bits.b != 0u)
 #define HAL_INTERRUPT __interrupt()
+/* CLRWDT() is XC8's own; the emulator's cost hook is nothing on the chip. */
+#define EMU_RX_TAKEN(byte) ((void)(byte))
 #else
 /* Emulation target: every access goes through the emulator's register bus, so the
  * peripheral models see reads and writes with their side effects (RCREG pops the FIFO,
@@ -33,6 +35,15 @@ void emu_sfr_write(uint16_t addr, uint8_t value);
 #define di() SFR_CLR(INTCON, GIE)
 #define ei() SFR_SET(INTCON, GIE)
 #define HAL_INTERRUPT
+/* The instruction CLRWDT, and the configuration word's WDTE (hal.c sets it beside XC8's
+ * #pragma config), are calls into and data for the emulator's watchdog. */
+void emu_clrwdt(void);
+#define CLRWDT() emu_clrwdt()
+extern const uint8_t emu_config_wdte;
+/* The super-loop took a received byte from the ring: the emulator charges its decoding there,
+ * so that time, the line and the interrupt run on while the firmware decodes. */
+void emu_rx_taken(uint8_t byte);
+#define EMU_RX_TAKEN(byte) emu_rx_taken(byte)
 
 /* Bank 0 */
 #define SFR_ADDR_TMR0 0x001u
@@ -61,6 +72,7 @@ void emu_sfr_write(uint16_t addr, uint8_t value);
 #define SFR_ADDR_CCP2CON 0x01Du
 /* Bank 1 */
 #define SFR_ADDR_OPTION_REG 0x081u
+#define SFR_ADDR_PCON 0x08Eu
 #define SFR_ADDR_TRISA 0x085u
 #define SFR_ADDR_TRISB 0x086u
 #define SFR_ADDR_TRISC 0x087u
@@ -79,6 +91,10 @@ void emu_sfr_write(uint16_t addr, uint8_t value);
 #define SFR_ADDR_EECON2 0x18Du
 
 /* Bit positions, named as the XC8 headers name them. */
+#define _STATUS_nTO_POSN 4
+#define _STATUS_nPD_POSN 3
+#define _PCON_nPOR_POSN 1
+#define _PCON_nBOR_POSN 0
 #define _INTCON_GIE_POSN 7
 #define _INTCON_PEIE_POSN 6
 #define _INTCON_TMR0IE_POSN 5

@@ -14,6 +14,7 @@ from .messages import (
     NACK_REASONS,
     NACK_UNKNOWN_TYPE,
     PROTO_VERSION,
+    RESET_CAUSES,
     STATUS_CLAMPED,
     STATUS_LATE,
     STATUS_RX_ERROR,
@@ -28,6 +29,7 @@ from .messages import (
     Sample,
     Stats,
     Stop,
+    reset_cause,
 )
 
 __all__ = [
@@ -44,10 +46,12 @@ __all__ = [
     "NACK_REASONS",
     "NACK_UNKNOWN_TYPE",
     "PROTO_VERSION",
+    "RESET_CAUSES",
     "STATUS_CLAMPED",
     "STATUS_LATE",
     "STATUS_RX_ERROR",
     "STATUS_WATCHDOG",
+    "reset_cause",
     "Config",
     "Decoder",
     "DecoderStats",

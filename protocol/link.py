@@ -50,6 +50,7 @@ class RobotLink:
     def __init__(self, port: str, baudrate: int = DEFAULT_BAUD, record: bool = False) -> None:
         """record: keep every byte read in ``received`` (for byte-for-byte logs)."""
         self.port_name = port
+        self.baudrate = baudrate
         self.received: bytearray | None = bytearray() if record else None
         if "://" not in port and os.path.exists(port) and not stat.S_ISCHR(os.stat(port).st_mode):
             raise LinkError(f"cannot open {port}: not a serial device (a terminal or pty is needed)")

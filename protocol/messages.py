@@ -16,6 +16,16 @@ STATUS_WATCHDOG = 0x01
 STATUS_CLAMPED = 0x02
 STATUS_LATE = 0x04
 STATUS_RX_ERROR = 0x08
+# Bits 4..5: why the MCU last booted, for the whole boot (0 after a power-on reset).
+STATUS_RESET_SHIFT = 4
+STATUS_RESET_MASK = 0x30
+RESET_CAUSES = {0: "power-on", 1: "brown-out", 2: "watchdog timer", 3: "MCLR"}
+
+
+def reset_cause(status: int) -> str:
+    """The reset cause a SAMPLE's status reports (SPEC §3)."""
+    return RESET_CAUSES[(status & STATUS_RESET_MASK) >> STATUS_RESET_SHIFT]
+
 
 # CONFIG.flags bits.
 FLAG_STREAM = 0x01

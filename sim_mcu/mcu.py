@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 # Restated from csrc/emu_api.h; an image of another ABI version is refused (flash.py).
-ABI_VERSION = 5
+ABI_VERSION = 6
 TCY_HZ = 5_000_000  # 20 MHz crystal / 4
 EEPROM_SIZE = 256
 RIGHT, LEFT = 0, 1
@@ -29,6 +29,7 @@ class _Counters(ctypes.Structure):
         ("poll_calls", ctypes.c_uint32),
         ("isr_cycles", ctypes.c_uint64),
         ("bridge_glitches", ctypes.c_uint32),
+        ("wdt_resets", ctypes.c_uint32),
     ]
 
 

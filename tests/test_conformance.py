@@ -7,13 +7,18 @@ from __future__ import annotations
 import importlib.util
 import subprocess
 import sys
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-from simhost import REPO, Sim
+from simhost import REPO, Host, Sim
 
+import protocol as p
 from protocol.conformance import NAMES
+from protocol.conformance.harness import BOOT_SETTINGS
+from protocol.conformance.watchdog import zero_rich_noise
+from protocol.link import LinkTimeout, count_delta
 
 _spec = importlib.util.spec_from_file_location("variants", REPO / "firmware" / "tests" / "variants.py")
 variants = sys.modules["variants"] = importlib.util.module_from_spec(_spec)
@@ -25,6 +30,12 @@ VARIANT_DIR = REPO / "build" / "variants"
 # clock: on a busy machine the period it measures is the machine's, not the variant's, and no
 # variant targets timing. The real firmware runs it alone.
 VARIANT_CHECKS = [name for name in NAMES if name != "sample_period"]
+# The flood (2 s of line time) runs only against the variants it targets.
+SLOW_CHECKS = {"flood"}
+
+
+def variant_checks(v: variants.Variant) -> list[str]:
+    return [n for n in VARIANT_CHECKS if n not in SLOW_CHECKS or n in v.caught_by or n in v.also]
 
 
 def run_suite(
@@ -69,8 +80,8 @@ def variant_runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("variants")
     with ThreadPoolExecutor(len(slots)) as pool:
         futures = {
-            name: pool.submit(run_suite, tmp / name, "lockstep", slot, VARIANT_CHECKS)
-            for name, slot in slots.items()
+            v.name: pool.submit(run_suite, tmp / v.name, "lockstep", slots[v.name], variant_checks(v))
+            for v in variants.VARIANTS
         }
         return {name: f.result() for name, f in futures.items()}
 
@@ -90,7 +101,7 @@ def test_a_broken_firmware_fails_the_check_that_targets_it(variant_runs, variant
     assert code == 1, out
     assert set(variant.caught_by) <= failed, out
     assert failed <= set(variant.caught_by) | set(variant.also), out
-    assert results["hello"] == "PASS" and len(results) == len(VARIANT_CHECKS), out
+    assert results["hello"] == "PASS" and len(results) == len(variant_checks(variant)), out
 
 
 def test_every_variant_patch_still_applies(tmp_path):
@@ -113,3 +124,45 @@ def test_without_a_reset_hook_the_boot_id_check_is_skipped_and_the_suite_passes(
     assert "SKIP boot_id_on_reset" in res.stdout and res.stdout.rstrip().endswith(
         "1 passed, 0 failed, 1 skipped"
     )
+
+
+def test_a_firmware_that_hangs_is_reset_by_the_wdt_and_the_host_configures_it_again(tmp_path):
+    """The `hang` variant hangs once 100 bytes were lost: 0.3 s of noise hangs it while its
+    motors run. The WDT resets it, the host sees a new boot_id and a SAMPLE that names the WDT
+    as the reset's cause, configures it again, and drives it on."""
+    slot = VARIANT_DIR / "hang" / "slot"
+    if not (slot / "firmware.json").is_file():
+        subprocess.run(["make", "-s", "variants"], cwd=REPO, check=True, capture_output=True)
+    sim = Sim(tmp_path, "--clock", "realtime", "--slot", str(slot))
+    try:
+        host = Host(sim.link)
+        before = host.hello()
+        host.configure(20, 50)
+        seq, _ = host.wait_for(p.Sample)
+        host.pwm(seq, 400, 400)
+        host.send_raw(zero_rich_noise(3456))  # 0.3 s at 115200 baud
+        time.sleep(0.5)
+        host.send_raw(b"\x00")
+        host.drain(0.1)
+        # A reset that cut a SAMPLE short leaves its bytes in the host's decoder, where they
+        # spoil the next frame: the first INFO may be lost, as on a real line. Ask again.
+        after = None
+        for _ in range(3):
+            try:
+                after = host.hello(0.5)
+                break
+            except LinkTimeout:
+                pass
+        assert after is not None, "no INFO after the WDT reset"
+        assert after.boot_id != before.boot_id
+        assert (after.period_ms, after.watchdog_periods, after.flags) == BOOT_SETTINGS
+        host.configure(20, 50)
+        seq, first = host.wait_for(p.Sample)
+        assert p.reset_cause(first.status) == "watchdog timer"
+        host.pwm(seq, 400, 400)
+        samples = [m for _, m in host.drain(0.3) if isinstance(m, p.Sample)]
+        assert samples and samples[-1].applied_seq == seq
+        assert count_delta(first.count_r, samples[-1].count_r) > 50  # driven again
+        host.stop()
+    finally:
+        sim.close()

@@ -33,7 +33,7 @@ from sim_mcu.mcs51.s51 import run_batch
 REPO = Path(__file__).resolve().parents[1]
 MCS51 = REPO / "build" / "mcs51"
 END = "ERROR unknown or malformed command: end"  # both tools' answer to the last line
-NEED_MOTORS = {"pwm_direction", "watchdog", "stop"}  # wheels must turn or slow down
+NEED_MOTORS = {"pwm_direction", "watchdog", "stop", "flood"}  # wheels must turn or slow down
 REAL_TIME = {"sample_period"}  # judged on the host's clock: run on the 9.216 MHz build only
 # waits 3 watchdog timeouts of the host's clock for one to trip on the device's: on a device
 # slower than 96 / (288 + 50) of real time it cannot trip, however right the firmware is

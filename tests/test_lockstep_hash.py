@@ -1,7 +1,7 @@
 """The full stack in lockstep is a fixed function of its inputs: `make run CLOCK=lockstep` on the
 paper's circle, 140 s, writes a log.csv whose SHA-256 is pinned here for each plant.
 
-The pinned runs give I(xr-x), I(yr-y) = 0.021572, 0.009006 (analytic) and 0.021816, 0.0084147
+The pinned runs give I(xr-x), I(yr-y) = 0.021567, 0.0089947 (analytic) and 0.021814, 0.0084117
 (pymunk). A change that is meant to alter the robot's behaviour (a law, a plant, the firmware,
 the log's columns) updates them in the same commit and says why; any other change must leave
 them as they are.
@@ -14,8 +14,8 @@ import hashlib
 import pytest
 
 LOG_SHA256 = {
-    "analytic": "af1d36143b9196c4b31270c720e26a5c3ab14fe130cb96c0441712b7a91daec9",
-    "pymunk": "218999841c53da0de237f6c435fcdc476ed808ad982c8f9895bd7feecea5bde9",
+    "analytic": "8d1beb21a97a6984ae18926e29fd70b3c7b28bb01a81d62231a5cdd09825fe1d",
+    "pymunk": "14132ffb9baf360065e13b67226c06e9aeca9937ebc051004c4fed2e95635b96",
 }
 
 

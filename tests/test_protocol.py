@@ -24,6 +24,14 @@ def test_crc_matches_ccitt_false_check_value():
     assert crc16(b"123456789") == 0x29B1
 
 
+def test_reset_cause_reads_sample_status_bits_4_and_5():
+    by_name = {v["name"]: v["fields"]["status"] for v in FRAMES if v["type"] == "SAMPLE"}
+    assert protocol.reset_cause(by_name["sample_first"]) == "power-on"
+    assert protocol.reset_cause(by_name["sample_after_a_watchdog_timer_reset"]) == "watchdog timer"
+    assert protocol.reset_cause(by_name["sample_after_a_brown_out_with_a_watchdog_stop"]) == "brown-out"
+    assert protocol.reset_cause(by_name["sample_after_mclr_every_bit"]) == "MCLR"
+
+
 def test_vectors_cover_every_message_type():
     assert {v["type"] for v in FRAMES} == {layout.name for layout in LAYOUTS.values()}
 

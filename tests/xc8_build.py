@@ -41,6 +41,7 @@ def stand_in_xc_h() -> str:
     positions = re.findall(r"#define _(\w+)_POSN (\d+)", header)
     lines = ["#include <stdint.h>", "#define __interrupt(...)", "#define di() (INTCONbits.GIE = 0)"]
     lines.append("#define ei() (INTCONbits.GIE = 1)")
+    lines.append('#define CLRWDT() __asm__ volatile("nop") /* XC8: asm("clrwdt"), no call */')
     for reg in registers:
         lines.append(f"extern volatile uint8_t {reg};")
         bits = {}

@@ -215,6 +215,17 @@ void hal_pwm_service(void)
     }
 }
 
+/* The 8052's PCON has no reset flags: every boot is reported as a power-on reset. */
+uint8_t hal_reset_cause(void)
+{
+    return HAL_RESET_POWER_ON;
+}
+
+/* The 8052 under ucsim has no watchdog timer. */
+void hal_wdt_clear(void)
+{
+}
+
 uint8_t hal_eeprom_read(uint8_t addr)
 {
     return eeprom[addr];

@@ -392,7 +392,8 @@ static uint64_t handling_tcy(void)
      * (11 of a PWM, 434 cycles each at 115200 baud). */
     uint64_t backlog = c->rx_byte > 434u ? 11u * (c->rx_byte - 434u) : 0u;
 
-    return 2u * (isr + pass) + c->rx_byte + c->rx_frame + backlog;
+    /* ... and a pass decodes at most 4 bytes: those 11 take two passes more. */
+    return 4u * (isr + pass) + c->rx_byte + c->rx_frame + backlog;
 }
 
 static void host_reset(void)
@@ -906,7 +907,10 @@ static void test_pwm_reversal_takes_effect_within_two_ticks_and_a_pwm_period(voi
         took = cycles_until_voltage(0, want, 2u * bound);
         CHECK(took <= bound, "trial %u: duty %d took %llu cycles (%.1f us) after receipt, bound %llu", trial, duty,
               (unsigned long long)took, (double)took * 0.2, (unsigned long long)bound);
-        CHECK(near(volts(1), want, 0.05), "trial %u: left at %.3f V with right", trial, volts(1));
+        /* The motors are set one after the other: a tick or a PWM period may start in between. */
+        took += cycles_until_voltage(1, want, 2u * bound);
+        CHECK(took <= bound, "trial %u: left took %llu cycles after receipt, bound %llu", trial,
+              (unsigned long long)took, (unsigned long long)bound);
     }
 }
 
@@ -1972,6 +1976,189 @@ typedef struct {
 
 #define TEST(fn) {#fn, fn}
 
+/* ---------------------------------------------------------------------------------------- */
+/* The watchdog timer and the bounded pass.                                                  */
+
+/* Zero-rich noise, seeded: every other byte on average a delimiter, the costliest byte to
+ * decode (a candidate frame's end, 565 + 480 Tcy against 434 Tcy a byte on the line). */
+static uint8_t noise_byte(uint32_t *state)
+{
+    *state = *state * 1103515245u + 12345u;
+    return ((*state >> 16) & 1u) ? 0x00u : (uint8_t)(*state >> 24);
+}
+
+/* Queues `duration_ms` of noise on the wire at once, so that it arrives at the host's full
+ * rate however long a pass runs, and runs until it has arrived; returns the time both motors
+ * were first at 0 V (UINT64_MAX: never). */
+static uint64_t flood(double duration_ms, uint32_t seed)
+{
+    static uint8_t noise[32768];
+    uint32_t n = (uint32_t)(duration_ms * 11.52); /* 115200 baud, 10 bits a byte */
+    uint64_t stopped = UINT64_MAX;
+    uint32_t i;
+
+    if (n > sizeof noise) {
+        n = (uint32_t)sizeof noise;
+    }
+    for (i = 0; i < n; i++) {
+        noise[i] = noise_byte(&seed);
+    }
+    CHECK(emu_host_send(noise, n) == n, "the wire took less than %u bytes", (unsigned)n);
+    while (emu_wire_pending() != 0u) {
+        run_cycles(500);
+        if (stopped == UINT64_MAX && volts(0) == 0.0 && volts(1) == 0.0) {
+            stopped = emu_cycles();
+        }
+    }
+    return stopped;
+}
+
+static void test_a_flood_of_noise_cannot_keep_the_command_watchdog_from_stopping_the_motors(void)
+{
+    static const uint8_t flush[] = {0x00};
+    const uint8_t period = 10u;
+    const uint8_t w = 5u;
+    info_t before;
+    info_t after;
+    stats_t st;
+    emu_counters_t c;
+    uint64_t armed;
+    uint64_t stopped;
+
+    REQUIRE(configure(period, w, 0) && ask_info(&before), "CONFIG before the flood");
+    send_pwm(0, 600, -600);
+    armed = wait_delivered();
+    run_ms(1);
+    REQUIRE(volts(0) > 10.0 && volts(1) < -10.0, "motors at %.2f / %.2f V", volts(0), volts(1));
+    stopped = flood(2000.0, 27u);
+    printf("  2 s flood: motors stopped %.1f ms after the PWM\n", stopped == UINT64_MAX ? -1.0 : to_ms(stopped - armed));
+    /* The countdown runs once a pass: a tick late at most, after the pass that took the PWM. */
+    CHECK(stopped != UINT64_MAX && to_ms(stopped - armed) <= period * w + 1.5,
+          "motors stopped %.1f ms after the PWM, watchdog %u ms", stopped == UINT64_MAX ? -1.0 : to_ms(stopped - armed),
+          period * w);
+    send_bytes(flush, 1);
+    run_ms(5);
+    forget_frames();
+    REQUIRE(ask_info(&after) && ask_stats(&st), "no answer after the flood");
+    emu_get_counters(&c);
+    CHECK(c.wdt_resets == 0u && after.boot_id == before.boot_id, "%u WDT resets, boot_id %u then %u",
+          (unsigned)c.wdt_resets, before.boot_id, after.boot_id);
+    CHECK(after.period_ms == period && after.watchdog_periods == w, "settings %u ms x %u after the flood",
+          after.period_ms, after.watchdog_periods);
+    CHECK(st.watchdog_trips == 1u && st.overruns > 0u, "watchdog_trips %u, overruns %u", st.watchdog_trips,
+          st.overruns);
+}
+
+/* A pass that never ends (the cost model makes the next pass last 10 s) leaves the motors at
+ * their duty until the WDT, 18 ms after the last CLRWDT, resets the MCU: the CCPs let go, the
+ * next boot has the next boot_id, and a host that configures it again goes on. */
+static void test_a_hung_super_loop_is_reset_by_the_watchdog_timer(void)
+{
+    emu_costs_t hung = default_costs;
+    info_t before;
+    info_t after;
+    emu_counters_t c;
+    uint64_t hang_at;
+    uint64_t off_at;
+
+    REQUIRE(configure(10, 50, 0) && ask_info(&before), "CONFIG");
+    send_pwm(0, 500, 500);
+    (void)wait_delivered();
+    run_ms(2);
+    REQUIRE(volts(0) > 10.0, "right at %.2f V", volts(0));
+    hung.pass = 50000000u;
+    emu_set_costs(&hung);
+    hang_at = emu_cycles();
+    while (volts(0) != 0.0 && emu_cycles() - hang_at < ms(100.0)) {
+        run_cycles(100);
+    }
+    off_at = emu_cycles();
+    emu_set_costs(&default_costs);
+    emu_get_counters(&c);
+    CHECK(c.wdt_resets == 1u, "%u WDT resets", (unsigned)c.wdt_resets);
+    CHECK(volts(0) == 0.0 && volts(1) == 0.0 && to_ms(off_at - hang_at) >= 17.0 && to_ms(off_at - hang_at) <= 18.5,
+          "motors at %.2f / %.2f V %.2f ms into the hang (WDT 18 ms)", volts(0), volts(1), to_ms(off_at - hang_at));
+    run_ms(1);
+    forget_frames();
+    REQUIRE(ask_info(&after), "no INFO after the WDT reset");
+    CHECK(after.boot_id == (uint16_t)(before.boot_id + 1u), "boot_id %u after %u", after.boot_id, before.boot_id);
+    CHECK(after.period_ms == PROTO_PERIOD_MS_DEFAULT, "period %u ms after the reset", after.period_ms);
+    REQUIRE(configure(10, 50, 0), "CONFIG after the reset");
+    send_pwm(0, -400, -400);
+    run_ms(3);
+    CHECK(volts(0) < -5.0 && volts(1) < -5.0, "after the reset: %.2f / %.2f V", volts(0), volts(1));
+}
+
+static void test_passes_shorter_than_the_watchdog_period_never_reset(void)
+{
+    emu_costs_t slow = default_costs;
+    emu_counters_t c;
+
+    slow.pass = 85000u; /* 17 ms: with its accesses, still inside the nominal 18 ms */
+    emu_set_costs(&slow);
+    run_ms(500);
+    emu_get_counters(&c);
+    CHECK(c.wdt_resets == 0u, "%u WDT resets with 17 ms passes", (unsigned)c.wdt_resets);
+}
+
+/* The reset cause of this boot, from the first SAMPLE's status bits 4..5. */
+static unsigned streamed_reset_cause(void)
+{
+    bool ok;
+    sample_t s;
+
+    run_ms(1);
+    if (!configure(10, 50, PROTO_FLAG_STREAM)) {
+        return 99u;
+    }
+    s = next_sample(&ok);
+    if (!ok) {
+        return 98u;
+    }
+    send_pwm(0, 0, 0); /* a PWM clears bits 0..2, never the cause */
+    s = next_sample(&ok);
+    if (!ok) {
+        return 98u;
+    }
+    return (s.status & PROTO_STATUS_RESET_MASK) >> PROTO_STATUS_RESET_SHIFT;
+}
+
+static void test_each_boot_reports_its_reset_cause_in_the_sample_status(void)
+{
+    emu_costs_t hung = default_costs;
+    emu_counters_t c;
+    unsigned cause;
+
+    cause = streamed_reset_cause();
+    CHECK(cause == PROTO_RESET_POWER_ON, "cause %u after the power-on reset", cause);
+    emu_reset_as(EMU_RESET_BROWN_OUT);
+    host_reset();
+    cause = streamed_reset_cause();
+    CHECK(cause == PROTO_RESET_BROWN_OUT, "cause %u after a brown-out", cause);
+    emu_reset_as(EMU_RESET_MCLR);
+    host_reset();
+    cause = streamed_reset_cause();
+    CHECK(cause == PROTO_RESET_MCLR, "cause %u after MCLR", cause);
+    hung.pass = 50000000u; /* a pass that never ends: the WDT resets the MCU */
+    emu_set_costs(&hung);
+    do {
+        run_cycles(100);
+        emu_get_counters(&c);
+    } while (c.wdt_resets == 0u);
+    emu_set_costs(&default_costs); /* before the next boot's first pass */
+    host_reset();
+    cause = streamed_reset_cause();
+    CHECK(cause == PROTO_RESET_WATCHDOG, "cause %u after a WDT time-out", cause);
+    emu_reset_as(EMU_RESET_MCLR); /* MCLR after a WDT reset: TO was set again by CLRWDT */
+    host_reset();
+    cause = streamed_reset_cause();
+    CHECK(cause == PROTO_RESET_MCLR, "cause %u after MCLR following a WDT reset", cause);
+    emu_reset();
+    host_reset();
+    cause = streamed_reset_cause();
+    CHECK(cause == PROTO_RESET_POWER_ON, "cause %u after a power-on reset following a brown-out", cause);
+}
+
 static const test_t tests[] = {
     TEST(test_ring_indices_wrap_after_many_puts_and_gets),
     TEST(test_ring_full_refuses_33rd_byte_and_keeps_first_32),
@@ -2030,6 +2217,10 @@ static const test_t tests[] = {
     TEST(test_slow_super_loop_overflows_the_ring),
     TEST(test_default_super_loop_keeps_up_with_a_burst),
     TEST(test_baud_mismatch_frames_not_understood),
+    TEST(test_a_flood_of_noise_cannot_keep_the_command_watchdog_from_stopping_the_motors),
+    TEST(test_a_hung_super_loop_is_reset_by_the_watchdog_timer),
+    TEST(test_passes_shorter_than_the_watchdog_period_never_reset),
+    TEST(test_each_boot_reports_its_reset_cause_in_the_sample_status),
 };
 
 int main(int argc, char **argv)

@@ -265,6 +265,46 @@ VARIANTS += [
     ),
 ]
 
+# Fixtures of the flood check: a receive loop with no bound per pass, and a hang once the
+# overruns pile up (a stuck error path), with and without the hardware watchdog.
+HANG = (
+    "app.c",
+    "        fw.overruns = (uint16_t)(fw.overruns + lost);\n",
+    "        fw.overruns = (uint16_t)(fw.overruns + lost);\n"
+    "        while (fw.overruns > 100u) {\n            (void)hal_uart_tx_ready(); /* variant: hangs */\n        }\n",
+)
+WDT_OFF = (
+    ("hal.c", "WDTE = ON", "WDTE = OFF"),
+    ("hal.c", "const uint8_t emu_config_wdte = 1u;", "const uint8_t emu_config_wdte = 0u; /* variant */"),
+)
+VARIANTS += [
+    Variant(
+        "unbounded_receive",
+        "receive() decodes for as long as the ring holds bytes: a flood keeps the pass in it until the WDT resets",
+        ("flood",),
+        (
+            (
+                "app.c",
+                "for (n = 0; n < RX_BYTES_PER_PASS && hal_uart_get(&byte); n++) {",
+                "for (n = 0; n < RX_BYTES_PER_PASS && hal_uart_get(&byte); n = 0) { /* variant: no bound */",
+            ),
+        ),
+    ),
+    Variant(
+        "hang_wdt_off",
+        "the WDT is off and the firmware hangs once 100 bytes were lost: the motors run on",
+        ("flood",),
+        (HANG, *WDT_OFF),
+        also=("boot_id_on_reset",),  # the hung MCU stays so until the reset, which it may miss
+    ),
+    Variant(
+        "hang",
+        "the firmware hangs once 100 bytes were lost; the WDT resets it",
+        ("flood",),
+        (HANG,),
+    ),
+]
+
 BY_NAME = {v.name: v for v in VARIANTS}
 
 

@@ -49,6 +49,13 @@
 #define PROTO_STATUS_CLAMPED 0x02u
 #define PROTO_STATUS_LATE 0x04u
 #define PROTO_STATUS_RX_ERROR 0x08u
+/* Bits 4..5: why the MCU last booted, for the whole boot (0 after a power-on reset). */
+#define PROTO_STATUS_RESET_SHIFT 4u
+#define PROTO_STATUS_RESET_MASK 0x30u
+#define PROTO_RESET_POWER_ON 0u
+#define PROTO_RESET_BROWN_OUT 1u
+#define PROTO_RESET_WATCHDOG 2u
+#define PROTO_RESET_MCLR 3u
 
 /* CONFIG.flags / INFO.flags bits. */
 #define PROTO_FLAG_STREAM 0x01u

@@ -14,6 +14,7 @@ from protocol.conformance import errors, handshake, streaming, watchdog
 from protocol.conformance.harness import Device
 
 # In the order they run: the cheap handshake first (nothing else runs if HELLO fails), the
+# flood next to last (a firmware that hangs under it takes every later check with it), the
 # reset last, since it throws away what the device counted.
 CHECKS: list[Callable[[Device], str]] = [
     handshake.check_hello,
@@ -35,6 +36,7 @@ CHECKS: list[Callable[[Device], str]] = [
     watchdog.check_stop,
     errors.check_rx_error_status,
     watchdog.check_not_streaming,
+    watchdog.check_flood,
     handshake.check_boot_id_on_reset,
 ]
 NAMES = [c.__name__.removeprefix("check_") for c in CHECKS]

@@ -1,6 +1,8 @@
 /* Emulator core: register bus, virtual time, interrupt dispatch and the super-loop. */
+#define _XOPEN_SOURCE 700 /* ucontext.h */
 #include <setjmp.h>
 #include <string.h>
+#include <ucontext.h>
 
 #include "app.h"
 #include "emu.h"
@@ -27,10 +29,7 @@ static struct {
     bool busy;                /* this pass decoded a byte or wrote a register but INTCON */
     uint8_t quiet;            /* passes in a row that were not busy */
     uint32_t owed;            /* cycles of work done since time last advanced */
-    uint32_t rx_bytes;        /* bytes the interrupt put in the ring since the last pass began */
-    uint32_t rx_frames;       /* ... of which 0x00 delimiters */
-    uint32_t rx_discards;     /* ... and of which bytes past PROTO_MAX_ENCODED in one candidate */
-    uint32_t rx_run;          /* bytes since the last delimiter */
+    uint32_t rx_run;          /* bytes the super-loop took since the last delimiter */
     bool tx_in_frame;         /* the last byte written to TXREG was not a delimiter */
     uint32_t isr_rx_bytes;    /* RCREG reads in the interrupt being run */
 } work;
@@ -41,6 +40,51 @@ static struct {
 #define SLICE_CYCLES 25u
 
 static void settle(bool flush);
+
+/* The super-loop runs on a stack of its own, as a coroutine of emu_run(): when the cycles an
+ * emu_run() was given run out in the middle of a pass (at a register access, a byte taken, a
+ * CLRWDT), the firmware is suspended there and the next emu_run() resumes it. So the host, the
+ * line and the plant go on while the firmware is inside any loop, however long. */
+#define FW_STACK_BYTES (256u * 1024u)
+static struct {
+    ucontext_t host;
+    ucontext_t fw;
+    bool fresh;     /* the firmware's context starts anew at the next emu_run() */
+    uint64_t end;   /* the emu_run() in progress runs up to here */
+    jmp_buf wdt_at; /* a watchdog time-out returns here, on the firmware's stack */
+} co = {.fresh = true};
+static unsigned char fw_stack[FW_STACK_BYTES];
+
+/* AddressSanitizer is told of each switch of stacks (the C tests run under it). */
+#if defined(__SANITIZE_ADDRESS__)
+#define EMU_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define EMU_ASAN 1
+#endif
+#endif
+#if defined(EMU_ASAN)
+void __sanitizer_start_switch_fiber(void **fake_stack_save, const void *bottom, size_t size);
+void __sanitizer_finish_switch_fiber(void *fake_stack_save, const void **bottom_old, size_t *size_old);
+static const void *host_bottom;
+static size_t host_size;
+#define SWITCHING_TO(bottom, size) \
+    void *fake_; \
+    __sanitizer_start_switch_fiber(&fake_, (bottom), (size))
+#define SWITCHED(bottom_old, size_old) __sanitizer_finish_switch_fiber(fake_, (bottom_old), (size_old))
+#define ENTERED() __sanitizer_finish_switch_fiber(NULL, &host_bottom, &host_size)
+#else
+#define SWITCHING_TO(bottom, size) ((void)0)
+#define SWITCHED(bottom_old, size_old) ((void)0)
+#define ENTERED() ((void)0)
+#endif
+
+static void yield(void)
+{
+    SWITCHING_TO(host_bottom, host_size);
+    swapcontext(&co.fw, &co.host);
+    SWITCHED(&host_bottom, &host_size);
+}
 
 /* emu_reset_cut(): the boot is abandoned at a register access, the way a reset abandons it. */
 static struct {
@@ -86,19 +130,40 @@ uint8_t emu_sfr_read(uint16_t addr)
     }
     value = read_hook[addr] ? read_hook[addr](addr) : emu_reg[addr];
     if (addr == SFR_ADDR_RCREG && !work.in_poll) {
-        /* The decoder drops the bytes of an oversize candidate on a short path. */
         work.isr_rx_bytes++;
-        if (value == 0u) {
-            work.rx_frames++;
-            work.rx_bytes++;
-            work.rx_run = 0;
-        } else if (++work.rx_run > PROTO_MAX_ENCODED) {
-            work.rx_discards++;
-        } else {
-            work.rx_bytes++;
-        }
     }
     return value;
+}
+
+/* The decoder's work on a byte is charged as the super-loop takes it from the ring, and turned
+ * into time at once: a receive loop that falls behind the line stays behind, as on the chip.
+ * It drops the bytes of an oversize candidate on a short path. */
+void emu_rx_taken(uint8_t byte)
+{
+    if (!work.in_poll) {
+        return;
+    }
+    if (byte == 0u) {
+        work.owed += costs.rx_byte + costs.rx_frame;
+        work.rx_run = 0;
+    } else if (++work.rx_run > PROTO_MAX_ENCODED) {
+        work.owed += costs.rx_discard;
+    } else {
+        work.owed += costs.rx_byte;
+    }
+    work.busy = true;
+    settle(false);
+}
+
+/* CLRWDT, one instruction. */
+void emu_clrwdt(void)
+{
+    cut_point();
+    if (work.in_poll) {
+        work.owed += 1u;
+        settle(false);
+    }
+    wdt_clear();
 }
 
 void emu_sfr_write(uint16_t addr, uint8_t value)
@@ -163,6 +228,13 @@ static void advance(uint32_t cycles)
     timer1_advance();
     timer2_advance();
     usart_advance();
+    if (wdt_advance()) {
+        /* Time only moves in the firmware's context: its frames are left wherever they were. */
+        longjmp(co.wdt_at, 1);
+    }
+    if (emu_now >= co.end) {
+        yield();
+    }
 }
 
 /* The interrupt runs whole, with GIE clear, and its cost is charged after it. */
@@ -232,19 +304,55 @@ int emu_abi_version(void)
     return EMU_ABI_VERSION;
 }
 
-void emu_reset(void)
+/* Every reset takes this path: the registers to their reset values, then fw_init(). A power-on
+ * reset also starts virtual time, the counters and the line afresh; any other reset happens
+ * while time, the host's line and the robot go on. STATUS and PCON tell the causes apart as on
+ * the chip (DS30292 Table 12-4): POR = 0 after a power-on reset (BOR unknown: 0 here), BOR = 0
+ * after a brown-out, TO = 0 after a WDT time-out; MCLR leaves them as they were. */
+static void boot(uint32_t cause)
 {
+    bool power_on = cause == EMU_RESET_POWER_ON;
+    uint8_t pcon = REG(PCON);
+    uint8_t status = REG(STATUS);
+
     memset(emu_reg, 0, sizeof emu_reg);
     memset(read_hook, 0, sizeof read_hook);
     memset(write_hook, 0, sizeof write_hook);
-    memset(&emu_count, 0, sizeof emu_count);
     memset(&work, 0, sizeof work);
-    emu_now = 0;
-    events = 0;
+    if (power_on) {
+        memset(&emu_count, 0, sizeof emu_count);
+        emu_now = 0;
+        events = 0;
+    } else {
+        emu_raise(EMU_EV_DRIVE); /* the CCPs let go of the bridges */
+    }
+    if (cause != EMU_RESET_WATCHDOG) {
+        co.fresh = true; /* from outside the firmware: whatever pass was suspended is abandoned */
+    }
+    switch (cause) {
+    case EMU_RESET_WATCHDOG:
+        emu_count.wdt_resets++;
+        REG(STATUS) = SFR_BIT(STATUS, nPD);
+        REG(PCON) = pcon;
+        break;
+    case EMU_RESET_MCLR:
+        REG(STATUS) = (uint8_t)(status & (SFR_BIT(STATUS, nTO) | SFR_BIT(STATUS, nPD)));
+        REG(PCON) = pcon;
+        break;
+    case EMU_RESET_BROWN_OUT:
+        REG(STATUS) = (uint8_t)(SFR_BIT(STATUS, nTO) | SFR_BIT(STATUS, nPD));
+        REG(PCON) = (uint8_t)(pcon & (uint8_t)~SFR_BIT(PCON, nBOR));
+        break;
+    default: /* power-on */
+        REG(STATUS) = (uint8_t)(SFR_BIT(STATUS, nTO) | SFR_BIT(STATUS, nPD));
+        REG(PCON) = 0;
+        break;
+    }
     emu_bus_hook(SFR_ADDR_PIR1, pir1_read, pir1_write);
     REG(OPTION_REG) = 0xFF;
+    wdt_reset();
     ports_reset();
-    usart_reset();
+    usart_reset(power_on);
     timer0_reset();
     timer1_reset();
     timer2_reset();
@@ -253,6 +361,16 @@ void emu_reset(void)
     encoder_reset();
     hbridge_reset();
     fw_init();
+}
+
+void emu_reset(void)
+{
+    boot(EMU_RESET_POWER_ON);
+}
+
+void emu_reset_as(uint32_t cause)
+{
+    boot(cause == EMU_RESET_BROWN_OUT || cause == EMU_RESET_MCLR ? cause : EMU_RESET_POWER_ON);
 }
 
 int emu_reset_cut(uint32_t accesses)
@@ -285,20 +403,22 @@ void emu_get_costs(emu_costs_t *out)
     *out = costs;
 }
 
-uint32_t emu_run(uint32_t max_cycles)
+/* The firmware's context: super-loop passes for ever, suspended between two passes once the
+ * run's cycles are spent or an event happened. */
+static void fw_main(void)
 {
-    uint64_t start = emu_now;
-    uint64_t end = start + max_cycles;
-
-    while (emu_now < end && events == 0u) {
+    ENTERED();
+    if (setjmp(co.wdt_at) != 0) {
+        boot(EMU_RESET_WATCHDOG); /* takes no virtual time: it cannot time out again */
+    }
+    for (;;) {
         uint64_t idle;
-        /* The bytes in the ring are decoded in this pass: receive() drains it first. */
-        work.busy = work.rx_bytes + work.rx_discards != 0u;
-        work.owed += costs.pass + costs.rx_byte * work.rx_bytes + costs.rx_frame * work.rx_frames +
-                     costs.rx_discard * work.rx_discards;
-        work.rx_bytes = 0;
-        work.rx_frames = 0;
-        work.rx_discards = 0;
+        if (emu_now >= co.end || events != 0u) {
+            yield();
+            continue;
+        }
+        work.busy = false;
+        work.owed += costs.pass;
         work.in_poll = true;
         settle(true);
         fw_poll();
@@ -306,7 +426,7 @@ uint32_t emu_run(uint32_t max_cycles)
         work.in_poll = false;
         emu_count.poll_calls++;
         work.quiet = work.busy ? 0u : (uint8_t)(work.quiet < 2u ? work.quiet + 1u : 2u);
-        if (work.quiet < 2u || events != 0u) {
+        if (work.quiet < 2u || events != 0u || emu_now >= co.end) {
             continue;
         }
         /* Two passes in a row decoded nothing and wrote no register (one may have built a
@@ -318,12 +438,35 @@ uint32_t emu_run(uint32_t max_cycles)
         if (usart_cycles_to_txif() < idle) {
             idle = usart_cycles_to_txif();
         }
-        if (idle > end - emu_now) {
-            idle = end - emu_now;
+        if (wdt_cycles_to_timeout() < idle) {
+            idle = wdt_cycles_to_timeout();
+        }
+        if (idle > co.end - emu_now) {
+            idle = co.end - emu_now;
         }
         if (idle != 0u) {
             advance((uint32_t)idle);
         }
+    }
+}
+
+uint32_t emu_run(uint32_t max_cycles)
+{
+    uint64_t start = emu_now;
+
+    if (co.fresh) {
+        co.fresh = false;
+        getcontext(&co.fw);
+        co.fw.uc_stack.ss_sp = fw_stack;
+        co.fw.uc_stack.ss_size = sizeof fw_stack;
+        co.fw.uc_link = NULL; /* fw_main never returns */
+        makecontext(&co.fw, fw_main, 0);
+    }
+    co.end = start + max_cycles;
+    {
+        SWITCHING_TO(fw_stack, sizeof fw_stack);
+        swapcontext(&co.host, &co.fw);
+        SWITCHED(NULL, NULL);
     }
     return (uint32_t)(emu_now - start);
 }

@@ -33,7 +33,7 @@ void ports_set_input(uint16_t port_addr, uint8_t bit, bool level);
 bool ports_is_output(uint16_t tris_addr, uint8_t bit);
 uint8_t ports_latch(uint16_t port_addr);
 
-void usart_reset(void);
+void usart_reset(bool power_on); /* power_on: the wire and the host's queue start empty too */
 void usart_advance(void);
 uint64_t usart_cycles_to_rx(void); /* until the byte on the wire is received */
 uint64_t usart_cycles_to_txif(void); /* until TXREG empties again (UINT64_MAX: it is empty) */
@@ -58,6 +58,11 @@ void ccp_period_start(void); /* Timer2 reached PR2: the duty cycles are latched 
 uint16_t ccp_duty(uint8_t module); /* latched 10-bit duty of CCP1 (0) or CCP2 (1) */
 
 void eeprom_reset(void);
+
+void wdt_reset(void);
+void wdt_clear(void);             /* CLRWDT */
+bool wdt_advance(void);           /* catch up with emu_now; true: it timed out */
+uint64_t wdt_cycles_to_timeout(void); /* UINT64_MAX while WDTE is off */
 
 void encoder_reset(void);
 void hbridge_reset(void);

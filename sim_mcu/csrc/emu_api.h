@@ -8,7 +8,7 @@
 
 /* sim_mcu/mcu.py restates the constants and signatures below for ctypes: bump the ABI
  * version whenever one of them changes, and the emulator refuses images of another version. */
-#define EMU_ABI_VERSION 5
+#define EMU_ABI_VERSION 6
 #define EMU_EEPROM_SIZE 256u
 #define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
 
@@ -24,6 +24,7 @@ typedef struct {
     uint32_t poll_calls;
     uint64_t isr_cycles;      /* cycles charged to interrupts (the ISR load is this / emu_cycles()) */
     uint32_t bridge_glitches; /* times an H-bridge's PWM input went high with its CCP not in PWM mode */
+    uint32_t wdt_resets;      /* watchdog time-outs, each a reset (the counters survive it) */
 } emu_counters_t;
 
 /* The cost model, in instruction cycles of the PIC16F877 (firmware/README.md says how each
@@ -46,6 +47,13 @@ typedef struct {
 int emu_abi_version(void);
 /* Power-on reset of every peripheral, then the firmware's fw_init(). EEPROM survives. */
 void emu_reset(void);
+/* Another reset, while time, the line and the board go on: EMU_RESET_BROWN_OUT or
+ * EMU_RESET_MCLR (anything else: emu_reset()). The watchdog timer resets the MCU by itself. */
+#define EMU_RESET_POWER_ON 0u
+#define EMU_RESET_BROWN_OUT 1u
+#define EMU_RESET_WATCHDOG 2u
+#define EMU_RESET_MCLR 3u
+void emu_reset_as(uint32_t cause);
 /* For tests of the boot path: emu_reset(), but the reset is cut (as by a brown-out or MCLR)
  * just before the firmware's register access number `accesses` (0: the first) of that boot.
  * Returns 1 if the boot was cut, 0 if it ended with fewer accesses. The next emu_reset() boots
@@ -90,7 +98,7 @@ void emu_set_costs(const emu_costs_t *costs);
 void emu_get_costs(emu_costs_t *out);
 
 /* The serial line. Bytes from the host queue on the wire and arrive at the host's baud;
- * returns how many were accepted (the wire queue holds 4096). */
+ * returns how many were accepted (the wire queue holds 32768, 2.8 s at 115200 baud). */
 uint32_t emu_host_send(const uint8_t *data, uint32_t len);
 uint32_t emu_host_recv(uint8_t *out, uint32_t cap);
 uint32_t emu_wire_pending(void);

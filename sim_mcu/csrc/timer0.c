@@ -30,7 +30,7 @@ static void tmr0_write(uint16_t addr, uint8_t value)
 
 void timer0_reset(void)
 {
-    last = 0;
+    last = emu_now; /* a watchdog reset happens while time goes on */
     prescaled = 0;
     emu_bus_hook(SFR_ADDR_TMR0, NULL, tmr0_write);
 }

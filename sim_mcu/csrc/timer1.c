@@ -20,7 +20,7 @@ static void count(uint32_t n)
 
 void timer1_reset(void)
 {
-    last = 0;
+    last = emu_now; /* a watchdog reset happens while time goes on */
     prescaled = 0;
 }
 

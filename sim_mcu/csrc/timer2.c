@@ -30,7 +30,7 @@ static void tmr2_write(uint16_t addr, uint8_t value)
 
 void timer2_reset(void)
 {
-    last = 0;
+    last = emu_now; /* a watchdog reset happens while time goes on */
     prescaled = 0;
     postscaled = 0;
     REG(PR2) = 0xFF;

@@ -4,7 +4,7 @@
  * shift register, which takes 10 bit times at the MCU's baud (SPBRG, BRGH). */
 #include "emu.h"
 
-#define WIRE_SIZE 4096u
+#define WIRE_SIZE 32768u /* 2.8 s of line time: a flood queued at once outlasts any pass */
 #define OUT_SIZE 4096u
 #define BAUD_TOLERANCE 0.03 /* beyond this mismatch the receiving UART samples garbage */
 
@@ -112,21 +112,23 @@ static void txreg_write(uint16_t addr, uint8_t value)
     u.txreg_at = (double)emu_now;
 }
 
-void usart_reset(void)
+void usart_reset(bool power_on)
 {
-    u.wire_head = 0;
-    u.wire_len = 0;
-    u.rx_done_at = -1.0;
+    if (power_on) {
+        u.wire_head = 0;
+        u.wire_len = 0;
+        u.rx_done_at = -1.0;
+        u.out_head = 0;
+        u.out_len = 0;
+    }
     if (u.host_baud == 0u) {
         u.host_baud = 115200u;
     }
     u.fifo_len = 0;
     u.oerr = false;
     u.txreg_full = false;
-    u.tsr_busy = false;
+    u.tsr_busy = false; /* a reset cuts the byte being sent */
     u.tsr_done_at = 0.0;
-    u.out_head = 0;
-    u.out_len = 0;
     REG(TXSTA) = SFR_BIT(TXSTA, TRMT);
     emu_bus_hook(SFR_ADDR_RCREG, rcreg_read, NULL);
     emu_bus_hook(SFR_ADDR_RCSTA, rcsta_read, rcsta_write);
