@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import struct
 from dataclasses import asdict
 from pathlib import Path
@@ -30,6 +31,15 @@ def test_reset_cause_reads_sample_status_bits_4_and_5():
     assert protocol.reset_cause(by_name["sample_after_a_watchdog_timer_reset"]) == "watchdog timer"
     assert protocol.reset_cause(by_name["sample_after_a_brown_out_with_a_watchdog_stop"]) == "brown-out"
     assert protocol.reset_cause(by_name["sample_after_mclr_every_bit"]) == "MCLR"
+
+
+def test_the_c_header_numbers_the_reset_causes_as_the_python_codec():
+    header = (VECTORS.parent / "c" / "proto.h").read_text()
+    defines = {k: int(v, 0) for k, v in re.findall(r"#define (PROTO_\w+) (0x[0-9A-Fa-f]+|\d+)u", header)}
+    assert defines["PROTO_STATUS_RESET_MASK"] == protocol.messages.STATUS_RESET_MASK
+    assert defines["PROTO_STATUS_RESET_SHIFT"] == protocol.messages.STATUS_RESET_SHIFT
+    for code, cause in protocol.RESET_CAUSES.items():
+        assert defines["PROTO_RESET_" + cause.upper().replace("-", "_").replace(" TIMER", "")] == code
 
 
 def test_vectors_cover_every_message_type():

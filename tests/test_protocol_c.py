@@ -7,7 +7,6 @@ command is one line in, one or more lines out (see protocol/c/tests/proto_tool.c
 from __future__ import annotations
 
 import json
-import re
 import struct
 import subprocess
 from dataclasses import astuple, dataclass, field
@@ -19,15 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol.codec import Decoder, crc16, encode
-from protocol.messages import (
-    BY_CODE,
-    BY_NAME,
-    LAYOUTS,
-    RESET_CAUSES,
-    STATUS_RESET_MASK,
-    STATUS_RESET_SHIFT,
-    field_names,
-)
+from protocol.messages import BY_CODE, BY_NAME, LAYOUTS, field_names
 
 REPO = Path(__file__).resolve().parents[1]
 TOOL = REPO / "build" / "proto_tool"
@@ -376,15 +367,3 @@ def test_c_decoder_matches_python_on_random_bytes(tool, data):
 def test_c_decoder_matches_python_on_mutated_frame_streams(tool, data):
     for receiver in ("mcu", "host"):
         assert tool.decode(receiver, data) == python_decode(receiver, data)
-
-
-def test_the_c_header_numbers_the_reset_causes_as_the_python_codec():
-    header = (REPO / "protocol" / "c" / "proto.h").read_text()
-    defines = {
-        name: int(value, 0)
-        for name, value in re.findall(r"#define (PROTO_\w+) (0x[0-9A-Fa-f]+|\d+)u", header)
-    }
-    assert defines["PROTO_STATUS_RESET_MASK"] == STATUS_RESET_MASK
-    assert defines["PROTO_STATUS_RESET_SHIFT"] == STATUS_RESET_SHIFT
-    for code, cause in RESET_CAUSES.items():
-        assert defines["PROTO_RESET_" + cause.upper().replace("-", "_").replace(" TIMER", "")] == code
