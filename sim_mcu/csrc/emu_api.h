@@ -64,8 +64,9 @@ void emu_eeprom_save(uint8_t *out);          /* EMU_EEPROM_SIZE bytes */
 
 /* Virtual time in instruction cycles (200 ns) since reset. */
 uint64_t emu_cycles(void);
-/* Runs super-loop passes (and interrupts) for at least max_cycles, or until an event;
- * returns the cycles run. */
+/* Runs super-loop passes (and interrupts) for at least max_cycles, or until an event at the end
+ * of a pass; returns the cycles run. A pass still running when the cycles are spent is
+ * suspended where it is and resumed by the next call. */
 uint32_t emu_run(uint32_t max_cycles);
 uint32_t emu_take_events(void);
 /* The emulator's machine (sim_mcu/machine.py): the MCU runs a chunk, then the plant is stepped
