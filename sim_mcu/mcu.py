@@ -30,6 +30,7 @@ class _Counters(ctypes.Structure):
         ("isr_cycles", ctypes.c_uint64),
         ("bridge_glitches", ctypes.c_uint32),
         ("wdt_resets", ctypes.c_uint32),
+        ("rx_taken", ctypes.c_uint32),
     ]
 
 

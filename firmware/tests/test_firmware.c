@@ -2089,6 +2089,29 @@ static void test_a_hung_super_loop_is_reset_by_the_watchdog_timer(void)
     CHECK(volts(0) < -5.0 && volts(1) < -5.0, "after the reset: %.2f / %.2f V", volts(0), volts(1));
 }
 
+/* With the ring full at every pass (passes of 4 ms against 86.8 us a byte on the line), each
+ * pass takes exactly 4 bytes: a snapshot may fall inside a pass that took its bytes already. */
+static void test_a_pass_decodes_four_bytes_however_full_the_ring(void)
+{
+    static uint8_t zeros[2000]; /* empty frames: no answer, no error */
+    emu_costs_t slow = default_costs;
+    emu_counters_t a;
+    emu_counters_t b;
+    long passes;
+    long taken;
+
+    slow.pass = 20000u;
+    emu_set_costs(&slow);
+    REQUIRE(emu_host_send(zeros, (uint32_t)sizeof zeros) == sizeof zeros, "the wire took less");
+    run_ms(40);
+    emu_get_counters(&a);
+    run_ms(80);
+    emu_get_counters(&b);
+    passes = (long)(b.poll_calls - a.poll_calls);
+    taken = (long)(b.rx_taken - a.rx_taken);
+    CHECK(passes >= 10 && labs(taken - 4 * passes) <= 4, "%ld bytes taken in %ld passes", taken, passes);
+}
+
 static void test_passes_shorter_than_the_watchdog_period_never_reset(void)
 {
     emu_costs_t slow = default_costs;
@@ -2127,6 +2150,7 @@ static void test_each_boot_reports_its_reset_cause_in_the_sample_status(void)
 {
     emu_costs_t hung = default_costs;
     emu_counters_t c;
+    uint64_t hang_at;
     unsigned cause;
 
     cause = streamed_reset_cause();
@@ -2141,10 +2165,11 @@ static void test_each_boot_reports_its_reset_cause_in_the_sample_status(void)
     CHECK(cause == PROTO_RESET_MCLR, "cause %u after MCLR", cause);
     hung.pass = 50000000u; /* a pass that never ends: the WDT resets the MCU */
     emu_set_costs(&hung);
+    hang_at = emu_cycles();
     do {
         run_cycles(100);
         emu_get_counters(&c);
-    } while (c.wdt_resets == 0u);
+    } while (c.wdt_resets == 0u && emu_cycles() - hang_at < ms(100.0));
     emu_set_costs(&default_costs); /* before the next boot's first pass */
     host_reset();
     cause = streamed_reset_cause();
@@ -2220,6 +2245,7 @@ static const test_t tests[] = {
     TEST(test_a_flood_of_noise_cannot_keep_the_command_watchdog_from_stopping_the_motors),
     TEST(test_a_hung_super_loop_is_reset_by_the_watchdog_timer),
     TEST(test_passes_shorter_than_the_watchdog_period_never_reset),
+    TEST(test_a_pass_decodes_four_bytes_however_full_the_ring),
     TEST(test_each_boot_reports_its_reset_cause_in_the_sample_status),
 };
 

@@ -152,6 +152,7 @@ void emu_rx_taken(uint8_t byte)
         work.owed += costs.rx_byte;
     }
     work.busy = true;
+    emu_count.rx_taken++;
     settle(false);
 }
 

@@ -25,6 +25,7 @@ typedef struct {
     uint64_t isr_cycles;      /* cycles charged to interrupts (the ISR load is this / emu_cycles()) */
     uint32_t bridge_glitches; /* times an H-bridge's PWM input went high with its CCP not in PWM mode */
     uint32_t wdt_resets;      /* watchdog time-outs, each a reset (the counters survive it) */
+    uint32_t rx_taken;        /* bytes the super-loop took from the ring (hal_uart_get) */
 } emu_counters_t;
 
 /* The cost model, in instruction cycles of the PIC16F877 (firmware/README.md says how each
