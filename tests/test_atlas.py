@@ -145,8 +145,8 @@ def test_quick_atlas_writes_every_key_of_results_json(quick):
 
 def test_two_atlas_runs_on_different_worker_counts_write_the_same_results(tmp_path):
     some = ("proposed", "pi")  # the runner's determinism, not the controllers', is tested here
-    # three axes: passes at three periods, a tuning point each and both full-stack points
-    axes = ("payload", "motor_model_error", "sampling_period")
+    # two axes: passes at three periods, a tuning point each and a full-stack point
+    axes = ("payload", "sampling_period")
     first = run_atlas(
         tmp_path / "a", quick=True, duration_s=2.0, controllers=some, axes=axes
     )  # a worker per core

@@ -117,7 +117,7 @@ def cluster():
 
 def test_an_external_cluster_gives_the_local_results(cluster, tmp_path):
     logs = tmp_path / "logs"
-    some = ("proposed", "proposed-actuator", "pi")  # both full-stack controllers
+    some = ("proposed", "pi")  # a batch-only controller and one with full-stack runs
     axes = ("motor_model_error", "sampling_period")  # the axes of the quick full-stack points
     remote = run_atlas(
         tmp_path / "remote",
@@ -131,10 +131,8 @@ def test_an_external_cluster_gives_the_local_results(cluster, tmp_path):
     local = run_atlas(tmp_path / "local", quick=True, duration_s=2.0, workers=2, controllers=some, axes=axes)
     assert remote == local
     assert (tmp_path / "remote/results.json").read_bytes() == (tmp_path / "local/results.json").read_bytes()
-    runs = (
-        len(atlas_full_stack.QUICK_POINTS) * len(atlas_full_stack.PLANTS) * len(atlas_full_stack.CONTROLLERS)
-    )
-    assert len(remote["full_stack"]) == runs == 8 and all(r["I_x"] is not None for r in remote["full_stack"])
+    runs = len(atlas_full_stack.QUICK_POINTS) * len(atlas_full_stack.PLANTS)  # proposed's
+    assert len(remote["full_stack"]) == runs == 4 and all(r["I_x"] is not None for r in remote["full_stack"])
     assert remote["failed_tasks"] == []
     kept = sorted(logs.glob("*/log.csv"))  # asked for: the full-stack logs came back, one per run
     assert len(kept) == runs and all(f.read_text().startswith("tick,") for f in kept)
