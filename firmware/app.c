@@ -83,7 +83,7 @@ static void send_sample(void)
     fw.last_sample_seq = fw.seq;
     fw.sample_sent = true;
     fw.sample_pending = false;
-    fw.status &= (uint8_t)~PROTO_STATUS_RX_ERROR;
+    fw.status &= (uint8_t)~(PROTO_STATUS_RX_ERROR | PROTO_STATUS_IMPLAUSIBLE);
     send(PROTO_SAMPLE, PROTO_LEN_SAMPLE);
 }
 
@@ -275,7 +275,8 @@ static void receive(void)
 static void advance_clock(void)
 {
     uint8_t ticks = hal_take_ticks();
-    uint8_t samples = hal_take_samples(&fw.sample_r, &fw.sample_l);
+    bool implausible;
+    uint8_t samples = hal_take_samples(&fw.sample_r, &fw.sample_l, &implausible);
 
     if (fw.watchdog_left != 0u && ticks != 0u) {
         if (fw.watchdog_left > ticks) {
@@ -286,6 +287,9 @@ static void advance_clock(void)
             fw.status |= PROTO_STATUS_WATCHDOG;
             fw.watchdog_trips++;
         }
+    }
+    if (implausible) {
+        fw.status |= PROTO_STATUS_IMPLAUSIBLE; /* until the next SAMPLE, whose counts hold the tick */
     }
     if (samples != 0u && STREAMING()) {
         /* An unsent SAMPLE is replaced by the newer one (only when period_ms = 1, where a

@@ -21,6 +21,9 @@ const uint8_t emu_config_wdte = 1u;
 #define PORTD_FWD_LEFT 0x02u    /* RD1: left H-bridge direction, 1 = forward */
 #define REVERSAL_TICKS 2u       /* a reversal's zero duty holds >= 1 tick = 10 PWM periods */
 
+/* Compile-time check (C99 has no _Static_assert): the limit is a mask, 2^k - 1. */
+typedef char hal_pulses_max_is_a_mask[(HAL_PULSES_PER_TICK_MAX & (HAL_PULSES_PER_TICK_MAX + 1u)) == 0u ? 1 : -1];
+
 /* Written by the interrupt (main reads them, and writes the sample clock with it off). */
 static ring_t rx_ring;
 static volatile uint8_t rx_lost;
@@ -30,14 +33,17 @@ static volatile uint8_t sample_left;     /* ticks to the next sample instant */
 static volatile uint8_t sample_ticks;    /* ticks per sample period */
 static volatile uint16_t latched_r;      /* the counts at the newest sample instant */
 static volatile uint16_t latched_l;
+static volatile uint8_t latched_implausible; /* implausible_ticks at the newest sample instant */
 /* Interrupt only. */
 static uint16_t count_r;                 /* running encoder counts, forward positive */
 static uint16_t count_l;
 static uint8_t tmr0_last;
 static uint16_t tmr1_last;
+static uint8_t implausible_ticks;        /* free-running count of ticks over the limit */
 /* Super-loop only. */
 static uint8_t ticks_taken;
 static uint8_t samples_taken;
+static uint8_t implausible_taken;
 static uint8_t portd_shadow;             /* avoids read-modify-write on the output latch */
 static int16_t reversal_duty[2];         /* a reversed duty waiting for the bridge to idle */
 static uint8_t reversal_due[2];          /* the tick_count at which it may be applied */
@@ -53,8 +59,11 @@ void hal_init(uint8_t period_ms)
     count_l = 0;
     latched_r = 0;
     latched_l = 0;
+    implausible_ticks = 0;
+    latched_implausible = 0;
     ticks_taken = 0;
     samples_taken = 0;
+    implausible_taken = 0;
     portd_shadow = 0;
     reversal_wait[0] = false;
     reversal_wait[1] = false;
@@ -140,6 +149,11 @@ void HAL_INTERRUPT hal_isr(void)
         pulses_right = (uint16_t)(t1 - tmr1_last);
         tmr0_last = t0;
         tmr1_last = t1;
+        /* Faster than the motors can turn (hal.h): a burst of noise on A, or a chattering
+         * encoder. The limit is 2^k - 1, so one mask tests both counts. */
+        if (((pulses_right | pulses_left) & (uint16_t)~HAL_PULSES_PER_TICK_MAX) != 0u) {
+            implausible_ticks++;
+        }
         /* The latches give the direction of the last pulse; a reversal inside one tick
          * counts that tick's pulses the new way (about 1 pulse at reversal speeds). */
         if (portb & PORTB_DIR_RIGHT) {
@@ -157,6 +171,7 @@ void HAL_INTERRUPT hal_isr(void)
             sample_left = sample_ticks;
             latched_r = count_r;
             latched_l = count_l;
+            latched_implausible = implausible_ticks;
             sample_count++;
         }
     }
@@ -182,7 +197,7 @@ void hal_sample_clock_start(uint8_t period_ms)
     ei();
 }
 
-uint8_t hal_take_samples(uint16_t *r, uint16_t *l)
+uint8_t hal_take_samples(uint16_t *r, uint16_t *l, bool *implausible)
 {
     uint8_t n;
 
@@ -193,6 +208,8 @@ uint8_t hal_take_samples(uint16_t *r, uint16_t *l)
         *r = latched_r;
         *l = latched_l;
     }
+    *implausible = latched_implausible != implausible_taken;
+    implausible_taken = latched_implausible;
     ei();
     return n;
 }

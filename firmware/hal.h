@@ -11,6 +11,12 @@
 #define HAL_PWM_MAX 1000       /* duty of 100 %: 4 (PR2 + 1) with PR2 = 249, 20.0 kHz PWM */
 #define HAL_ENCODER_CPR 600u   /* A-channel rising edges per motor revolution */
 #define HAL_TICKS_PER_MS 2u    /* the time base interrupts every 500 us */
+/* The most pulses one encoder can count in a tick: the motors' no-load speed, supply_V / Kb =
+ * 24 V / 0.055 V s/rad = 436 rad/s (config/robot.toml), is 41,670 pulses/s at 600 a
+ * revolution, 20.8 in a 500 us tick. With a margin of 25 % (a supply above nominal, a shaft
+ * back-driven past no-load, a pulse of quantisation) that is 26.0, rounded up to 2^k - 1 so
+ * that the interrupt tests both encoders with one mask: 31 (1.49 times no-load). */
+#define HAL_PULSES_PER_TICK_MAX 31u
 #define HAL_MOTOR_RIGHT 0u     /* CCP1 */
 #define HAL_MOTOR_LEFT 1u      /* CCP2 */
 
@@ -27,8 +33,10 @@ uint8_t hal_take_ticks(void);
 void hal_sample_clock_start(uint8_t period_ms);
 /* Sample instants since the previous call (0: none). At each one the interrupt latches
  * both running encoder counts; *count_r and *count_l get those of the newest, and are left
- * as they are when there is none. */
-uint8_t hal_take_samples(uint16_t *count_r, uint16_t *count_l);
+ * as they are when there is none. *implausible is true when a tick before the newest instant
+ * and after the previous call's counted more than HAL_PULSES_PER_TICK_MAX pulses on either
+ * encoder (noise on channel A: README.md, encoders). */
+uint8_t hal_take_samples(uint16_t *count_r, uint16_t *count_l, bool *implausible);
 
 /* USART: received bytes come from the interrupt's ring buffer. */
 bool hal_uart_get(uint8_t *byte);

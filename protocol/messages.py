@@ -20,6 +20,9 @@ STATUS_RX_ERROR = 0x08
 STATUS_RESET_SHIFT = 4
 STATUS_RESET_MASK = 0x30
 RESET_CAUSES = {0: "power-on", 1: "brown-out", 2: "watchdog timer", 3: "MCLR"}
+# Bit 6: an encoder counted more pulses in one 500 us tick than its motor can turn (noise on
+# channel A), in a tick whose pulses this SAMPLE's counts are the first to hold.
+STATUS_IMPLAUSIBLE = 0x40
 
 
 def reset_cause(status: int) -> str:

@@ -10,23 +10,37 @@ is called from there directly, any other through a ctypes callback.
 The scenario clock (the plant's time: disturbance, payload events) starts at the first SAMPLE
 the MCU sends, or at the first moment a motor is driven if that comes first. Until then the
 robot stands still and nothing is integrated, so how long a host takes to connect and
-configure leaves no trace in the run.
+configure leaves no trace in the run. Encoder faults, if any, start with the scenario clock
+when it starts at the first SAMPLE, so that a lockstep run with them is as repeatable.
 """
 
 from __future__ import annotations
 
 import ctypes
 import math
+from dataclasses import dataclass
 
 from model.robot import RobotParams
 from sim_mcu.mcu import LEFT, MACHINE_PLANT_FAILED, PLANT_STEP, RIGHT, TCY_HZ, MachineState, Mcu
 from sim_mcu.plants.interface import Plant
 
 
+@dataclass(frozen=True)
+class EncoderFaults:
+    """Optional encoder faults (Mcu.set_encoder_faults); 0 is none."""
+
+    dither_Hz: float = 0.0
+    glitch_rate_Hz: float = 0.0
+    seed: int = 0
+
+
 class Machine:
-    def __init__(self, mcu: Mcu, plant: Plant, robot: RobotParams) -> None:
+    def __init__(
+        self, mcu: Mcu, plant: Plant, robot: RobotParams, encoder_faults: EncoderFaults | None = None
+    ) -> None:
         self.mcu = mcu
         self.plant = plant
+        self._encoder_faults = encoder_faults  # set on the MCU when the scenario clock starts
         self._state = state = MachineState()
         self._error: BaseException | None = None
         native = getattr(plant, "native_step", None)
@@ -49,8 +63,11 @@ class Machine:
         return self._state.cycles / TCY_HZ
 
     def start_scenario(self) -> None:
-        """Start the scenario clock now (idempotent)."""
+        """Start the scenario clock now (idempotent), and the encoder faults with it."""
         self._state.started = 1
+        if self._encoder_faults is not None:
+            f, self._encoder_faults = self._encoder_faults, None
+            self.mcu.set_encoder_faults(f.dither_Hz, f.glitch_rate_Hz, f.seed)
 
     def power_cycle(self) -> None:
         """Reset the MCU (virtual time restarts at 0); the plant and its encoders go on."""

@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 # Restated from csrc/emu_api.h; an image of another ABI version is refused (flash.py).
-ABI_VERSION = 6
+ABI_VERSION = 7
 TCY_HZ = 5_000_000  # 20 MHz crystal / 4
 EEPROM_SIZE = 256
 RIGHT, LEFT = 0, 1
@@ -31,6 +31,7 @@ class _Counters(ctypes.Structure):
         ("bridge_glitches", ctypes.c_uint32),
         ("wdt_resets", ctypes.c_uint32),
         ("rx_taken", ctypes.c_uint32),
+        ("encoder_glitches", ctypes.c_uint32),
     ]
 
 
@@ -51,6 +52,16 @@ class _Costs(ctypes.Structure):
             "isr_tick",
             "isr_rx_byte",
         )
+    ]
+
+
+class _EncoderFaults(ctypes.Structure):
+    """emu_encoder_faults_t (csrc/emu_api.h)."""
+
+    _fields_ = [
+        ("dither_Hz", ctypes.c_double),
+        ("glitch_rate_Hz", ctypes.c_double),
+        ("seed", ctypes.c_uint64),
     ]
 
 
@@ -101,6 +112,7 @@ _SIGNATURES = {
     "emu_set_host_baud": ([ctypes.c_uint32], None),
     "emu_mcu_baud": ([], ctypes.c_double),
     "emu_set_encoder": ([ctypes.c_uint32, ctypes.c_int64], None),
+    "emu_set_encoder_faults": ([ctypes.POINTER(_EncoderFaults)], None),
     "emu_set_supply": ([ctypes.c_double], None),
     "emu_get_counters": ([ctypes.POINTER(_Counters)], None),
     "emu_get_costs": ([ctypes.POINTER(_Costs)], None),
@@ -167,6 +179,13 @@ class Mcu:
     def set_encoder(self, motor: int, quarters: int) -> None:
         """Shaft position of a motor's encoder in quarter pulses (edges of A and B)."""
         self._lib.emu_set_encoder(motor, quarters)
+
+    def set_encoder_faults(self, dither_Hz: float, glitch_rate_Hz: float, seed: int) -> None:
+        """Encoder faults from now on, restarted from the seed (0 switches one off): both shafts
+        dithering a quarter step dither_Hz times a second, spikes on each channel A at
+        glitch_rate_Hz on average. Board hardware: an MCU reset keeps them."""
+        faults = _EncoderFaults(dither_Hz, glitch_rate_Hz, seed % 2**64)
+        self._lib.emu_set_encoder_faults(ctypes.byref(faults))
 
     def set_supply(self, volts: float) -> None:
         self._lib.emu_set_supply(volts)

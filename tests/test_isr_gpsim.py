@@ -45,10 +45,10 @@ def costs() -> dict[str, int]:
 def test_gpsim_counts_every_path_of_the_interrupt_as_the_readme_states(cycles):
     assert cycles.entry_exit == 30
     assert cycles.rx_byte == 21
-    assert cycles.tick == {(False, False): 51, (False, True): 50, (True, False): 50, (True, True): 49}
-    assert cycles.latch == 10
+    assert cycles.tick == {(False, False): 56, (False, True): 55, (True, False): 55, (True, True): 54}
+    assert cycles.latch == 12
     assert cycles.reread == 3
-    assert cycles.tick_worst == 64
+    assert cycles.tick_worst == 71
 
 
 @pytest.mark.parametrize(
@@ -78,7 +78,10 @@ def test_the_emulators_cost_model_is_never_below_gpsim_and_within_its_margin(cos
             "arithmetic",
             id="right-direction-inverted",
         ),
-        pytest.param("        movwf   latched_l+1\n", "        nop\n", "arithmetic", id="half-a-latch"),
+        pytest.param("        movwf   latched_l\n", "        nop\n", "arithmetic", id="half-a-latch"),
+        pytest.param(
+            "        incf    implausible_ticks, F\n", "        nop\n", "arithmetic", id="limit-uncounted"
+        ),
     ],
 )
 def test_an_interrupt_that_does_not_do_hal_isrs_job_is_refused(line, instead, error, tmp_path: Path):

@@ -1,7 +1,7 @@
 """The full stack in lockstep is a fixed function of its inputs: `make run CLOCK=lockstep` on the
 paper's circle, 140 s, writes a log.csv whose SHA-256 is pinned here for each plant.
 
-The pinned runs give I(xr-x), I(yr-y) = 0.021567, 0.0089947 (analytic) and 0.021814, 0.0084117
+The pinned runs give I(xr-x), I(yr-y) = 0.021567, 0.0089954 (analytic) and 0.021814, 0.0084115
 (pymunk). A change that is meant to alter the robot's behaviour (a law, a plant, the firmware,
 the log's columns) updates them in the same commit and says why; any other change must leave
 them as they are.
@@ -14,8 +14,8 @@ import hashlib
 import pytest
 
 LOG_SHA256 = {
-    "analytic": "8d1beb21a97a6984ae18926e29fd70b3c7b28bb01a81d62231a5cdd09825fe1d",
-    "pymunk": "14132ffb9baf360065e13b67226c06e9aeca9937ebc051004c4fed2e95635b96",
+    "analytic": "387421618f11f830c1df4f47ccca8a9be43aacc3e882cba3cd9935fb7ccf381f",
+    "pymunk": "74d4690e64f949b58d6f8afc12806a0027330d83dffeadd6d3057ff0fcca6282",
 }
 
 

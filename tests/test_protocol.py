@@ -42,6 +42,16 @@ def test_the_c_header_numbers_the_reset_causes_as_the_python_codec():
         assert defines["PROTO_RESET_" + cause.upper().replace("-", "_").replace(" TIMER", "")] == code
 
 
+def test_status_bit_6_flags_an_implausible_tick_in_the_c_header_the_codec_and_the_vectors():
+    header = (VECTORS.parent / "c" / "proto.h").read_text()
+    defines = {k: int(v, 0) for k, v in re.findall(r"#define (PROTO_\w+) (0x[0-9A-Fa-f]+|\d+)u", header)}
+    assert defines["PROTO_STATUS_IMPLAUSIBLE"] == protocol.STATUS_IMPLAUSIBLE == 1 << 6
+    by_name = {v["name"]: v["fields"]["status"] for v in FRAMES if v["type"] == "SAMPLE"}
+    assert by_name["sample_with_an_implausible_tick"] & protocol.STATUS_IMPLAUSIBLE
+    flagged = by_name["sample_implausible_after_a_watchdog_timer_reset"]
+    assert flagged & protocol.STATUS_IMPLAUSIBLE and protocol.reset_cause(flagged) == "watchdog timer"
+
+
 def test_vectors_cover_every_message_type():
     assert {v["type"] for v in FRAMES} == {layout.name for layout in LAYOUTS.values()}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import subprocess
 import sys
@@ -101,6 +102,34 @@ def test_pwm_moves_each_encoder_in_the_commanded_direction(lockstep):
     assert delta(samples[30].count_l, samples[-1].count_l) > 1000
 
 
+def _at_rest(tmp_path, name: str, *args: str) -> list[p.Sample]:
+    (tmp_path / name).mkdir()
+    s = Sim(tmp_path / name, "--clock", "lockstep", *args)
+    host = Host(s.link)
+    stream(host)
+    samples = drive(host, 0, 0, 62)
+    host.close()
+    s.close()
+    return samples
+
+
+def test_encoder_glitches_from_the_command_line_move_the_counts_of_a_robot_at_rest(tmp_path):
+    glitches = ("--fault-encoder-glitch-rate-Hz", "1000", "--fault-seed", "5")
+    clean, noisy = _at_rest(tmp_path, "clean"), _at_rest(tmp_path, "noisy", *glitches)
+    again = _at_rest(tmp_path, "again", *glitches)
+
+    def travel(samples: list[p.Sample], side: str) -> int:
+        counts = [getattr(x, side) for x in samples[1:]]
+        return sum(abs(delta(a, b)) for a, b in itertools.pairwise(counts))
+
+    # ~15 spikes on each channel A per 16 ms, each a count of the sign B gives it (9 times the
+    # disturbance's rocking of a wheel at rest, 40 counts, in this run); single spikes: no flag
+    for side in ("count_r", "count_l"):
+        assert travel(noisy, side) > 5 * max(travel(clean, side), 4), side
+    assert not any(x.status & p.STATUS_IMPLAUSIBLE for x in noisy)
+    assert [(x.count_r, x.count_l) for x in again] == [(x.count_r, x.count_l) for x in noisy]
+
+
 def test_watchdog_stops_the_motors_when_the_host_goes_quiet(sim):
     host = Host(sim.link)
     stream(host, 16, 3)
@@ -193,6 +222,8 @@ def test_lockstep_runs_with_the_same_host_give_identical_bytes(tmp_path, plant):
         (["--scenario", "moonwalk"], "unknown scenario 'moonwalk'"),
         (["--clock", "sundial"], "--clock"),
         (["--baud", "12"], "--baud"),
+        (["--fault-encoder-dither-Hz", "-1"], "--fault-encoder-dither-Hz must be 0..10000, got -1"),
+        (["--fault-encoder-glitch-rate-Hz", "2e6"], "--fault-encoder-glitch-rate-Hz must be 0..1e+06"),
     ],
 )
 def test_bad_arguments_get_one_line_and_exit_code_2(tmp_path, args, message):

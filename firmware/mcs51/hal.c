@@ -144,12 +144,13 @@ void hal_sample_clock_start(uint8_t period_ms)
     EA = 1;
 }
 
-uint8_t hal_take_samples(uint16_t *count_r, uint16_t *count_l)
+uint8_t hal_take_samples(uint16_t *count_r, uint16_t *count_l, bool *implausible)
 {
     uint8_t now = sample_count;
     uint8_t n = (uint8_t)(now - samples_taken);
 
     samples_taken = now;
+    *implausible = false;
     if (n != 0u) {
         *count_r = 0u; /* no encoder inputs on this board */
         *count_l = 0u;

@@ -16,6 +16,7 @@ RING_MASK       equ     0x1F            ; RING_SIZE 32
 RING_FULL_MASK  equ     0xE0            ; (head - tail) >= 32 <=> a bit of 7..5 is set
 DIR_RIGHT       equ     1               ; RB1: right direction latch, 1 = reverse
 DIR_LEFT        equ     2               ; RB2: left direction latch, 1 = reverse
+PULSES_MAX      equ     31              ; HAL_PULSES_PER_TICK_MAX (hal.h), 2^k - 1
         ifdef   TICKS_PER_SAMPLE            ; gpasm -D TICKS_PER_SAMPLE=n
 SAMPLE_TICKS    equ     TICKS_PER_SAMPLE
         else
@@ -31,6 +32,7 @@ SAMPLE_TICKS    equ     32              ; period_ms 16 x HAL_TICKS_PER_MS 2
         cblock  0xD0
         count_r:2, count_l:2, latched_l:2, latched_r:2, tmr1_last:2
         rx_lost, sample_count, sample_left, sample_ticks, tick_count, tmr0_last
+        implausible_ticks, latched_implausible
         endc
 ; Bank 3: rx_ring, reached through FSR with IRP set (0x190-0x1AF), head and tail after it.
         cblock  0x190
@@ -154,7 +156,12 @@ left_rev:
         subwf   count_l, F
         btfss   STATUS, C
         decf    count_l+1, F
-left_done:
+left_done:                              ; W = pulses_left still
+        iorwf   isr_pr_lo, W            ; either count above the limit: a bit outside the mask
+        andlw   ~PULSES_MAX & 0xFF
+        iorwf   isr_pr_hi, W
+        btfss   STATUS, Z
+        incf    implausible_ticks, F
         movf    isr_t0, W
         movwf   tmr0_last
         incf    tick_count, F
@@ -171,6 +178,8 @@ latch:                                  ; a sample instant: latch both counts
         movwf   latched_l
         movf    count_l+1, W
         movwf   latched_l+1
+        movf    implausible_ticks, W
+        movwf   latched_implausible
         incf    sample_count, F
 isr_exit:
         movf    fsr_save, W
@@ -213,6 +222,8 @@ init:
         clrf    tmr1_last
         clrf    tmr1_last+1
         clrf    tmr0_last
+        clrf    implausible_ticks
+        clrf    latched_implausible
         clrf    rx_lost
         clrf    sample_count
         clrf    tick_count

@@ -1168,6 +1168,131 @@ static void test_encoders_right_and_left_are_independent(void)
     CHECK(l0 == (uint16_t)(l1 - 77u), "count_l %u, want %u", l0, (uint16_t)(l1 - 77u));
 }
 
+/* Encoder faults (emu_set_encoder_faults): none, or dither and glitches from a seed. */
+static void set_encoder_faults(double dither_Hz, double glitch_rate_Hz, uint64_t seed)
+{
+    emu_encoder_faults_t f = {.dither_Hz = dither_Hz, .glitch_rate_Hz = glitch_rate_Hz, .seed = seed};
+    emu_set_encoder_faults(&f);
+}
+
+/* Puts a shaft at a phase of the quadrature cycle (0..3) at most a pulse on from where it is. */
+static void park_shaft(uint32_t motor, int64_t phase)
+{
+    shaft[motor] += ((phase - shaft[motor]) % 4 + 4) % 4;
+    emu_set_encoder(motor, shaft[motor]);
+}
+
+static int16_t moved(uint16_t from, uint16_t to)
+{
+    return (int16_t)(uint16_t)(to - from);
+}
+
+/* A shaft dithering a quarter step across an A edge creeps a count per oscillation: +1 across
+ * the rising edge (phases 3 and 0: A rises forward with B low), -1 across the falling one
+ * (phases 1 and 2: A rises backwards with B high); across a B edge it counts nothing. */
+static void test_dither_at_standstill_creeps_a_count_per_oscillation_signed_by_the_edge(void)
+{
+    uint16_t r0, l0, r1, l1;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
+    park_shaft(0, 3);
+    park_shaft(1, 1);
+    REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
+    set_encoder_faults(100.0, 0.0, 1u);
+    run_ms(200.0); /* 20 oscillations */
+    set_encoder_faults(0.0, 0.0, 1u);
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    printf("  dither 100 Hz for 200 ms at standstill: right %+d, left %+d counts\n", moved(r0, r1), moved(l0, l1));
+    CHECK(moved(r0, r1) == 20, "right moved %d across the rising edge of A, want +20", moved(r0, r1));
+    CHECK(moved(l0, l1) == -20, "left moved %d across the falling edge of A, want -20", moved(l0, l1));
+
+    park_shaft(0, 0);
+    park_shaft(1, 2);
+    REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
+    set_encoder_faults(100.0, 0.0, 1u);
+    run_ms(200.0);
+    set_encoder_faults(0.0, 0.0, 1u);
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    CHECK(r1 == r0 && l1 == l0, "across an edge of B: right %d, left %d", moved(r0, r1), moved(l0, l1));
+}
+
+/* Spikes on A at standstill in phase 3 (A low, B low): each is a count forward that nothing
+ * takes back. Single spikes are far below the plausibility limit: no SAMPLE flags them. */
+static void glitch_run(uint64_t seed, int16_t *right, int16_t *left, uint32_t *glitches, unsigned *flagged)
+{
+    uint16_t r0, l0, r1, l1;
+    emu_counters_t c0, c1;
+    bool ok = true;
+
+    *flagged = 0;
+    park_shaft(0, 3);
+    park_shaft(1, 3);
+    REQUIRE(counts_now(&r0, &l0), "no SAMPLE");
+    emu_get_counters(&c0);
+    set_encoder_faults(0.0, 200.0, seed);
+    while (ok && now_ms() < 1100.0) {
+        sample_t s = next_sample(&ok);
+        *flagged += (s.status & PROTO_STATUS_IMPLAUSIBLE) != 0u;
+    }
+    set_encoder_faults(0.0, 0.0, seed);
+    emu_get_counters(&c1);
+    REQUIRE(counts_now(&r1, &l1), "no SAMPLE");
+    *right = moved(r0, r1);
+    *left = moved(l0, l1);
+    *glitches = c1.encoder_glitches - c0.encoder_glitches;
+}
+
+static void test_glitches_on_a_add_counts_at_the_seeded_rate_the_same_for_the_same_seed(void)
+{
+    int16_t r, l, r2, l2;
+    uint32_t n, n2;
+    unsigned flagged, flagged2;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
+    run_ms(90.0);
+    glitch_run(7u, &r, &l, &n, &flagged);
+    printf("  glitches 200 Hz for 1 s: right %+d, left %+d counts, %u spikes\n", r, l, (unsigned)n);
+    CHECK(r + l == (int)n, "%d + %d extra counts for %u spikes", r, l, (unsigned)n);
+    CHECK(r >= 170 && r <= 230 && l >= 170 && l <= 230, "right %d, left %d extra counts in 1 s at 200 Hz", r, l);
+    CHECK(flagged == 0u, "%u SAMPLEs flagged implausible for single spikes", flagged);
+    emu_reset();
+    host_reset();
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG again");
+    run_ms(90.0);
+    glitch_run(7u, &r2, &l2, &n2, &flagged2);
+    CHECK(r2 == r && l2 == l && n2 == n, "seed 7 again: %d, %d, %u spikes; first %d, %d, %u", r2, l2, (unsigned)n2, r,
+          l, (unsigned)n);
+}
+
+/* A burst of spikes faster than the motor can turn: the SAMPLE whose counts hold it has status
+ * bit 6, the one after it not. */
+static void test_a_glitch_burst_over_the_limit_sets_status_bit6_in_the_next_sample_only(void)
+{
+    bool ok;
+    sample_t before, hit, after;
+    int16_t extra;
+
+    REQUIRE(configure(10, 6, PROTO_FLAG_STREAM), "CONFIG");
+    park_shaft(0, 3);
+    forget_frames();
+    before = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE");
+    CHECK((before.status & PROTO_STATUS_IMPLAUSIBLE) == 0u, "status 0x%02X before the burst", before.status);
+    run_ms(2.0);
+    set_encoder_faults(0.0, 100000.0, 3u); /* 50 spikes a tick on each encoder, for 1 ms */
+    run_ms(1.0);
+    set_encoder_faults(0.0, 0.0, 3u);
+    hit = next_sample(&ok);
+    REQUIRE(ok, "no SAMPLE after the burst");
+    after = next_sample(&ok);
+    REQUIRE(ok, "no second SAMPLE after the burst");
+    extra = moved(before.count_r, hit.count_r);
+    printf("  burst of 1 ms at 100 kHz: %+d counts, status 0x%02X then 0x%02X\n", extra, hit.status, after.status);
+    CHECK(extra >= 80, "the burst added %d counts", extra);
+    CHECK(hit.status & PROTO_STATUS_IMPLAUSIBLE, "status 0x%02X in the SAMPLE after the burst", hit.status);
+    CHECK((after.status & PROTO_STATUS_IMPLAUSIBLE) == 0u, "status 0x%02X a SAMPLE later", after.status);
+}
+
 /* A plant for emu_machine_run: both shafts turn at a fixed rate; it can fail or diverge on cue. */
 typedef struct {
     double rate_rad_s;
@@ -2219,6 +2344,9 @@ static const test_t tests[] = {
     TEST(test_encoder_forward_raises_and_reverse_lowers_counts),
     TEST(test_encoder_counts_wrap_modulo_65536),
     TEST(test_encoders_right_and_left_are_independent),
+    TEST(test_dither_at_standstill_creeps_a_count_per_oscillation_signed_by_the_edge),
+    TEST(test_glitches_on_a_add_counts_at_the_seeded_rate_the_same_for_the_same_seed),
+    TEST(test_a_glitch_burst_over_the_limit_sets_status_bit6_in_the_next_sample_only),
     TEST(test_machine_runs_no_plant_before_the_scenario_clock_starts),
     TEST(test_machine_steps_the_plant_over_each_chunk_and_hands_its_shafts_to_the_encoders),
     TEST(test_machine_stops_after_the_chunk_that_ends_a_frame),
@@ -2267,6 +2395,7 @@ int main(int argc, char **argv)
         emu_set_costs(&default_costs); /* the cost model and the host's baud outlive emu_reset() */
         emu_set_host_baud(115200);
         emu_set_supply(24.0);
+        set_encoder_faults(0.0, 0.0, 0u); /* board faults outlive emu_reset() too */
         emu_reset();
         host_reset();
         tests[i].fn();

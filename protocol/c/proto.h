@@ -56,6 +56,8 @@
 #define PROTO_RESET_BROWN_OUT 1u
 #define PROTO_RESET_WATCHDOG 2u
 #define PROTO_RESET_MCLR 3u
+/* Bit 6: an encoder counted more pulses in a tick than its motor can turn, in this SAMPLE's counts. */
+#define PROTO_STATUS_IMPLAUSIBLE 0x40u
 
 /* CONFIG.flags / INFO.flags bits. */
 #define PROTO_FLAG_STREAM 0x01u

@@ -52,6 +52,8 @@ FRAMES: list[tuple[str, int, Message]] = [
     ("sample_after_a_watchdog_timer_reset", 0, Sample(0, 0, 0, 0, 0x20)),
     ("sample_after_a_brown_out_with_a_watchdog_stop", 9, Sample(300, 65535, 1, 8, 0x11)),
     ("sample_after_mclr_every_bit", 10, Sample(1, 2, 3, 4, 0x3F)),
+    ("sample_with_an_implausible_tick", 11, Sample(40, 120, 65500, 10, 0x40)),
+    ("sample_implausible_after_a_watchdog_timer_reset", 12, Sample(41, 170, 65500, 11, 0x68)),
     ("stats_zero", 4, Stats(0, 0, 0, 0, 0, 0, 0, 0)),
     ("stats_counting", 5, Stats(65535, 1, 2, 3, 4, 5, 6, 256)),
     ("nack_bad_length", 6, Nack(0x03, 1)),

@@ -19,7 +19,7 @@ static uint32_t events;
 /* Defaults: the PIC16F877 estimates of firmware/README.md (the ISR budget). */
 static emu_costs_t costs = {
     .pass = 80, .sfr_access = 3, .rx_byte = 565, .rx_frame = 480, .rx_discard = 40, .tx_byte = 110, .tx_frame = 125,
-    .isr_entry = 33, .isr_tick = 65, .isr_rx_byte = 25,
+    .isr_entry = 33, .isr_tick = 72, .isr_rx_byte = 25,
 };
 
 /* The super-loop's work not yet turned into time, and what it is made of. */
@@ -229,6 +229,7 @@ static void advance(uint32_t cycles)
     timer1_advance();
     timer2_advance();
     usart_advance();
+    encoder_advance();
     if (wdt_advance()) {
         /* Time only moves in the firmware's context: its frames are left wherever they were. */
         longjmp(co.wdt_at, 1);

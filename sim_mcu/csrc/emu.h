@@ -65,6 +65,7 @@ bool wdt_advance(void);           /* catch up with emu_now; true: it timed out *
 uint64_t wdt_cycles_to_timeout(void); /* UINT64_MAX while WDTE is off */
 
 void encoder_reset(void);
+void encoder_advance(void); /* the encoder faults' events up to emu_now */
 void hbridge_reset(void);
 void hbridge_inputs_changed(void); /* after a write to PORTC, TRISC or a CCPxCON */
 

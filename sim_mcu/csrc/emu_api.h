@@ -8,7 +8,7 @@
 
 /* sim_mcu/mcu.py restates the constants and signatures below for ctypes: bump the ABI
  * version whenever one of them changes, and the emulator refuses images of another version. */
-#define EMU_ABI_VERSION 6
+#define EMU_ABI_VERSION 7
 #define EMU_EEPROM_SIZE 256u
 #define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
 
@@ -26,6 +26,7 @@ typedef struct {
     uint32_t bridge_glitches; /* times an H-bridge's PWM input went high with its CCP not in PWM mode */
     uint32_t wdt_resets;      /* watchdog time-outs, each a reset (the counters survive it) */
     uint32_t rx_taken;        /* bytes the super-loop took from the ring (hal_uart_get) */
+    uint32_t encoder_glitches; /* spikes the encoder faults put on channel A, both encoders */
 } emu_counters_t;
 
 /* The cost model, in instruction cycles of the PIC16F877 (firmware/README.md says how each
@@ -110,6 +111,17 @@ double emu_mcu_baud(void);
 
 /* Encoders: the motor shaft position in quarter pulses (4 * 600 per revolution). */
 void emu_set_encoder(uint32_t motor, int64_t quarters);
+/* Encoder faults, none until set; a call restarts them from now with the seed. Dither: both
+ * shafts step a quarter forward and back about their position, dither_Hz times a second.
+ * Glitches: spikes on each encoder's channel A at glitch_rate_Hz on average (gaps uniform on
+ * 0..2 / glitch_rate_Hz), each an extra rising edge counted with the level B has. 0 (or a
+ * value not > 0) switches a fault off. */
+typedef struct {
+    double dither_Hz;
+    double glitch_rate_Hz;
+    uint64_t seed;
+} emu_encoder_faults_t;
+void emu_set_encoder_faults(const emu_encoder_faults_t *faults);
 /* H-bridge: the average voltage on a motor (right = 0, left = 1). */
 double emu_motor_voltage(uint32_t motor);
 void emu_set_supply(double volts);

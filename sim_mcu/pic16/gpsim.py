@@ -35,6 +35,7 @@ SAMPLE_TICKS = 3  # a latch every 3rd tick meets every combination of the two di
 RUN_CYCLES = 80_000  # 32 ticks
 SENT = bytes(range(0x30, 0x30 + 24))  # 24 bytes: 10.6 ms of line, fewer than the ring holds
 REREAD_AT_TICK = 4  # the tick at which the TMR1 rollover re-read is forced
+PULSES_PER_TICK_MAX = 31  # firmware/hal.h: the stimulus (67 and 86 a tick) is over it every tick
 # The vector is a forced CALL: two dummy cycles after the interrupted instruction (DS30292,
 # the INT pin interrupt timing figure). gpsim spends one there, so it is added, not measured.
 VECTOR_TCY = 2
@@ -287,10 +288,11 @@ def _split(interrupts: list[_Interrupt]) -> IsrCycles:
     return IsrCycles(entry + VECTOR_TCY, rx_byte, tick, latch, reread, len(done))
 
 
-def _expected_counts(interrupts: list[_Interrupt]) -> tuple[int, int, int, int]:
+def _expected_counts(interrupts: list[_Interrupt]) -> tuple[int, ...]:
     """hal_isr()'s arithmetic on the counter values each tick read: count_r, count_l and their
-    values at the last sample instant."""
-    count_r = count_l = last_r = last_l = tmr0_last = tmr1_last = 0
+    values at the last sample instant, then the ticks over the plausibility limit and their
+    count at the last instant."""
+    count_r = count_l = last_r = last_l = tmr0_last = tmr1_last = over = last_over = 0
     for irq in interrupts:
         if "tick" not in irq.at:
             continue
@@ -298,10 +300,11 @@ def _expected_counts(interrupts: list[_Interrupt]) -> tuple[int, int, int, int]:
         pulses_r, pulses_l = (irq.tmr1 - tmr1_last) & 0xFFFF, (irq.tmr0 - tmr0_last) & 0xFF
         count_r = (count_r - pulses_r if right_rev else count_r + pulses_r) & 0xFFFF
         count_l = (count_l - pulses_l if left_rev else count_l + pulses_l) & 0xFFFF
+        over = (over + (max(pulses_r, pulses_l) > PULSES_PER_TICK_MAX)) & 0xFF
         tmr0_last, tmr1_last = irq.tmr0, irq.tmr1
         if "latch" in irq.at:
-            last_r, last_l = count_r, count_l
-    return count_r, count_l, last_r, last_l
+            last_r, last_l, last_over = count_r, count_l, over
+    return count_r, count_l, last_r, last_l, over, last_over
 
 
 def _check_state(interrupts: list[_Interrupt], ram: dict[int, int], symbols: dict[str, int]) -> None:
@@ -321,8 +324,10 @@ def _check_state(interrupts: list[_Interrupt], ram: dict[int, int], symbols: dic
         raise GpsimError(
             f"tick_count {ram[symbols['tick_count']]}, sample_count {ram[symbols['sample_count']]} after {ticks} ticks"
         )
-    names = ("count_r", "count_l", "latched_r", "latched_l")
-    got = tuple(ram[symbols[name]] | ram[symbols[name] + 1] << 8 for name in names)
+    names = ("count_r", "count_l", "latched_r", "latched_l", "implausible_ticks", "latched_implausible")
+    got = tuple(
+        ram[symbols[name]] | (ram[symbols[name] + 1] << 8 if i < 4 else 0) for i, name in enumerate(names)
+    )
     if got != _expected_counts(interrupts):
         raise GpsimError(
             f"{', '.join(names)} are {got}, hal_isr()'s arithmetic gives {_expected_counts(interrupts)}"
