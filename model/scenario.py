@@ -1,5 +1,6 @@
 """Scenarios (scenarios/*.toml): the reference, the initial poses, the disturbance, payload
-changes, pushes, floor and obstacles of one run; read by the host and the simulators alike."""
+changes, pushes, floor, obstacles and encoder faults of one run; read by the host and the
+simulators alike."""
 
 from __future__ import annotations
 
@@ -225,6 +226,32 @@ class Floor:
 
 
 @dataclass(frozen=True)
+class EncoderFaults:
+    """Faults of the emulated robot's encoders, seeded by the scenario's seed (the emulator only:
+    the in-process engine has no encoders). Both shafts dither a quarter step about their
+    position dither_Hz times a second, and spikes come on each encoder's channel A at
+    glitch_rate_Hz on average, each an extra count (sim_mcu/README.md). 0 is none."""
+
+    DITHER_MAX_HZ: ClassVar[float] = 10_000.0  # a quarter step every 50 us: beyond any shaft
+    GLITCH_MAX_HZ: ClassVar[float] = 1_000_000.0  # a spike of >= 120 ns every microsecond
+
+    dither_Hz: float = 0.0
+    glitch_rate_Hz: float = 0.0
+
+    def out_of_range(self) -> tuple[str, str] | None:
+        """(field, why) of the first value beyond its range, or None."""
+        for name, top in (("dither_Hz", self.DITHER_MAX_HZ), ("glitch_rate_Hz", self.GLITCH_MAX_HZ)):
+            value = getattr(self, name)
+            if not 0.0 <= value <= top:
+                return name, f"must be 0..{top:g}, got {value:g}"
+        return None
+
+    @property
+    def active(self) -> bool:
+        return self.dither_Hz > 0.0 or self.glitch_rate_Hz > 0.0
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One run: the reference for the host, the initial state and the events for the simulator."""
 
@@ -239,6 +266,7 @@ class Scenario:
     pushes: tuple[Push, ...] = ()  # sorted by time
     floor: Floor | None = None
     obstacles: tuple[Box, ...] = ()  # for the rigid-body plant
+    encoder_faults: EncoderFaults = EncoderFaults()  # for the emulator
     source: str = field(default="", compare=False)  # the file it was loaded from
 
 
@@ -317,6 +345,18 @@ def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
 
     obstacles = tuple(read_box(t) for t in top.tables("obstacle"))
 
+    encoder_faults = EncoderFaults()
+    faults_table = top.optional_table("encoder_faults")
+    if faults_table is not None:
+        encoder_faults = EncoderFaults(
+            dither_Hz=faults_table.number("dither_Hz", nonnegative=True, default=0.0),
+            glitch_rate_Hz=faults_table.number("glitch_rate_Hz", nonnegative=True, default=0.0),
+        )
+        bad = encoder_faults.out_of_range()
+        if bad is not None:
+            raise faults_table.error(*bad)
+        faults_table.finish()
+
     top.finish()
     return Scenario(
         name=name,
@@ -330,6 +370,7 @@ def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
         pushes=tuple(pushes),
         floor=floor,
         obstacles=obstacles,
+        encoder_faults=encoder_faults,
         source=top.file,
     )
 

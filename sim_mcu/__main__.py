@@ -9,6 +9,7 @@ get a one-line error and exit code 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 from pathlib import Path
@@ -17,12 +18,12 @@ from model.cli import SET_OPTION, OneLineParser, UsageError
 from model.config_file import ConfigError, parse_overrides, split_overrides
 from model.robot import DEFAULT_ROBOT, load_robot
 from model.robot import SECTIONS as robot_sections
-from model.scenario import load_scenario, scenario_note
+from model.scenario import EncoderFaults, Scenario, load_scenario, scenario_note
 from sim_mcu.clocks import Runner
 from sim_mcu.eeprom_file import EepromError, EepromFile
 from sim_mcu.faults import TO_HOST, TO_MCU, FaultModel, FaultRates, parse_rates
 from sim_mcu.flash import DEFAULT_SLOT, FlashError, flashed_image
-from sim_mcu.machine import EncoderFaults, Machine
+from sim_mcu.machine import Machine
 from sim_mcu.mcu import Mcu
 from sim_mcu.plants.registry import PLANT_KINDS, make_plant
 from sim_mcu.pty_link import LinkError, PtyLink
@@ -55,33 +56,32 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--fault-encoder-dither-Hz",
         type=float,
-        default=0.0,
-        help=f"both shafts dither a quarter step this often a second (0..{DITHER_MAX_HZ:g})",
+        help="both shafts dither a quarter step this often a second (default: the scenario's "
+        f"[encoder_faults], else 0; at most {EncoderFaults.DITHER_MAX_HZ:g})",
     )
     p.add_argument(
         "--fault-encoder-glitch-rate-Hz",
         type=float,
-        default=0.0,
-        help=f"spikes a second on each encoder's channel A, seeded (0..{GLITCH_MAX_HZ:g})",
+        help="spikes a second on each encoder's channel A (default: the scenario's, else 0; "
+        f"at most {EncoderFaults.GLITCH_MAX_HZ:g})",
     )
     return p
 
 
-DITHER_MAX_HZ = 10_000.0  # a quarter step every 50 us: far beyond any shaft's oscillation
-GLITCH_MAX_HZ = 1_000_000.0  # a spike of at least 120 ns every microsecond on average
-
-
-def _encoder_faults(args: argparse.Namespace, seed: int) -> EncoderFaults | None:
-    """The encoder faults the options ask for, or None; a value out of range is a UsageError."""
-    for name, top in (("dither_Hz", DITHER_MAX_HZ), ("glitch_rate_Hz", GLITCH_MAX_HZ)):
-        value = getattr(args, f"fault_encoder_{name}")
-        if not 0.0 <= value <= top:
-            option = "--fault-encoder-" + name.replace("_", "-")
-            raise UsageError(f"{option} must be 0..{top:g}, got {value:g}")
-    if args.fault_encoder_dither_Hz == 0.0 and args.fault_encoder_glitch_rate_Hz == 0.0:
-        return None
-    seed = seed if args.fault_seed is None else args.fault_seed
-    return EncoderFaults(args.fault_encoder_dither_Hz, args.fault_encoder_glitch_rate_Hz, seed)
+def _encoder_faults(args: argparse.Namespace, scenario: Scenario) -> EncoderFaults:
+    """The scenario's encoder faults, with the options' values in place of its own."""
+    given = {
+        name: value
+        for name in ("dither_Hz", "glitch_rate_Hz")
+        if (value := getattr(args, f"fault_encoder_{name}")) is not None
+    }
+    faults = dataclasses.replace(scenario.encoder_faults, **given)
+    bad = faults.out_of_range()
+    if bad is not None:
+        name, why = bad
+        source = f"--fault-encoder-{name.replace('_', '-')}" if name in given else f"[encoder_faults] {name}"
+        raise UsageError(f"{source} {why}")
+    return faults
 
 
 def _faults(args: argparse.Namespace, seed: int) -> tuple[FaultModel, FaultModel] | None:
@@ -113,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         robot = load_robot(args.robot or DEFAULT_ROBOT, overrides)
         scenario = load_scenario(args.scenario)
         faults = _faults(args, scenario.seed)
-        encoder_faults = _encoder_faults(args, scenario.seed)
+        encoder_faults = _encoder_faults(args, scenario)
+        fault_seed = scenario.seed if args.fault_seed is None else args.fault_seed
         image = flashed_image(args.slot)
         eeprom = EepromFile(args.eeprom or args.link.with_name(args.link.name + ".eeprom"))
     except (UsageError, ConfigError, FlashError, EepromError, ValueError, OSError) as exc:
@@ -137,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         mcu.set_host_baud(args.baud)
         mcu.reset()
         eeprom.write(mcu.eeprom())  # the boot counter, as the firmware wrote it
-        runner = Runner(Machine(mcu, plant, robot, encoder_faults), link, args.clock, faults)
+        runner = Runner(Machine(mcu, plant, robot, encoder_faults, fault_seed), link, args.clock, faults)
         runner.on_reset = lambda: eeprom.write(mcu.eeprom())  # the new boot count
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: runner.stop())

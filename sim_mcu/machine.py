@@ -18,29 +18,29 @@ from __future__ import annotations
 
 import ctypes
 import math
-from dataclasses import dataclass
 
 from model.robot import RobotParams
+from model.scenario import EncoderFaults
 from sim_mcu.mcu import LEFT, MACHINE_PLANT_FAILED, PLANT_STEP, RIGHT, TCY_HZ, MachineState, Mcu
 from sim_mcu.plants.interface import Plant
 
-
-@dataclass(frozen=True)
-class EncoderFaults:
-    """Optional encoder faults (Mcu.set_encoder_faults); 0 is none."""
-
-    dither_Hz: float = 0.0
-    glitch_rate_Hz: float = 0.0
-    seed: int = 0
+NO_ENCODER_FAULTS = EncoderFaults()
 
 
 class Machine:
     def __init__(
-        self, mcu: Mcu, plant: Plant, robot: RobotParams, encoder_faults: EncoderFaults | None = None
+        self,
+        mcu: Mcu,
+        plant: Plant,
+        robot: RobotParams,
+        encoder_faults: EncoderFaults = NO_ENCODER_FAULTS,
+        fault_seed: int = 0,
     ) -> None:
         self.mcu = mcu
         self.plant = plant
-        self._encoder_faults = encoder_faults  # set on the MCU when the scenario clock starts
+        # set on the MCU when the scenario clock starts
+        self._encoder_faults = encoder_faults if encoder_faults.active else None
+        self._fault_seed = fault_seed
         self._state = state = MachineState()
         self._error: BaseException | None = None
         native = getattr(plant, "native_step", None)
@@ -67,7 +67,7 @@ class Machine:
         self._state.started = 1
         if self._encoder_faults is not None:
             f, self._encoder_faults = self._encoder_faults, None
-            self.mcu.set_encoder_faults(f.dither_Hz, f.glitch_rate_Hz, f.seed)
+            self.mcu.set_encoder_faults(f.dither_Hz, f.glitch_rate_Hz, self._fault_seed)
 
     def power_cycle(self) -> None:
         """Reset the MCU (virtual time restarts at 0); the plant and its encoders go on."""

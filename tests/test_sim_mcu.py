@@ -116,7 +116,10 @@ def _at_rest(tmp_path, name: str, *args: str) -> list[p.Sample]:
 def test_encoder_glitches_from_the_command_line_move_the_counts_of_a_robot_at_rest(tmp_path):
     glitches = ("--fault-encoder-glitch-rate-Hz", "1000", "--fault-seed", "5")
     clean, noisy = _at_rest(tmp_path, "clean"), _at_rest(tmp_path, "noisy", *glitches)
-    again = _at_rest(tmp_path, "again", *glitches)
+    # the same faults from a scenario file: its [encoder_faults], seeded by its seed
+    circle = (REPO / "scenarios" / "circle.toml").read_text().replace("seed = 0", "seed = 5")
+    (tmp_path / "glitchy.toml").write_text(circle + "\n[encoder_faults]\nglitch_rate_Hz = 1000\n")
+    again = _at_rest(tmp_path, "again", "--scenario", str(tmp_path / "glitchy.toml"))
 
     def travel(samples: list[p.Sample], side: str) -> int:
         counts = [getattr(x, side) for x in samples[1:]]
@@ -336,6 +339,7 @@ def test_the_link_is_left_alone_if_it_was_repointed(tmp_path):
         ("short", ["--eeprom", "{tmp}/short.bin"], "an EEPROM image is 256 bytes, this one has 10"),
         ("dir", ["--eeprom", "{tmp}/folder"], "is a folder"),
         ("toml", ["--scenario", "{tmp}/broken.toml"], "broken.toml: TOML syntax error"),
+        ("glitchy", ["--scenario", "{tmp}/glitchy.toml"], "encoder_faults.glitch_rate_Hz must be 0..1e+06"),
     ],
 )
 def test_bad_files_and_values_get_one_line_naming_them(tmp_path, setup, args, message):
@@ -345,6 +349,9 @@ def test_bad_files_and_values_get_one_line_naming_them(tmp_path, setup, args, me
         (tmp_path / "folder").mkdir()
     elif setup == "toml":
         (tmp_path / "broken.toml").write_text("name = = 3\n")
+    elif setup == "glitchy":
+        circle = (REPO / "scenarios" / "circle.toml").read_text()
+        (tmp_path / "glitchy.toml").write_text(circle + "\n[encoder_faults]\nglitch_rate_Hz = 2e6\n")
     res = run_cli(tmp_path, *[a.replace("{tmp}", str(tmp_path)) for a in args])
     assert res.returncode == 2, res.stderr
     assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1
