@@ -9,6 +9,7 @@ get a one-line error and exit code 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ from model.cli import SET_OPTION, OneLineParser, UsageError
 from model.config_file import ConfigError, parse_overrides, split_overrides
 from model.robot import DEFAULT_ROBOT, load_robot
 from model.robot import SECTIONS as robot_sections
-from model.scenario import load_scenario, scenario_note
+from model.scenario import EncoderFaults, Scenario, load_scenario, scenario_note
 from sim_mcu.clocks import Runner
 from sim_mcu.eeprom_file import EepromError, EepromFile
 from sim_mcu.faults import TO_HOST, TO_MCU, FaultModel, FaultRates, parse_rates
@@ -52,7 +53,35 @@ def _parser() -> argparse.ArgumentParser:
             help=f"{kind} this fraction of the bytes on the wire (towards the MCU, towards the host)",
         )
     p.add_argument("--fault-seed", type=int, help="seed of the faults (default: the scenario's seed)")
+    p.add_argument(
+        "--fault-encoder-dither-Hz",
+        type=float,
+        help="both shafts dither a quarter step this often a second (default: the scenario's "
+        f"[encoder_faults], else 0; at most {EncoderFaults.DITHER_MAX_HZ:g})",
+    )
+    p.add_argument(
+        "--fault-encoder-glitch-rate-Hz",
+        type=float,
+        help="spikes a second on each encoder's channel A (default: the scenario's, else 0; "
+        f"at most {EncoderFaults.GLITCH_MAX_HZ:g})",
+    )
     return p
+
+
+def _encoder_faults(args: argparse.Namespace, scenario: Scenario) -> EncoderFaults:
+    """The scenario's encoder faults, with the options' values in place of its own."""
+    given = {
+        name: value
+        for name in ("dither_Hz", "glitch_rate_Hz")
+        if (value := getattr(args, f"fault_encoder_{name}")) is not None
+    }
+    faults = dataclasses.replace(scenario.encoder_faults, **given)
+    bad = faults.out_of_range()
+    if bad is not None:
+        name, why = bad
+        source = f"--fault-encoder-{name.replace('_', '-')}" if name in given else f"[encoder_faults] {name}"
+        raise UsageError(f"{source} {why}")
+    return faults
 
 
 def _faults(args: argparse.Namespace, seed: int) -> tuple[FaultModel, FaultModel] | None:
@@ -84,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         robot = load_robot(args.robot or DEFAULT_ROBOT, overrides)
         scenario = load_scenario(args.scenario)
         faults = _faults(args, scenario.seed)
+        encoder_faults = _encoder_faults(args, scenario)
+        fault_seed = scenario.seed if args.fault_seed is None else args.fault_seed
         image = flashed_image(args.slot)
         eeprom = EepromFile(args.eeprom or args.link.with_name(args.link.name + ".eeprom"))
     except (UsageError, ConfigError, FlashError, EepromError, ValueError, OSError) as exc:
@@ -107,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         mcu.set_host_baud(args.baud)
         mcu.reset()
         eeprom.write(mcu.eeprom())  # the boot counter, as the firmware wrote it
-        runner = Runner(Machine(mcu, plant, robot), link, args.clock, faults)
+        runner = Runner(Machine(mcu, plant, robot, encoder_faults, fault_seed), link, args.clock, faults)
         runner.on_reset = lambda: eeprom.write(mcu.eeprom())  # the new boot count
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: runner.stop())
