@@ -131,8 +131,8 @@ static void transmit(void)
         }
         return;
     }
-    /* A SAMPLE goes first, but never twice in a row while an answer waits: at
-     * period_ms = 1 a SAMPLE is always pending and would starve the answers. */
+    /* A SAMPLE goes first, but never twice in a row while an answer waits: under a flood
+     * (one byte sent a pass) a SAMPLE is always pending and would starve the answers. */
     if (fw.sample_pending && (fw.pending == 0u || !fw.last_was_sample)) {
         send_sample();
         fw.last_was_sample = true;
@@ -202,7 +202,7 @@ static void on_config(const uint8_t *body)
     fw.watchdog_periods = periods;
     fw.flags = flags;
     fw.watchdog_ticks = WATCHDOG_TICKS(periods, period);
-    /* The sample clock restarts on receipt: its first period is a whole period_ms. */
+    /* The sample clock restarts on receipt: its first period is period_ms within one tick. */
     hal_sample_clock_start(period);
     fw.sample_pending = false;
     fw.pending |= PEND_INFO;
@@ -288,8 +288,8 @@ static void advance_clock(void)
         }
     }
     if (samples != 0u && STREAMING()) {
-        /* An unsent SAMPLE is replaced by the newer one (only when period_ms = 1, where a
-         * SAMPLE's 1.23 ms wire time does not fit); tick still counts every instant. */
+        /* An unsent SAMPLE is replaced by the newer one (only when its sending took longer
+         * than a period, as under a flood); tick still counts every instant. */
         fw.tick = (uint16_t)(fw.tick + samples);
         fw.sample_tick = (uint16_t)(fw.tick - 1u);
         fw.sample_pending = true;

@@ -171,11 +171,12 @@ uint8_t hal_take_ticks(void)
     return n;
 }
 
+/* Timer2 runs on untouched: a write to TMR2 would cut the PWM period in progress on both
+ * CCPs. The countdown restarts instead, so the first instant comes after sample_ticks whole
+ * ticks but the first, which the restart falls inside: period_ms less 0..500 us. */
 void hal_sample_clock_start(uint8_t period_ms)
 {
     di();
-    SFR_WR(TMR2, 0); /* also clears the prescaler and postscaler */
-    SFR_CLR(PIR1, TMR2IF);
     sample_ticks = (uint8_t)(period_ms * HAL_TICKS_PER_MS);
     sample_left = sample_ticks;
     samples_taken = sample_count; /* an instant of the old clock not yet taken is dropped */

@@ -22,8 +22,9 @@ void hal_isr(void);
 
 /* Time-base ticks (1 / HAL_TICKS_PER_MS ms each) since the previous call. */
 uint8_t hal_take_ticks(void);
-/* Restart the time base and the sample clock now: the next sample instant is exactly
- * period_ms from this call, and one follows every period_ms. */
+/* Restart the sample clock now, the time base and the PWM running on: the next sample
+ * instant is period_ms less 0..500 us (one tick) from this call, and one follows every
+ * period_ms. */
 void hal_sample_clock_start(uint8_t period_ms);
 /* Sample instants since the previous call (0: none). At each one the interrupt latches
  * both running encoder counts; *count_r and *count_l get those of the newest, and are left

@@ -30,6 +30,11 @@ def reset_cause(status: int) -> str:
 # CONFIG.flags bits.
 FLAG_STREAM = 0x01
 
+# CONFIG.period_ms's range (SPEC §3): 5 ms is the shortest period the reference firmware
+# serves with margin (firmware/README.md, the shortest period).
+PERIOD_MS_MIN = 5
+PERIOD_MS_MAX = 100
+
 # The settings in force after boot (SPEC §4), which CONFIG's fields default to.
 DEFAULT_PERIOD_MS = 16
 DEFAULT_WATCHDOG_PERIODS = 6

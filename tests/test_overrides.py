@@ -11,10 +11,11 @@ import sys
 import pytest
 from simhost import REPO, Sim
 
+import protocol as p
 from experiments.atlas import full_stack as atlas_full_stack
 from experiments.atlas import points as atlas
 from experiments.configuration import DEFAULTS, Configuration
-from host.control.gains import load_settings, split_overrides
+from host.control.gains import PERIOD_MS_RANGE, load_settings, split_overrides
 from host.recording.mcap_reader import read_recording
 from model.config_file import ConfigError
 from model.robot import load_robot
@@ -68,7 +69,13 @@ def test_a_robot_override_changes_exactly_the_field_named_and_the_last_one_wins(
         (["proposed.kv=-1"], "--set proposed.kv=-1: proposed.kv must be a non-negative number, got -1"),
         (["proposed.kv=fast"], "--set proposed.kv=fast: proposed.kv must be a non-negative number"),
         (["proposed.gamma=[1]"], "--set proposed.gamma=[1]: proposed.gamma must be a list of 3 numbers"),
-        (["loop.period_ms=300"], "--set loop.period_ms=300: loop.period_ms must be an integer 1..255"),
+        (["loop.period_ms=300"], "--set loop.period_ms=300: loop.period_ms must be an integer 5..100"),
+        (["loop.period_ms=4"], "--set loop.period_ms=4: loop.period_ms must be an integer 5..100"),
+        (["loop.period_ms=101"], "--set loop.period_ms=101: loop.period_ms must be an integer 5..100"),
+        (
+            ["loop.watchdog_periods=0"],
+            "--set loop.watchdog_periods=0: loop.watchdog_periods must be an integer 1..255",
+        ),
         (["proposed.kv.x=1"], "--set proposed.kv.x=1: proposed.kv is not a table (float)"),
         (["proposed.kv"], "--set 'proposed.kv': expected section.key=value"),
         (["kv=1"], "--set 'kv=1': expected section.key=value"),
@@ -81,6 +88,16 @@ def test_a_bad_override_is_named_by_its_text(texts, message):
         load_settings(overrides=settings_set)
         load_robot(overrides=robot_set)
     assert str(caught.value).startswith(message), caught.value
+
+
+def test_the_host_checks_the_period_against_configs_range_and_the_full_stack_keeps_inside_it():
+    assert PERIOD_MS_RANGE == (p.PERIOD_MS_MIN, p.PERIOD_MS_MAX)
+    periods = [
+        atlas_full_stack.point_values(axis, value, DEFAULTS.robot())[2]["period_ms"]
+        for axis, value in atlas_full_stack.POINTS
+        if axis == "sampling_period"
+    ]
+    assert periods and all(p.PERIOD_MS_MIN <= ms <= p.PERIOD_MS_MAX for ms in periods)
 
 
 def test_a_bad_override_exits_2_before_anything_runs(tmp_path):

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from protocol import encode
-from protocol.messages import Config, GetStats, Hello, Pwm, Stop
+from protocol.messages import PERIOD_MS_MIN, Config, GetStats, Hello, Pwm, Stop
 
 REPO = Path(__file__).resolve().parents[2]
 VECTORS = REPO / "protocol" / "vectors"
@@ -46,7 +46,7 @@ def session(period_ms: int, steps: int, then_last: int) -> bytes:
 
 def sessions() -> dict[str, bytes]:
     stats = piece(encode(GetStats(), 90))
-    fastest = piece(encode(Config(1, 1, 1), 0), PERIOD)
+    fastest = piece(encode(Config(PERIOD_MS_MIN, 1, 1), 0), PERIOD)
     return {
         "session_answered_pwms": session(16, 4, PERIOD) + piece(encode(Stop(), 9)),
         "session_period_20_ms": session(20, 6, PERIOD) + stats,

@@ -650,7 +650,7 @@ static void test_boot_id_continues_from_stored_counter(void)
           ee[1], ee[2]);
 }
 
-/* A reset in the middle of everything (streaming at 1 ms, the watchdog armed, a STATS waiting,
+/* A reset in the middle of everything (streaming at the shortest period, the watchdog armed, a STATS waiting,
  * a SAMPLE pending) boots as from power-on: nothing is sent until spoken to, no trip, and the
  * first SAMPLE shows applied_seq 0 and status 0. */
 static void test_reset_forgets_what_the_previous_boot_was_doing(void)
@@ -660,7 +660,7 @@ static void test_reset_forgets_what_the_previous_boot_was_doing(void)
     stats_t st;
     const frame_t *f;
 
-    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
     s = next_sample(&ok);
     REQUIRE(ok && s.seq != 0u, "no SAMPLE");
     send_pwm(s.seq, 300, -300);
@@ -670,8 +670,7 @@ static void test_reset_forgets_what_the_previous_boot_was_doing(void)
     REQUIRE(wait_frame(PROTO_NACK, 20.0) != NULL, "no NACK");
     f = wait_frame(PROTO_SAMPLE, 5.0);
     REQUIRE(f != NULL, "no SAMPLE after the NACK");
-    /* The INFO is on the wire now (1.58 ms), the STATS waits, and a tick within 1 ms makes a
-     * SAMPLE pending. */
+    /* The INFO is on the wire now (1.58 ms) and the STATS waits. */
     run_cycles(f->t + ms(1.1) - emu_cycles());
     emu_reset();
     host_reset();
@@ -690,7 +689,7 @@ static void test_reset_forgets_what_the_previous_boot_was_doing(void)
 static void test_config_valid_applies_settings_and_answers_info(void)
 {
     info_t info;
-    static const uint8_t valid[][3] = {{20, 3, 0}, {1, 1, 0}, {100, 255, 0}, {50, 10, 1}, {16, 6, 0}};
+    static const uint8_t valid[][3] = {{20, 3, 0}, {PROTO_PERIOD_MS_MIN, 1, 0}, {100, 255, 0}, {50, 10, 1}, {16, 6, 0}};
     size_t i;
 
     for (i = 0; i < sizeof valid / sizeof valid[0]; i++) {
@@ -711,7 +710,9 @@ static void test_config_valid_applies_settings_and_answers_info(void)
 
 static void test_config_invalid_is_nacked_and_changes_nothing(void)
 {
-    static const uint8_t invalid[][3] = {{0, 6, 0}, {101, 6, 0}, {255, 6, 0}, {16, 0, 0},
+    /* 1 and 4 ms: shorter than the firmware serves (README.md, the shortest period). */
+    static const uint8_t invalid[][3] = {{0, 6, 0},  {1, 6, 0},     {PROTO_PERIOD_MS_MIN - 1u, 6, 0},
+                                         {101, 6, 0}, {255, 6, 0},   {16, 0, 0},
                                          {16, 6, 0x02}, {16, 6, 0x80}, {16, 6, 0xFF}};
     info_t info;
     size_t i;
@@ -777,6 +778,35 @@ static void test_streaming_sends_a_sample_every_5ms(void)
     check_sample_spacing(5);
 }
 
+/* The shortest period is served with decoding twice as costly as estimated (README.md, the
+ * shortest period): a host that answers each SAMPLE at once with a PWM gets every tick, and
+ * no PWM is late (each is acted on before the next instant). */
+static void test_the_shortest_period_is_served_at_twice_the_decoder_cost(void)
+{
+    emu_costs_t slow = default_costs;
+    sample_t s;
+    stats_t st;
+    uint16_t tick = 0;
+    bool ok;
+    unsigned k;
+
+    slow.rx_byte *= 2u;
+    slow.rx_frame *= 2u;
+    emu_set_costs(&slow);
+    REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
+    for (k = 0; k < 200u; k++) {
+        s = next_sample(&ok);
+        REQUIRE(ok, "SAMPLE %u missing", k);
+        CHECK(k == 0u || s.tick == (uint16_t)(tick + 1u), "tick %u after %u", s.tick, tick);
+        CHECK(k < 2u || (s.status & PROTO_STATUS_LATE) == 0u, "SAMPLE %u: the PWM before it was late", k);
+        tick = s.tick;
+        send_pwm(s.seq, 300, -300);
+    }
+    REQUIRE(ask_stats(&st), "no STATS");
+    CHECK(st.late_commands == 0u && st.overruns == 0u, "late_commands %u, overruns %u", st.late_commands, st.overruns);
+    emu_set_costs(&default_costs);
+}
+
 static void test_tick_numbers_the_ticks_that_occurred_while_streaming(void)
 {
     bool ok;
@@ -811,22 +841,32 @@ static void test_config_restarts_sample_clock_on_receipt(void)
     unsigned trial;
     double after;
 
-    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG 16");
+    emu_counters_t c0;
+    emu_counters_t c1;
+
+    REQUIRE(configure(16, 255, PROTO_FLAG_STREAM), "CONFIG 16");
+    send_pwm(0, 400, -700); /* both CCPs drive: a cut PWM period would reach the bridges */
+    emu_get_counters(&c0);
     for (trial = 0; trial < 12u; trial++) {
         s = next_sample(&ok);
         REQUIRE(ok, "no SAMPLE");
-        run_cycles(ms(3.0) + 1637u * trial); /* CONFIG at another phase of the 1 ms time base each time */
-        send_config(10, 6, PROTO_FLAG_STREAM);
+        run_cycles(ms(3.0) + 1637u * trial); /* CONFIG at another phase of the tick each time */
+        send_config(10, 255, PROTO_FLAG_STREAM);
         t_rx = wait_delivered();
         forget_frames();
         s = next_sample(&ok);
         REQUIRE(ok, "no SAMPLE after the second CONFIG");
-        /* The time base restarts too: the tick is one whole period after the CONFIG is acted
-         * on, then the SAMPLE is built and takes its wire time. */
+        /* The countdown restarts inside a tick: the first instant is 10 ms less 0..0.5 ms after
+         * the CONFIG is acted on, then the SAMPLE is built and takes its wire time. */
         after = to_ms(s.t - t_rx) - SAMPLE_WIRE_MS;
-        CHECK(after >= 9.95 && after <= 10.0 + to_ms(handling_tcy()), "trial %u: first tick %.3f ms after the CONFIG",
-              trial, after);
+        CHECK(after >= 9.5 - 0.01 && after <= 10.0 + to_ms(handling_tcy()),
+              "trial %u: first tick %.3f ms after the CONFIG", trial, after);
     }
+    emu_get_counters(&c1);
+    /* Timer2 is never written after boot: no PWM period on the pins is cut short or stretched. */
+    CHECK(c1.pwm_periods_cut == c0.pwm_periods_cut, "12 CONFIGs cut %u PWM periods",
+          (unsigned)(c1.pwm_periods_cut - c0.pwm_periods_cut));
+    CHECK(volts(0) > 0.0 && volts(1) < 0.0, "the motors stopped during the CONFIGs");
 }
 
 static void test_config_stream_off_stops_samples(void)
@@ -1563,17 +1603,28 @@ static void test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty(voi
     CHECK(worst <= 10.0 / PWM_MAX * 24.0 + 1e-9, "a reversal from full duty drove %.3f V the new way", worst);
 }
 
-static void test_answers_are_not_starved_by_samples_at_period_1ms(void)
+/* Sending a byte made costly enough that a SAMPLE (14 bytes) takes 5.6 ms to send, longer than
+ * the shortest period, as under a flood (one byte sent a pass): a SAMPLE is then always
+ * pending when the transmitter frees. */
+static void slow_sending(void)
+{
+    emu_costs_t slow = default_costs;
+    slow.tx_byte = 2000u;
+    emu_set_costs(&slow);
+}
+
+static void test_answers_are_not_starved_by_samples_always_pending(void)
 {
     stats_t st;
     unsigned i;
 
-    /* At 1 ms a SAMPLE (1.23 ms on the wire) is always pending when the line frees. */
-    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    slow_sending();
+    REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
     for (i = 0; i < 5u; i++) {
-        CHECK(ask_stats(&st), "request %u: no STATS within 20 ms while streaming at 1 ms", i);
+        CHECK(ask_stats(&st), "request %u: no STATS within 20 ms with a SAMPLE always pending", i);
     }
-    CHECK(wait_frame(PROTO_SAMPLE, 5.0) != NULL, "SAMPLEs stopped");
+    CHECK(wait_frame(PROTO_SAMPLE, 10.0) != NULL, "SAMPLEs stopped");
+    emu_set_costs(&default_costs);
 }
 
 /* Index of the first logged frame of `type` from `from` on; n_frames if there is none. */
@@ -1585,17 +1636,18 @@ static size_t find_frame(size_t from, uint8_t type)
     return from;
 }
 
-static void test_samples_and_answers_alternate_at_period_1ms(void)
+static void test_samples_and_answers_alternate_with_samples_always_pending(void)
 {
     static const uint8_t order[] = {PROTO_NACK, PROTO_SAMPLE, PROTO_INFO, PROTO_SAMPLE, PROTO_STATS};
     size_t first;
     size_t k;
 
-    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    slow_sending();
+    REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
     /* An INFO alone gets through too, not only a STATS. */
     forget_frames();
     send_frame(PROTO_HELLO, NULL, 0);
-    CHECK(wait_frame(PROTO_INFO, 5.0) != NULL, "no INFO within 5 ms while streaming at 1 ms");
+    CHECK(wait_frame(PROTO_INFO, 20.0) != NULL, "no INFO within 20 ms with a SAMPLE always pending");
     /* Three requests at once: a SAMPLE is always pending, so each answer goes after one SAMPLE,
      * NACK before INFO before STATS, and no frame is lost on the way (seq +1 each). */
     forget_frames();
@@ -1603,7 +1655,7 @@ static void test_samples_and_answers_alternate_at_period_1ms(void)
     send_frame(0x7E, NULL, 0);
     send_frame(PROTO_HELLO, NULL, 0);
     send_frame(PROTO_GET_STATS, NULL, 0);
-    run_ms(15);
+    run_ms(60);
     first = find_frame(first, PROTO_NACK);
     REQUIRE(first + sizeof order <= n_frames, "no NACK followed by four frames");
     for (k = 0; k < sizeof order; k++) {
@@ -1614,22 +1666,24 @@ static void test_samples_and_answers_alternate_at_period_1ms(void)
 }
 
 /* A CONFIG drops a SAMPLE that was waiting for the line: none follows the INFO that says
- * streaming is off. At 1 ms one nearly always waits; each trial hits another phase. */
-static void test_config_stream_off_drops_the_waiting_sample_at_period_1ms(void)
+ * streaming is off. With a SAMPLE always pending one nearly always waits; each trial hits
+ * another phase. */
+static void test_config_stream_off_drops_the_waiting_sample(void)
 {
     unsigned trial;
 
+    slow_sending();
     for (trial = 0; trial < 6u; trial++) {
         const frame_t *info;
         size_t i;
 
-        REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "trial %u: CONFIG stream on", trial);
+        REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "trial %u: CONFIG stream on", trial);
         run_cycles(ms(3.0) + 1637u * trial);
         forget_frames();
-        send_config(1, 255, 0);
-        info = wait_frame(PROTO_INFO, 20.0);
+        send_config(PROTO_PERIOD_MS_MIN, 255, 0);
+        info = wait_frame(PROTO_INFO, 40.0);
         REQUIRE(info != NULL, "trial %u: no INFO for the stream-off CONFIG", trial);
-        run_ms(20);
+        run_ms(40);
         i = find_frame((size_t)(info - frames) + 1u, PROTO_SAMPLE);
         CHECK(i == n_frames, "trial %u: a SAMPLE (tick %u) after the INFO of a stream-off CONFIG", trial,
               i < n_frames ? proto_get_u16(frames[i].body) : 0u);
@@ -2208,9 +2262,10 @@ static const test_t tests[] = {
     TEST(test_pwm_reversal_takes_effect_within_two_ticks_and_a_pwm_period),
     TEST(test_pwm_same_direction_takes_effect_within_one_pwm_period_and_a_poll),
     TEST(test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty),
-    TEST(test_answers_are_not_starved_by_samples_at_period_1ms),
-    TEST(test_samples_and_answers_alternate_at_period_1ms),
-    TEST(test_config_stream_off_drops_the_waiting_sample_at_period_1ms),
+    TEST(test_the_shortest_period_is_served_at_twice_the_decoder_cost),
+    TEST(test_answers_are_not_starved_by_samples_always_pending),
+    TEST(test_samples_and_answers_alternate_with_samples_always_pending),
+    TEST(test_config_stream_off_drops_the_waiting_sample),
     TEST(test_pwm_clamped_sets_status_bit1_until_in_range_pwm),
     TEST(test_late_pwm_is_applied_counted_and_flagged),
     TEST(test_on_time_pwm_is_not_late_and_sets_applied_seq),

@@ -206,6 +206,18 @@ VARIANTS += [
         ),
     ),
     Variant(
+        "period_below_minimum",
+        "CONFIG accepts a period from 1 ms, shorter than the firmware serves",
+        ("config_bad_values",),
+        (
+            (
+                "app.c",
+                "if (period < PROTO_PERIOD_MS_MIN || period > PROTO_PERIOD_MS_MAX",
+                "if (period < 1u /* variant */ || period > PROTO_PERIOD_MS_MAX",
+            ),
+        ),
+    ),
+    Variant(
         "hello_resets_settings",
         "HELLO puts period and watchdog back to their defaults",
         ("config_echo",),

@@ -15,6 +15,9 @@ from model import config_file, robot
 from model.config_file import REPO_ROOT, Override, TomlTable, read_table
 
 DEFAULT_SETTINGS = REPO_ROOT / "config" / "controller.toml"
+# Protocol v1's CONFIG.period_ms range (protocol/SPEC.md §3; host.control may not import protocol,
+# tests/test_overrides.py holds the two equal). A device that serves less refuses with a NACK.
+PERIOD_MS_RANGE = (5, 100)
 
 
 @dataclass(frozen=True)
@@ -45,7 +48,7 @@ def load_settings(path: str | Path = DEFAULT_SETTINGS, overrides: tuple[Override
     top = read_table(Path(path), overrides)
     loop_t = top.table("loop", _keys(LoopSettings))
     loop = LoopSettings(
-        period_ms=_bounded_int(loop_t, "period_ms", 1, 255),
+        period_ms=_bounded_int(loop_t, "period_ms", *PERIOD_MS_RANGE),
         watchdog_periods=_bounded_int(loop_t, "watchdog_periods", 1, 255),
     )
     kin_t = top.table("kinematic", _keys(KinematicGains))
@@ -130,7 +133,7 @@ def _positive_numbers(table: TomlTable, key: str, count: int) -> tuple[float, ..
 
 
 def _bounded_int(table: TomlTable, key: str, lo: int, hi: int) -> int:
-    value = table.integer(key, minimum=lo)
-    if value > hi:
-        raise table.error(key, f"must be an integer {lo}..{hi} (one byte in CONFIG), got {value!r}")
+    value = table.integer(key)
+    if not lo <= value <= hi:
+        raise table.error(key, f"must be an integer {lo}..{hi} (CONFIG's range), got {value!r}")
     return value

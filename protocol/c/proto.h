@@ -67,7 +67,7 @@
 #define PROTO_NACK_UNKNOWN_TYPE 3u
 
 /* CONFIG limits and boot defaults (SPEC §4). */
-#define PROTO_PERIOD_MS_MIN 1u
+#define PROTO_PERIOD_MS_MIN 5u /* the shortest the reference firmware serves (firmware/README.md) */
 #define PROTO_PERIOD_MS_MAX 100u
 #define PROTO_PERIOD_MS_DEFAULT 16u
 #define PROTO_WATCHDOG_PERIODS_DEFAULT 6u

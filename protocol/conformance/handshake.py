@@ -33,7 +33,8 @@ def check_hello(dev: Device) -> str:
     expect(a.proto_version == p.PROTO_VERSION, f"proto_version {a.proto_version}, expected 1")
     expect(0 < a.pwm_max <= 0x7FFF, f"pwm_max {a.pwm_max} is not a positive i16 duty")
     expect(a.encoder_cpr > 0, f"encoder_cpr {a.encoder_cpr}")
-    expect(1 <= a.period_ms <= 100, f"period_ms {a.period_ms} outside 1..100")
+    lo, hi = p.PERIOD_MS_MIN, p.PERIOD_MS_MAX
+    expect(lo <= a.period_ms <= hi, f"period_ms {a.period_ms} outside {lo}..{hi}")
     expect(a.watchdog_periods >= 1, "watchdog_periods 0")
     expect(not a.flags & 0xFE, f"reserved flags set: {a.flags:#04x}")
     expect(a == b, f"a second HELLO changed something: {a} then {b}")
@@ -44,11 +45,11 @@ def check_hello(dev: Device) -> str:
 
 
 def check_config_echo(dev: Device) -> str:
-    """Valid CONFIGs are applied and echoed in INFO, and a HELLO after one reports it too; the
-    other INFO fields stay."""
+    """Valid CONFIGs, the shortest and longest period among them, are applied and echoed in INFO,
+    and a HELLO after one reports it too; the other INFO fields stay."""
     dev.settle()
     echoed = []
-    for cfg in ((20, 4, 0), (1, 1, 0), (100, 255, 0), (50, 6, 1)):
+    for cfg in ((20, 4, 0), (p.PERIOD_MS_MIN, 1, 0), (p.PERIOD_MS_MAX, 255, 0), (50, 6, 1)):
         info, _ = dev.request(p.Config(*cfg), (p.Info, p.Nack))
         expect(isinstance(info, p.Info), f"CONFIG {cfg} refused: {info}")
         got = settings_of(info)
@@ -68,12 +69,15 @@ def check_config_echo(dev: Device) -> str:
 
 
 def check_config_bad_values(dev: Device) -> str:
-    """Out-of-range CONFIGs get NACK(0x02, 2) and change nothing (nor start streaming)."""
+    """Out-of-range CONFIGs, a period just below the shortest among them, get NACK(0x02, 2) and
+    change nothing (nor start streaming)."""
     dev.settle()
     dev.request(p.Config(*OTHER_SETTINGS), (p.Info,))
     bad = [
         (0, 4, 0),
-        (101, 4, 0),
+        (1, 4, 0),
+        (p.PERIOD_MS_MIN - 1, 4, 0),
+        (p.PERIOD_MS_MAX + 1, 4, 0),
         (255, 4, 0),
         (20, 0, 0),
         (20, 4, 0x02),

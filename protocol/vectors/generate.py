@@ -35,7 +35,7 @@ ERROR_COUNTERS = ("crc_errors", "framing_errors", "unknown_type", "bad_length")
 FRAMES: list[tuple[str, int, Message]] = [
     ("hello_seq0", 0, Hello()),
     ("config_defaults", 1, Config(16, 6, 0)),
-    ("config_stream_fastest", 2, Config(1, 1, 1)),
+    ("config_stream_fastest", 2, Config(5, 1, 1)),
     ("config_slowest_longest_watchdog", 3, Config(100, 255, 1)),
     ("pwm_zero_needs_middle_code_bytes", 4, Pwm(0, 0, 0)),
     ("pwm_full_forward_right_full_reverse_left", 5, Pwm(7, 1023, -1023)),

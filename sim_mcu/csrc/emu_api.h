@@ -8,7 +8,7 @@
 
 /* sim_mcu/mcu.py restates the constants and signatures below for ctypes: bump the ABI
  * version whenever one of them changes, and the emulator refuses images of another version. */
-#define EMU_ABI_VERSION 6
+#define EMU_ABI_VERSION 7
 #define EMU_EEPROM_SIZE 256u
 #define EMU_TCY_HZ 5000000u   /* 20 MHz crystal, one instruction cycle per 4 clocks */
 
@@ -26,6 +26,8 @@ typedef struct {
     uint32_t bridge_glitches; /* times an H-bridge's PWM input went high with its CCP not in PWM mode */
     uint32_t wdt_resets;      /* watchdog time-outs, each a reset (the counters survive it) */
     uint32_t rx_taken;        /* bytes the super-loop took from the ring (hal_uart_get) */
+    uint32_t pwm_periods_cut; /* writes to TMR2 or T2CON with Timer2 running and a CCP in PWM mode:
+                               * each cuts short or stretches the PWM period on the pins */
 } emu_counters_t;
 
 /* The cost model, in instruction cycles of the PIC16F877 (firmware/README.md says how each

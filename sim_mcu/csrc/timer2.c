@@ -12,9 +12,19 @@ static uint8_t prescale(void)
     return bits == 0u ? 1u : bits == 1u ? 4u : 16u;
 }
 
+/* A write to TMR2 or T2CON while Timer2 runs restarts the count of the PWM period in progress:
+ * with a CCP in PWM mode, that period on its pin is cut short or stretched. */
+static void count_cut(void)
+{
+    if (timer2_running() && (ccp_pwm_mode(0) || ccp_pwm_mode(1))) {
+        emu_count.pwm_periods_cut++;
+    }
+}
+
 /* Writes to T2CON or TMR2 clear the prescaler and postscaler counters. */
 static void t2con_write(uint16_t addr, uint8_t value)
 {
+    count_cut();
     emu_reg[addr] = value;
     prescaled = 0;
     postscaled = 0;
@@ -23,6 +33,7 @@ static void t2con_write(uint16_t addr, uint8_t value)
 
 static void tmr2_write(uint16_t addr, uint8_t value)
 {
+    count_cut();
     emu_reg[addr] = value;
     prescaled = 0;
     postscaled = 0;

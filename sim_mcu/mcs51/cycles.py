@@ -182,7 +182,7 @@ def measure(image: Path, xtal_hz: int) -> str:
     cycle_us = CLOCKS_PER_CYCLE / xtal_hz * 1e6
 
     # Interrupts, under 1 ms streaming with PWMs arriving: tags 2 (Timer 0) and 3 (UART).
-    traffic = p.encode(p.Config(1, 255, p.FLAG_STREAM), 1) + b"".join(
+    traffic = p.encode(p.Config(p.PERIOD_MS_MIN, 255, p.FLAG_STREAM), 1) + b"".join(
         p.encode(p.Pwm(k, 300, -300), k) for k in range(2, 40)
     )
     isr_cmds = [
@@ -209,7 +209,7 @@ def measure(image: Path, xtal_hz: int) -> str:
         f"break {img.send_ret:#x} if armed==1",
         "commands 2 expr /X 0x40000000+((sim_ticks-ts)-(sim_isr_ticks-is))/12;armed=0;run",
     ]
-    sample, _ = _run(img, sample_cmds, p.encode(p.Config(2, 255, p.FLAG_STREAM), 1))
+    sample, _ = _run(img, sample_cmds, p.encode(p.Config(p.PERIOD_MS_MIN, 255, p.FLAG_STREAM), 1))
 
     stream = p.encode(p.Config(16, 6, p.FLAG_STREAM), 1)
     frames = [
