@@ -229,7 +229,9 @@ variants: $(VAR_SLOTS)
 # 8052 and for the host.
 SDCC       ?= sdcc
 MCS51      := $(BUILD)/mcs51
-MCS51_CC   := $(SDCC) -mmcs51 --model-medium --std-c99 --Werror -Ifirmware -Iprotocol/c -Ifirmware/mcs51
+# the receive ring the 8052's pdata has room for (the PIC's is 64 bytes: firmware/ring.h)
+MCS51_RING := -DRING_SIZE=32u
+MCS51_CC   := $(SDCC) -mmcs51 --model-medium --std-c99 --Werror $(MCS51_RING) -Ifirmware -Iprotocol/c -Ifirmware/mcs51
 MCS51_LD   := $(SDCC) -mmcs51 --model-medium --iram-size 256 --code-size 8192 --xram-size 512
 MCS51_FW   := firmware/mcs51/main.c firmware/mcs51/hal.c firmware/app.c firmware/ring.c $(PROTO_C)
 MCS51_TOOL := firmware/mcs51/codec_tool.c $(PROTO_C) firmware/ring.c
@@ -260,7 +262,7 @@ $(MCS51)/codec_tool.ihx: $(MCS51_TOOL) $(MCS51_HDR)
 
 $(BUILD)/codec_tool: $(MCS51_TOOL) $(MCS51_HDR)
 	@mkdir -p $(BUILD)
-	$(CC) $(CSTD) $(SAN) -Ifirmware -Iprotocol/c -o $@ $(MCS51_TOOL)
+	$(CC) $(CSTD) $(SAN) $(MCS51_RING) -Ifirmware -Iprotocol/c -o $@ $(MCS51_TOOL)
 
 .PHONY: firmware-8bit
 firmware-8bit: $(MCS51)/firmware.ihx $(MCS51)/firmware-9mhz.ihx $(MCS51)/codec_tool.ihx

@@ -5,7 +5,11 @@
 #include <stdbool.h>
 #include <stdint.h>
 
-#define RING_SIZE 32u /* power of two; 32 bytes = 2.8 ms of line time at 113,636 baud */
+/* A power of two: 64 bytes (5.6 ms of line time at 113,636 baud) in the PIC16F877's bank 3; a
+ * HAL short of RAM builds with its own (the 8052's pdata holds 32: the Makefile's MCS51_RING). */
+#ifndef RING_SIZE
+#define RING_SIZE 64u
+#endif
 #define RING_MASK ((uint8_t)(RING_SIZE - 1u))
 
 typedef struct {

@@ -12,8 +12,8 @@
 
         __config _HS_OSC & _WDT_OFF & _PWRTE_ON & _BODEN_ON & _LVP_OFF & _CP_OFF
 
-RING_MASK       equ     0x1F            ; RING_SIZE 32
-RING_FULL_MASK  equ     0xE0            ; (head - tail) >= 32 <=> a bit of 7..5 is set
+RING_MASK       equ     0x3F            ; RING_SIZE 64
+RING_FULL_MASK  equ     0xC0            ; (head - tail) >= 64 <=> bit 7 or 6 is set
 DIR_RIGHT       equ     1               ; RB1: right direction latch, 1 = reverse
 DIR_LEFT        equ     2               ; RB2: left direction latch, 1 = reverse
         ifdef   TICKS_PER_SAMPLE            ; gpasm -D TICKS_PER_SAMPLE=n
@@ -32,9 +32,9 @@ SAMPLE_TICKS    equ     32              ; period_ms 16 x HAL_TICKS_PER_MS 2
         count_r:2, count_l:2, latched_l:2, latched_r:2, tmr1_last:2
         rx_lost, sample_count, sample_left, sample_ticks, tick_count, tmr0_last
         endc
-; Bank 3: rx_ring, reached through FSR with IRP set (0x190-0x1AF), head and tail after it.
+; Bank 3: rx_ring, reached through FSR with IRP set (0x190-0x1CF), head and tail after it.
         cblock  0x190
-        rx_buf:32, rx_head, rx_tail
+        rx_buf:64, rx_head, rx_tail
         endc
 
         org     0x0000
@@ -69,7 +69,7 @@ rx_put:
         incf    rx_head, F
         bcf     STATUS, RP0
         bcf     STATUS, RP1             ; bank 0 for RCREG
-        bsf     STATUS, IRP             ; INDF reaches 0x190-0x1AF
+        bsf     STATUS, IRP             ; INDF reaches 0x190-0x1CF
         movf    RCREG, W
         movwf   INDF
         goto    rx_loop

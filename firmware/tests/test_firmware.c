@@ -463,24 +463,24 @@ static void test_ring_indices_wrap_after_many_puts_and_gets(void)
     }
 }
 
-static void test_ring_full_refuses_33rd_byte_and_keeps_first_32(void)
+static void test_ring_full_refuses_the_next_byte_and_keeps_the_first_64(void)
 {
     ring_t r;
     uint8_t byte = 0;
     unsigned i;
 
-    CHECK(RING_SIZE == 32u, "RING_SIZE is %u", (unsigned)RING_SIZE);
+    CHECK(RING_SIZE == 64u, "RING_SIZE is %u", (unsigned)RING_SIZE);
     ring_init(&r);
-    for (i = 0; i < 32u; i++) {
+    for (i = 0; i < RING_SIZE; i++) {
         CHECK(ring_put(&r, (uint8_t)(i + 1u)), "put %u refused", i);
     }
-    CHECK(!ring_put(&r, 0xEE), "the 33rd byte was accepted");
-    CHECK(!ring_put(&r, 0xEF), "the 34th byte was accepted");
-    CHECK(RING_COUNT(&r) == 32u, "count %u when full", RING_COUNT(&r));
-    for (i = 0; i < 32u; i++) {
+    CHECK(!ring_put(&r, 0xEE), "byte %u was accepted", (unsigned)RING_SIZE + 1u);
+    CHECK(!ring_put(&r, 0xEF), "byte %u was accepted", (unsigned)RING_SIZE + 2u);
+    CHECK(RING_COUNT(&r) == RING_SIZE, "count %u when full", RING_COUNT(&r));
+    for (i = 0; i < RING_SIZE; i++) {
         CHECK(ring_get(&r, &byte) && byte == (uint8_t)(i + 1u), "byte %u is %u", i, byte);
     }
-    CHECK(!ring_get(&r, &byte), "a 33rd byte came out");
+    CHECK(!ring_get(&r, &byte), "byte %u came out", (unsigned)RING_SIZE + 1u);
     /* Room again after a get. */
     CHECK(ring_put(&r, 0x42) && ring_get(&r, &byte) && byte == 0x42, "put after draining");
 }
@@ -1952,8 +1952,8 @@ static void test_overrun_alone_is_counted_and_sets_status_bit3(void)
           "errors %u/%u/%u/%u from lost delimiters", st.crc_errors, st.framing_errors, st.unknown_type, st.bad_length);
 }
 
-/* A super-loop pass of 8 ms: the interrupt keeps up with the line, but a 36-byte burst
- * overflows the 32-byte ring before the pass ends. */
+/* A super-loop pass of 8 ms: the interrupt keeps up with the line, but a 72-byte burst
+ * (6.3 ms of line) overflows the 64-byte ring before the pass ends. */
 static void test_slow_super_loop_overflows_the_ring(void)
 {
     stats_t st;
@@ -1966,6 +1966,8 @@ static void test_slow_super_loop_overflows_the_ring(void)
     run_ms(1);
     send_hello_burst();
     send_hello_burst();
+    send_hello_burst();
+    send_hello_burst();
     run_ms(60);
     emu_get_counters(&c);
     emu_set_costs(&default_costs);
@@ -1974,7 +1976,46 @@ static void test_slow_super_loop_overflows_the_ring(void)
     forget_frames();
     REQUIRE(ask_stats(&st), "no STATS");
     CHECK(st.overruns > 0u, "overruns %u with an 8 ms super-loop", st.overruns);
-    CHECK(st.rx_frames < 7u, "rx_frames %u: all six HELLOs survived the full ring", st.rx_frames);
+    CHECK(st.rx_frames < 13u, "rx_frames %u: all twelve HELLOs survived the full ring", st.rx_frames);
+}
+
+/* Overruns after `frames` PWM frames (11 bytes each) sent back to back, from a fresh boot. */
+static unsigned overruns_after_pwm_burst(unsigned frames, const emu_costs_t *costs)
+{
+    stats_t st;
+    unsigned k;
+
+    emu_set_costs(costs);
+    emu_reset();
+    host_reset();
+    run_ms(1);
+    for (k = 0; k < frames; k++) {
+        send_pwm(0, 100, 100);
+    }
+    run_ms(20.0 + frames * 3.0);
+    emu_set_costs(&default_costs);
+    forget_frames();
+    return ask_stats(&st) ? st.overruns : 9999u;
+}
+
+/* What the 64-byte ring absorbs (README.md, the super-loop): PWM frames back to back, at the
+ * estimated decoder cost 13 frames (143 bytes, 12.6 ms of line) and at twice that cost 8
+ * (88 bytes); a few frames more overrun it (a 32-byte ring, the 8052 build's, takes 6 and 4). */
+static void test_the_ring_absorbs_the_stated_bursts(void)
+{
+    emu_costs_t twice = default_costs;
+    unsigned lost;
+
+    twice.rx_byte *= 2u;
+    twice.rx_frame *= 2u;
+    lost = overruns_after_pwm_burst(13, &default_costs);
+    CHECK(lost == 0u, "13 PWMs back to back: %u overruns", lost);
+    lost = overruns_after_pwm_burst(16, &default_costs);
+    CHECK(lost > 0u, "16 PWMs back to back: no overrun: the ring is larger than stated");
+    lost = overruns_after_pwm_burst(8, &twice);
+    CHECK(lost == 0u, "8 PWMs back to back at twice the decoder cost: %u overruns", lost);
+    lost = overruns_after_pwm_burst(11, &twice);
+    CHECK(lost > 0u, "11 PWMs back to back at twice the decoder cost: no overrun");
 }
 
 static void test_default_super_loop_keeps_up_with_a_burst(void)
@@ -2240,7 +2281,7 @@ static void test_each_boot_reports_its_reset_cause_in_the_sample_status(void)
 
 static const test_t tests[] = {
     TEST(test_ring_indices_wrap_after_many_puts_and_gets),
-    TEST(test_ring_full_refuses_33rd_byte_and_keeps_first_32),
+    TEST(test_ring_full_refuses_the_next_byte_and_keeps_the_first_64),
     TEST(test_ring_get_on_empty_fails),
     TEST(test_decoder_body_len_is_0_until_a_frame_is_decoded),
     TEST(test_mcu_sends_nothing_until_spoken_to),
@@ -2296,6 +2337,7 @@ static const test_t tests[] = {
     TEST(test_overrun_alone_is_counted_and_sets_status_bit3),
     TEST(test_slow_super_loop_overflows_the_ring),
     TEST(test_default_super_loop_keeps_up_with_a_burst),
+    TEST(test_the_ring_absorbs_the_stated_bursts),
     TEST(test_baud_mismatch_frames_not_understood),
     TEST(test_a_flood_of_noise_cannot_keep_the_command_watchdog_from_stopping_the_motors),
     TEST(test_a_hung_super_loop_is_reset_by_the_watchdog_timer),
