@@ -28,7 +28,7 @@ from experiments.atlas.report import plot_axis
 from experiments.configuration import DEFAULTS, Configuration
 from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
 from experiments.full_stack import FullStackError
-from host.control.gains import load_settings
+from host.control.gains import PERIOD_MS_RANGE, load_settings
 from host.control.plugins import is_spec, resolve
 from host.control.registry import CONTROLLERS, make_controller
 from model.config_file import ConfigError, TomlTable, display_path, read_toml
@@ -88,6 +88,15 @@ def load_spec(path: Path) -> SweepSpec:
         if engine == "full_stack" and name not in FULL_STACK_AXES:
             raise table.error(name, f"cannot run on the full stack; there: {', '.join(FULL_STACK_AXES)}")
         axes[name] = table.numbers(name, len(table.data[name]) if isinstance(table.data[name], list) else 1)
+        lo, hi = PERIOD_MS_RANGE
+        if (
+            engine == "full_stack"
+            and name == "sampling_period"
+            and any(not lo <= round(v * 1000) <= hi for v in axes[name])
+        ):
+            raise table.error(
+                name, f"on the full stack must be {lo / 1000:g}..{hi / 1000:g} s (CONFIG's range)"
+            )
     if not axes:
         raise top.error("axes", "must list at least one axis")
     plant = top.string("plant", choices=("pymunk", "analytic")) if "plant" in top.data else "pymunk"

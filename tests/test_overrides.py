@@ -12,6 +12,7 @@ import pytest
 from simhost import REPO, Sim
 
 import protocol as p
+from experiments import spec_sweep
 from experiments.atlas import full_stack as atlas_full_stack
 from experiments.atlas import points as atlas
 from experiments.configuration import DEFAULTS, Configuration
@@ -98,6 +99,18 @@ def test_the_host_checks_the_period_against_configs_range_and_the_full_stack_kee
         if axis == "sampling_period"
     ]
     assert periods and all(p.PERIOD_MS_MIN <= ms <= p.PERIOD_MS_MAX for ms in periods)
+
+
+def test_a_full_stack_sweep_below_the_shortest_period_is_refused_naming_the_axis(tmp_path):
+    spec = tmp_path / "spec.toml"
+    body = 'controllers = ["proposed"]\n[axes]\nsampling_period = [0.004, 0.016]\n'
+    spec.write_text('engine = "full_stack"\n' + body)
+    with pytest.raises(
+        ConfigError, match=r"axes\.sampling_period on the full stack must be 0\.005\.\.0\.1 s"
+    ):
+        spec_sweep.load_spec(spec)
+    spec.write_text('engine = "batch"\n' + body)  # the batch engine runs no firmware
+    assert spec_sweep.load_spec(spec).axes["sampling_period"] == (0.004, 0.016)
 
 
 def test_a_bad_override_exits_2_before_anything_runs(tmp_path):
