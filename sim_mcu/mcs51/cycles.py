@@ -5,7 +5,8 @@ breakpoint scripts that read the simulated clock (sim_ticks, oscillator periods)
 in interrupts (sim_isr_ticks), so a super-loop figure excludes the interrupts that hit it:
 
 - interrupts: from the fetch at the vector to the fetch of RETI, plus 4 cycles (the hardware
-  LCALL and RETI), over 40 ms of 1 ms streaming with PWMs arriving and SAMPLEs leaving;
+  LCALL and RETI), over 40 ms of streaming at the shortest period (5 ms) with PWMs arriving and
+  SAMPLEs leaving;
 - one frame: all its bytes are written into the receive ring as a pass of the super-loop starts
   (as after a pass held up by a burst), and that pass is measured: the decoder takes every byte,
   the frame is acted on and the answer is built and encoded, all in the one pass;
@@ -181,7 +182,7 @@ def measure(image: Path, xtal_hz: int) -> str:
     img = Image.load(image, xtal_hz)
     cycle_us = CLOCKS_PER_CYCLE / xtal_hz * 1e6
 
-    # Interrupts, under 1 ms streaming with PWMs arriving: tags 2 (Timer 0) and 3 (UART).
+    # Interrupts, streaming at the shortest period with PWMs arriving: tags 2 (Timer 0) and 3 (UART).
     traffic = p.encode(p.Config(p.PERIOD_MS_MIN, 255, p.FLAG_STREAM), 1) + b"".join(
         p.encode(p.Pwm(k, 300, -300), k) for k in range(2, 40)
     )
@@ -230,7 +231,7 @@ def measure(image: Path, xtal_hz: int) -> str:
         f"8052 at {xtal_hz / 1e6:g} MHz (a machine cycle is {cycle_us * 1e3:.1f} ns), sdcc medium model, "
         f"measured by s51 on {img.path.name}; {cpi:.2f} machine cycles per instruction over the runs",
         "interrupts, vector to RETI done, in machine cycles (each value seen, how often):",
-        f"  Timer 0 (no tick / tick / tick and sample instant; 1 ms streaming): {_spread(isr.get(2, []))}",
+        f"  Timer 0 (no tick / tick / tick and sample instant; 5 ms streaming): {_spread(isr.get(2, []))}",
         f"  UART (TX done / RX byte into the ring): {_spread(isr.get(3, []))}",
         "super-loop, interrupts excluded:",
         f"  build and encode a SAMPLE: {max(sample.get(4, [0]))} cycles",
