@@ -13,6 +13,7 @@ import os
 import stat
 import time
 from collections.abc import Callable
+from dataclasses import fields
 from typing import Any, TypeVar
 
 import serial
@@ -175,7 +176,9 @@ class RobotLink:
         _, got = self.receive((answer, p.Nack), timeout_s)
         if isinstance(got, p.Nack) and answer is not p.Nack:
             reason = p.NACK_REASONS.get(got.reason, got.reason)
-            raise LinkRefused(f"{self.port_name}: MCU refused {type(msg).__name__} ({reason})")
+            # The fields name what a device refused (a CONFIG's period it cannot serve, say).
+            what = repr(msg) if fields(msg) else type(msg).__name__
+            raise LinkRefused(f"{self.port_name}: MCU refused {what} ({reason})")
         return got
 
     def hello(self, timeout_s: float = ANSWER_TIMEOUT_S) -> p.Info:

@@ -248,7 +248,10 @@ def test_a_nack_to_a_request_raises_with_its_reason(link):
     _device_says(link, p.Nack(0x02, p.NACK_BAD_VALUE))
     with pytest.raises(LinkRefused) as caught:
         link.configure(period_ms=0)
-    assert str(caught.value) == "loop://: MCU refused Config (bad value)"
+    assert (
+        str(caught.value)
+        == "loop://: MCU refused Config(period_ms=0, watchdog_periods=6, flags=1) (bad value)"
+    )
     assert link.nacks == [p.Nack(0x02, 2)]
     _device_says(link, p.Nack(0x05, 9))
     with pytest.raises(LinkRefused) as caught:
