@@ -650,6 +650,16 @@ static void test_boot_id_continues_from_stored_counter(void)
           ee[1], ee[2]);
 }
 
+/* Sending a byte made costly enough that a SAMPLE (14 bytes) takes 5.6 ms to send, longer than
+ * the shortest period, as under a flood (one byte sent a pass): a SAMPLE is then always
+ * pending when the transmitter frees. */
+static void slow_sending(void)
+{
+    emu_costs_t slow = default_costs;
+    slow.tx_byte = 2000u;
+    emu_set_costs(&slow);
+}
+
 /* A reset in the middle of everything (streaming at the shortest period, the watchdog armed, a STATS waiting,
  * a SAMPLE pending) boots as from power-on: nothing is sent until spoken to, no trip, and the
  * first SAMPLE shows applied_seq 0 and status 0. */
@@ -660,6 +670,7 @@ static void test_reset_forgets_what_the_previous_boot_was_doing(void)
     stats_t st;
     const frame_t *f;
 
+    slow_sending(); /* a SAMPLE is always pending */
     REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
     s = next_sample(&ok);
     REQUIRE(ok && s.seq != 0u, "no SAMPLE");
@@ -667,12 +678,13 @@ static void test_reset_forgets_what_the_previous_boot_was_doing(void)
     send_frame(0x7E, NULL, 0);
     send_frame(PROTO_HELLO, NULL, 0);
     send_frame(PROTO_GET_STATS, NULL, 0);
-    REQUIRE(wait_frame(PROTO_NACK, 20.0) != NULL, "no NACK");
-    f = wait_frame(PROTO_SAMPLE, 5.0);
+    REQUIRE(wait_frame(PROTO_NACK, 40.0) != NULL, "no NACK");
+    f = wait_frame(PROTO_SAMPLE, 20.0);
     REQUIRE(f != NULL, "no SAMPLE after the NACK");
-    /* The INFO is on the wire now (1.58 ms) and the STATS waits. */
+    /* The INFO is being sent now (7.2 ms), the STATS waits, and the next SAMPLE is pending. */
     run_cycles(f->t + ms(1.1) - emu_cycles());
     emu_reset();
+    emu_set_costs(&default_costs);
     host_reset();
     run_ms(300); /* longer than the armed watchdog's 255 ms */
     CHECK(host_bytes == 0u, "the MCU sent %llu bytes after the reset, unasked", (unsigned long long)host_bytes);
@@ -1601,16 +1613,6 @@ static void test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty(voi
         CHECK(near(volts(0), 10.0 / PWM_MAX * 24.0, 0.01), "trial %u: right ends at %.3f V", trial, volts(0));
     }
     CHECK(worst <= 10.0 / PWM_MAX * 24.0 + 1e-9, "a reversal from full duty drove %.3f V the new way", worst);
-}
-
-/* Sending a byte made costly enough that a SAMPLE (14 bytes) takes 5.6 ms to send, longer than
- * the shortest period, as under a flood (one byte sent a pass): a SAMPLE is then always
- * pending when the transmitter frees. */
-static void slow_sending(void)
-{
-    emu_costs_t slow = default_costs;
-    slow.tx_byte = 2000u;
-    emu_set_costs(&slow);
 }
 
 static void test_answers_are_not_starved_by_samples_always_pending(void)
