@@ -32,6 +32,7 @@ class _Counters(ctypes.Structure):
         ("wdt_resets", ctypes.c_uint32),
         ("rx_taken", ctypes.c_uint32),
         ("encoder_glitches", ctypes.c_uint32),
+        ("pwm_periods_cut", ctypes.c_uint32),
     ]
 
 

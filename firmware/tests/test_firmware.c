@@ -463,24 +463,24 @@ static void test_ring_indices_wrap_after_many_puts_and_gets(void)
     }
 }
 
-static void test_ring_full_refuses_33rd_byte_and_keeps_first_32(void)
+static void test_ring_full_refuses_the_next_byte_and_keeps_the_first_64(void)
 {
     ring_t r;
     uint8_t byte = 0;
     unsigned i;
 
-    CHECK(RING_SIZE == 32u, "RING_SIZE is %u", (unsigned)RING_SIZE);
+    CHECK(RING_SIZE == 64u, "RING_SIZE is %u", (unsigned)RING_SIZE);
     ring_init(&r);
-    for (i = 0; i < 32u; i++) {
+    for (i = 0; i < RING_SIZE; i++) {
         CHECK(ring_put(&r, (uint8_t)(i + 1u)), "put %u refused", i);
     }
-    CHECK(!ring_put(&r, 0xEE), "the 33rd byte was accepted");
-    CHECK(!ring_put(&r, 0xEF), "the 34th byte was accepted");
-    CHECK(RING_COUNT(&r) == 32u, "count %u when full", RING_COUNT(&r));
-    for (i = 0; i < 32u; i++) {
+    CHECK(!ring_put(&r, 0xEE), "byte %u was accepted", (unsigned)RING_SIZE + 1u);
+    CHECK(!ring_put(&r, 0xEF), "byte %u was accepted", (unsigned)RING_SIZE + 2u);
+    CHECK(RING_COUNT(&r) == RING_SIZE, "count %u when full", RING_COUNT(&r));
+    for (i = 0; i < RING_SIZE; i++) {
         CHECK(ring_get(&r, &byte) && byte == (uint8_t)(i + 1u), "byte %u is %u", i, byte);
     }
-    CHECK(!ring_get(&r, &byte), "a 33rd byte came out");
+    CHECK(!ring_get(&r, &byte), "byte %u came out", (unsigned)RING_SIZE + 1u);
     /* Room again after a get. */
     CHECK(ring_put(&r, 0x42) && ring_get(&r, &byte) && byte == 0x42, "put after draining");
 }
@@ -650,7 +650,17 @@ static void test_boot_id_continues_from_stored_counter(void)
           ee[1], ee[2]);
 }
 
-/* A reset in the middle of everything (streaming at 1 ms, the watchdog armed, a STATS waiting,
+/* Sending a byte made costly enough that a SAMPLE (14 bytes) takes 5.6 ms to send, longer than
+ * the shortest period, as under a flood (one byte sent a pass): a SAMPLE is then always
+ * pending when the transmitter frees. */
+static void slow_sending(void)
+{
+    emu_costs_t slow = default_costs;
+    slow.tx_byte = 2000u;
+    emu_set_costs(&slow);
+}
+
+/* A reset in the middle of everything (streaming at the shortest period, the watchdog armed, a STATS waiting,
  * a SAMPLE pending) boots as from power-on: nothing is sent until spoken to, no trip, and the
  * first SAMPLE shows applied_seq 0 and status 0. */
 static void test_reset_forgets_what_the_previous_boot_was_doing(void)
@@ -660,20 +670,21 @@ static void test_reset_forgets_what_the_previous_boot_was_doing(void)
     stats_t st;
     const frame_t *f;
 
-    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    slow_sending(); /* a SAMPLE is always pending */
+    REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
     s = next_sample(&ok);
     REQUIRE(ok && s.seq != 0u, "no SAMPLE");
     send_pwm(s.seq, 300, -300);
     send_frame(0x7E, NULL, 0);
     send_frame(PROTO_HELLO, NULL, 0);
     send_frame(PROTO_GET_STATS, NULL, 0);
-    REQUIRE(wait_frame(PROTO_NACK, 20.0) != NULL, "no NACK");
-    f = wait_frame(PROTO_SAMPLE, 5.0);
+    REQUIRE(wait_frame(PROTO_NACK, 40.0) != NULL, "no NACK");
+    f = wait_frame(PROTO_SAMPLE, 20.0);
     REQUIRE(f != NULL, "no SAMPLE after the NACK");
-    /* The INFO is on the wire now (1.58 ms), the STATS waits, and a tick within 1 ms makes a
-     * SAMPLE pending. */
+    /* The INFO is being sent now (7.2 ms), the STATS waits, and the next SAMPLE is pending. */
     run_cycles(f->t + ms(1.1) - emu_cycles());
     emu_reset();
+    emu_set_costs(&default_costs);
     host_reset();
     run_ms(300); /* longer than the armed watchdog's 255 ms */
     CHECK(host_bytes == 0u, "the MCU sent %llu bytes after the reset, unasked", (unsigned long long)host_bytes);
@@ -690,7 +701,7 @@ static void test_reset_forgets_what_the_previous_boot_was_doing(void)
 static void test_config_valid_applies_settings_and_answers_info(void)
 {
     info_t info;
-    static const uint8_t valid[][3] = {{20, 3, 0}, {1, 1, 0}, {100, 255, 0}, {50, 10, 1}, {16, 6, 0}};
+    static const uint8_t valid[][3] = {{20, 3, 0}, {PROTO_PERIOD_MS_MIN, 1, 0}, {100, 255, 0}, {50, 10, 1}, {16, 6, 0}};
     size_t i;
 
     for (i = 0; i < sizeof valid / sizeof valid[0]; i++) {
@@ -711,7 +722,9 @@ static void test_config_valid_applies_settings_and_answers_info(void)
 
 static void test_config_invalid_is_nacked_and_changes_nothing(void)
 {
-    static const uint8_t invalid[][3] = {{0, 6, 0}, {101, 6, 0}, {255, 6, 0}, {16, 0, 0},
+    /* 1 and 4 ms: shorter than the firmware serves (README.md, the shortest period). */
+    static const uint8_t invalid[][3] = {{0, 6, 0},  {1, 6, 0},     {PROTO_PERIOD_MS_MIN - 1u, 6, 0},
+                                         {101, 6, 0}, {255, 6, 0},   {16, 0, 0},
                                          {16, 6, 0x02}, {16, 6, 0x80}, {16, 6, 0xFF}};
     info_t info;
     size_t i;
@@ -777,6 +790,35 @@ static void test_streaming_sends_a_sample_every_5ms(void)
     check_sample_spacing(5);
 }
 
+/* The shortest period is served with decoding twice as costly as estimated (README.md, the
+ * shortest period): a host that answers each SAMPLE at once with a PWM gets every tick, and
+ * no PWM is late (each is acted on before the next instant). */
+static void test_the_shortest_period_is_served_at_twice_the_decoder_cost(void)
+{
+    emu_costs_t slow = default_costs;
+    sample_t s;
+    stats_t st;
+    uint16_t tick = 0;
+    bool ok;
+    unsigned k;
+
+    slow.rx_byte *= 2u;
+    slow.rx_frame *= 2u;
+    emu_set_costs(&slow);
+    REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
+    for (k = 0; k < 200u; k++) {
+        s = next_sample(&ok);
+        REQUIRE(ok, "SAMPLE %u missing", k);
+        CHECK(k == 0u || s.tick == (uint16_t)(tick + 1u), "tick %u after %u", s.tick, tick);
+        CHECK(k < 2u || (s.status & PROTO_STATUS_LATE) == 0u, "SAMPLE %u: the PWM before it was late", k);
+        tick = s.tick;
+        send_pwm(s.seq, 300, -300);
+    }
+    REQUIRE(ask_stats(&st), "no STATS");
+    CHECK(st.late_commands == 0u && st.overruns == 0u, "late_commands %u, overruns %u", st.late_commands, st.overruns);
+    emu_set_costs(&default_costs);
+}
+
 static void test_tick_numbers_the_ticks_that_occurred_while_streaming(void)
 {
     bool ok;
@@ -811,22 +853,32 @@ static void test_config_restarts_sample_clock_on_receipt(void)
     unsigned trial;
     double after;
 
-    REQUIRE(configure(16, 6, PROTO_FLAG_STREAM), "CONFIG 16");
+    emu_counters_t c0;
+    emu_counters_t c1;
+
+    REQUIRE(configure(16, 255, PROTO_FLAG_STREAM), "CONFIG 16");
+    send_pwm(0, 400, -700); /* both CCPs drive: a cut PWM period would reach the bridges */
+    emu_get_counters(&c0);
     for (trial = 0; trial < 12u; trial++) {
         s = next_sample(&ok);
         REQUIRE(ok, "no SAMPLE");
-        run_cycles(ms(3.0) + 1637u * trial); /* CONFIG at another phase of the 1 ms time base each time */
-        send_config(10, 6, PROTO_FLAG_STREAM);
+        run_cycles(ms(3.0) + 1637u * trial); /* CONFIG at another phase of the tick each time */
+        send_config(10, 255, PROTO_FLAG_STREAM);
         t_rx = wait_delivered();
         forget_frames();
         s = next_sample(&ok);
         REQUIRE(ok, "no SAMPLE after the second CONFIG");
-        /* The time base restarts too: the tick is one whole period after the CONFIG is acted
-         * on, then the SAMPLE is built and takes its wire time. */
+        /* The countdown restarts inside a tick: the first instant is 10 ms less 0..0.5 ms after
+         * the CONFIG is acted on, then the SAMPLE is built and takes its wire time. */
         after = to_ms(s.t - t_rx) - SAMPLE_WIRE_MS;
-        CHECK(after >= 9.95 && after <= 10.0 + to_ms(handling_tcy()), "trial %u: first tick %.3f ms after the CONFIG",
-              trial, after);
+        CHECK(after >= 9.5 - 0.01 && after <= 10.0 + to_ms(handling_tcy()),
+              "trial %u: first tick %.3f ms after the CONFIG", trial, after);
     }
+    emu_get_counters(&c1);
+    /* Timer2 is never written after boot: no PWM period on the pins is cut short or stretched. */
+    CHECK(c1.pwm_periods_cut == c0.pwm_periods_cut, "12 CONFIGs cut %u PWM periods",
+          (unsigned)(c1.pwm_periods_cut - c0.pwm_periods_cut));
+    CHECK(volts(0) > 0.0 && volts(1) < 0.0, "the motors stopped during the CONFIGs");
 }
 
 static void test_config_stream_off_stops_samples(void)
@@ -1688,17 +1740,18 @@ static void test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty(voi
     CHECK(worst <= 10.0 / PWM_MAX * 24.0 + 1e-9, "a reversal from full duty drove %.3f V the new way", worst);
 }
 
-static void test_answers_are_not_starved_by_samples_at_period_1ms(void)
+static void test_answers_are_not_starved_by_samples_always_pending(void)
 {
     stats_t st;
     unsigned i;
 
-    /* At 1 ms a SAMPLE (1.23 ms on the wire) is always pending when the line frees. */
-    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    slow_sending();
+    REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
     for (i = 0; i < 5u; i++) {
-        CHECK(ask_stats(&st), "request %u: no STATS within 20 ms while streaming at 1 ms", i);
+        CHECK(ask_stats(&st), "request %u: no STATS within 20 ms with a SAMPLE always pending", i);
     }
-    CHECK(wait_frame(PROTO_SAMPLE, 5.0) != NULL, "SAMPLEs stopped");
+    CHECK(wait_frame(PROTO_SAMPLE, 10.0) != NULL, "SAMPLEs stopped");
+    emu_set_costs(&default_costs);
 }
 
 /* Index of the first logged frame of `type` from `from` on; n_frames if there is none. */
@@ -1710,17 +1763,18 @@ static size_t find_frame(size_t from, uint8_t type)
     return from;
 }
 
-static void test_samples_and_answers_alternate_at_period_1ms(void)
+static void test_samples_and_answers_alternate_with_samples_always_pending(void)
 {
     static const uint8_t order[] = {PROTO_NACK, PROTO_SAMPLE, PROTO_INFO, PROTO_SAMPLE, PROTO_STATS};
     size_t first;
     size_t k;
 
-    REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "CONFIG 1/255/1");
+    slow_sending();
+    REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "CONFIG 5/255/1");
     /* An INFO alone gets through too, not only a STATS. */
     forget_frames();
     send_frame(PROTO_HELLO, NULL, 0);
-    CHECK(wait_frame(PROTO_INFO, 5.0) != NULL, "no INFO within 5 ms while streaming at 1 ms");
+    CHECK(wait_frame(PROTO_INFO, 20.0) != NULL, "no INFO within 20 ms with a SAMPLE always pending");
     /* Three requests at once: a SAMPLE is always pending, so each answer goes after one SAMPLE,
      * NACK before INFO before STATS, and no frame is lost on the way (seq +1 each). */
     forget_frames();
@@ -1728,7 +1782,7 @@ static void test_samples_and_answers_alternate_at_period_1ms(void)
     send_frame(0x7E, NULL, 0);
     send_frame(PROTO_HELLO, NULL, 0);
     send_frame(PROTO_GET_STATS, NULL, 0);
-    run_ms(15);
+    run_ms(60);
     first = find_frame(first, PROTO_NACK);
     REQUIRE(first + sizeof order <= n_frames, "no NACK followed by four frames");
     for (k = 0; k < sizeof order; k++) {
@@ -1739,22 +1793,24 @@ static void test_samples_and_answers_alternate_at_period_1ms(void)
 }
 
 /* A CONFIG drops a SAMPLE that was waiting for the line: none follows the INFO that says
- * streaming is off. At 1 ms one nearly always waits; each trial hits another phase. */
-static void test_config_stream_off_drops_the_waiting_sample_at_period_1ms(void)
+ * streaming is off. With a SAMPLE always pending one nearly always waits; each trial hits
+ * another phase. */
+static void test_config_stream_off_drops_the_waiting_sample(void)
 {
     unsigned trial;
 
+    slow_sending();
     for (trial = 0; trial < 6u; trial++) {
         const frame_t *info;
         size_t i;
 
-        REQUIRE(configure(1, 255, PROTO_FLAG_STREAM), "trial %u: CONFIG stream on", trial);
+        REQUIRE(configure(PROTO_PERIOD_MS_MIN, 255, PROTO_FLAG_STREAM), "trial %u: CONFIG stream on", trial);
         run_cycles(ms(3.0) + 1637u * trial);
         forget_frames();
-        send_config(1, 255, 0);
-        info = wait_frame(PROTO_INFO, 20.0);
+        send_config(PROTO_PERIOD_MS_MIN, 255, 0);
+        info = wait_frame(PROTO_INFO, 40.0);
         REQUIRE(info != NULL, "trial %u: no INFO for the stream-off CONFIG", trial);
-        run_ms(20);
+        run_ms(40);
         i = find_frame((size_t)(info - frames) + 1u, PROTO_SAMPLE);
         CHECK(i == n_frames, "trial %u: a SAMPLE (tick %u) after the INFO of a stream-off CONFIG", trial,
               i < n_frames ? proto_get_u16(frames[i].body) : 0u);
@@ -2023,8 +2079,8 @@ static void test_overrun_alone_is_counted_and_sets_status_bit3(void)
           "errors %u/%u/%u/%u from lost delimiters", st.crc_errors, st.framing_errors, st.unknown_type, st.bad_length);
 }
 
-/* A super-loop pass of 8 ms: the interrupt keeps up with the line, but a 36-byte burst
- * overflows the 32-byte ring before the pass ends. */
+/* A super-loop pass of 8 ms: the interrupt keeps up with the line, but a 72-byte burst
+ * (6.3 ms of line) overflows the 64-byte ring before the pass ends. */
 static void test_slow_super_loop_overflows_the_ring(void)
 {
     stats_t st;
@@ -2037,6 +2093,8 @@ static void test_slow_super_loop_overflows_the_ring(void)
     run_ms(1);
     send_hello_burst();
     send_hello_burst();
+    send_hello_burst();
+    send_hello_burst();
     run_ms(60);
     emu_get_counters(&c);
     emu_set_costs(&default_costs);
@@ -2045,7 +2103,46 @@ static void test_slow_super_loop_overflows_the_ring(void)
     forget_frames();
     REQUIRE(ask_stats(&st), "no STATS");
     CHECK(st.overruns > 0u, "overruns %u with an 8 ms super-loop", st.overruns);
-    CHECK(st.rx_frames < 7u, "rx_frames %u: all six HELLOs survived the full ring", st.rx_frames);
+    CHECK(st.rx_frames < 13u, "rx_frames %u: all twelve HELLOs survived the full ring", st.rx_frames);
+}
+
+/* Overruns after `frames` PWM frames (11 bytes each) sent back to back, from a fresh boot. */
+static unsigned overruns_after_pwm_burst(unsigned frames, const emu_costs_t *costs)
+{
+    stats_t st;
+    unsigned k;
+
+    emu_set_costs(costs);
+    emu_reset();
+    host_reset();
+    run_ms(1);
+    for (k = 0; k < frames; k++) {
+        send_pwm(0, 100, 100);
+    }
+    run_ms(20.0 + frames * 3.0);
+    emu_set_costs(&default_costs);
+    forget_frames();
+    return ask_stats(&st) ? st.overruns : 9999u;
+}
+
+/* What the 64-byte ring absorbs (README.md, the super-loop): PWM frames back to back, at the
+ * estimated decoder cost 13 frames (143 bytes, 12.6 ms of line) and at twice that cost 8
+ * (88 bytes); a few frames more overrun it (a 32-byte ring, the 8052 build's, takes 6 and 4). */
+static void test_the_ring_absorbs_the_stated_bursts(void)
+{
+    emu_costs_t twice = default_costs;
+    unsigned lost;
+
+    twice.rx_byte *= 2u;
+    twice.rx_frame *= 2u;
+    lost = overruns_after_pwm_burst(13, &default_costs);
+    CHECK(lost == 0u, "13 PWMs back to back: %u overruns", lost);
+    lost = overruns_after_pwm_burst(16, &default_costs);
+    CHECK(lost > 0u, "16 PWMs back to back: no overrun: the ring is larger than stated");
+    lost = overruns_after_pwm_burst(8, &twice);
+    CHECK(lost == 0u, "8 PWMs back to back at twice the decoder cost: %u overruns", lost);
+    lost = overruns_after_pwm_burst(11, &twice);
+    CHECK(lost > 0u, "11 PWMs back to back at twice the decoder cost: no overrun");
 }
 
 static void test_default_super_loop_keeps_up_with_a_burst(void)
@@ -2311,7 +2408,7 @@ static void test_each_boot_reports_its_reset_cause_in_the_sample_status(void)
 
 static const test_t tests[] = {
     TEST(test_ring_indices_wrap_after_many_puts_and_gets),
-    TEST(test_ring_full_refuses_33rd_byte_and_keeps_first_32),
+    TEST(test_ring_full_refuses_the_next_byte_and_keeps_the_first_64),
     TEST(test_ring_get_on_empty_fails),
     TEST(test_decoder_body_len_is_0_until_a_frame_is_decoded),
     TEST(test_mcu_sends_nothing_until_spoken_to),
@@ -2333,9 +2430,10 @@ static const test_t tests[] = {
     TEST(test_pwm_reversal_takes_effect_within_two_ticks_and_a_pwm_period),
     TEST(test_pwm_same_direction_takes_effect_within_one_pwm_period_and_a_poll),
     TEST(test_pwm_reversal_never_drives_the_new_direction_at_the_old_duty),
-    TEST(test_answers_are_not_starved_by_samples_at_period_1ms),
-    TEST(test_samples_and_answers_alternate_at_period_1ms),
-    TEST(test_config_stream_off_drops_the_waiting_sample_at_period_1ms),
+    TEST(test_the_shortest_period_is_served_at_twice_the_decoder_cost),
+    TEST(test_answers_are_not_starved_by_samples_always_pending),
+    TEST(test_samples_and_answers_alternate_with_samples_always_pending),
+    TEST(test_config_stream_off_drops_the_waiting_sample),
     TEST(test_pwm_clamped_sets_status_bit1_until_in_range_pwm),
     TEST(test_late_pwm_is_applied_counted_and_flagged),
     TEST(test_on_time_pwm_is_not_late_and_sets_applied_seq),
@@ -2369,6 +2467,7 @@ static const test_t tests[] = {
     TEST(test_overrun_alone_is_counted_and_sets_status_bit3),
     TEST(test_slow_super_loop_overflows_the_ring),
     TEST(test_default_super_loop_keeps_up_with_a_burst),
+    TEST(test_the_ring_absorbs_the_stated_bursts),
     TEST(test_baud_mismatch_frames_not_understood),
     TEST(test_a_flood_of_noise_cannot_keep_the_command_watchdog_from_stopping_the_motors),
     TEST(test_a_hung_super_loop_is_reset_by_the_watchdog_timer),

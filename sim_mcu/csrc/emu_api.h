@@ -27,6 +27,8 @@ typedef struct {
     uint32_t wdt_resets;      /* watchdog time-outs, each a reset (the counters survive it) */
     uint32_t rx_taken;        /* bytes the super-loop took from the ring (hal_uart_get) */
     uint32_t encoder_glitches; /* spikes the encoder faults put on channel A, both encoders */
+    uint32_t pwm_periods_cut; /* writes to TMR2 or T2CON with Timer2 running and a CCP in PWM mode:
+                               * each cuts short or stretches the PWM period on the pins */
 } emu_counters_t;
 
 /* The cost model, in instruction cycles of the PIC16F877 (firmware/README.md says how each
