@@ -46,8 +46,10 @@ import record_cost  # noqa: E402
 import reference  # noqa: E402
 import stack  # noqa: E402
 
+from protocol import PERIOD_MS_MIN  # noqa: E402
+
 SECTIONS = ("controller", "codec", "inprocess", "lockstep", "realtime", "batch", "sweep", "recording", "gym")
-PERIODS_MS = [16, 8, 6, 5, 4, 3]
+PERIODS_MS = [16, 8, 6, PERIOD_MS_MIN]  # down to the shortest period the firmware serves (5 ms)
 BATCH_N = (1, 100, 10_000)
 
 
@@ -207,14 +209,14 @@ class Bench:
             f"wire limit {limit['ms']:.2f} ms ({limit['sample_bytes']} + {limit['pwm_bytes']} bytes at "
             f"{limit['baud']:,.0f} baud)"
         )
-        # At 4 ms a command is late when a wake-up on either side comes later than what the wire
-        # and the realtime clock's two chunks (one each way) leave of the period.
-        slack_s = 0.004 - limit["ms"] / 1e3 - 2 * micro.REALTIME_CHUNK_S
+        # At the shortest period a command is late when a wake-up on either side comes later than
+        # what the wire and the realtime clock's two chunks (one each way) leave of the period.
+        slack_s = PERIOD_MS_MIN / 1e3 - limit["ms"] / 1e3 - 2 * micro.REALTIME_CHUNK_S
         timer = rt["timer"] = micro.timer_lateness(self.d["period"], slack_s)
         print(
             f"    this machine's timed waits ({self.d['period']:g} s of {1e3 * micro.REALTIME_CHUNK_S:g} ms "
             f"sleeps): late p50 {timer['p50_ms']:.3f} p99 {timer['p99_ms']:.3f} max {timer['max_ms']:.2f} ms; "
-            f"{timer['over_slack']} of {timer['wakeups']} later than the {timer['slack_ms']:.2f} ms of slack at 4 ms"
+            f"{timer['over_slack']} of {timer['wakeups']} later than the {timer['slack_ms']:.2f} ms of slack at {PERIOD_MS_MIN} ms"
         )
 
     def batch(self) -> None:
@@ -369,12 +371,12 @@ ROWS = [
         "realtime.min_period_ms",
         "realtime: shortest period, no late command (ms)",
         "{}",
-        lambda v: v <= 4,
-        "<= 4",
+        lambda v: v <= PERIOD_MS_MIN,
+        f"<= {PERIOD_MS_MIN}",
     ),
     ("realtime.wire_limit_ms", "  wire limit: one SAMPLE + one PWM (ms)", "{:.2f}", None, ""),
     ("realtime.timer.max_ms", "  this machine: latest wake-up of a timed wait (ms)", "{:.2f}", None, ""),
-    ("realtime.timer.over_slack", "  wake-ups later than the slack at 4 ms", "{}", None, ""),
+    ("realtime.timer.over_slack", f"  wake-ups later than the slack at {PERIOD_MS_MIN} ms", "{}", None, ""),
     ("recording.no_record.p99", "realtime, no recording: latency p99 (ms)", "{:.3f}", None, ""),
     (
         "recording.p99_added_ms.record",
