@@ -127,7 +127,7 @@ def test_without_a_reset_hook_the_boot_id_check_is_skipped_and_the_suite_passes(
 
 
 def test_a_firmware_that_hangs_is_reset_by_the_wdt_and_the_host_configures_it_again(tmp_path):
-    """The `hang` variant hangs once 100 bytes were lost: 0.3 s of noise hangs it while its
+    """The `hang` variant hangs once 500 bytes were lost: 0.3 s of noise hangs it while its
     motors run. The WDT resets it, the host sees a new boot_id and a SAMPLE that names the WDT
     as the reset's cause, configures it again, and drives it on."""
     slot = VARIANT_DIR / "hang" / "slot"

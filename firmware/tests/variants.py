@@ -279,11 +279,13 @@ VARIANTS += [
 
 # Fixtures of the flood check: a receive loop with no bound per pass, and a hang once the
 # overruns pile up (a stuck error path), with and without the hardware watchdog.
+# 500 lost bytes: a flood loses that many (2 s of noise, about 13,000; 0.3 s is enough in
+# test_conformance.py), the suite's other checks far fewer, so none of them trips the hang
 HANG = (
     "app.c",
     "        fw.overruns = (uint16_t)(fw.overruns + lost);\n",
     "        fw.overruns = (uint16_t)(fw.overruns + lost);\n"
-    "        while (fw.overruns > 100u) {\n            (void)hal_uart_tx_ready(); /* variant: hangs */\n        }\n",
+    "        while (fw.overruns > 500u) {\n            (void)hal_uart_tx_ready(); /* variant: hangs */\n        }\n",
 )
 WDT_OFF = (
     ("hal.c", "WDTE = ON", "WDTE = OFF"),
@@ -304,14 +306,14 @@ VARIANTS += [
     ),
     Variant(
         "hang_wdt_off",
-        "the WDT is off and the firmware hangs once 100 bytes were lost: the motors run on",
+        "the WDT is off and the firmware hangs once 500 bytes were lost: the motors run on",
         ("flood",),
         (HANG, *WDT_OFF),
         also=("boot_id_on_reset",),  # the hung MCU stays so until the reset, which it may miss
     ),
     Variant(
         "hang",
-        "the firmware hangs once 100 bytes were lost; the WDT resets it",
+        "the firmware hangs once 500 bytes were lost; the WDT resets it",
         ("flood",),
         (HANG,),
     ),
