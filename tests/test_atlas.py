@@ -103,7 +103,7 @@ def test_a_toml_value_is_set_once_and_a_missing_key_is_refused():
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("atlas")
-    return out, run_atlas(out, quick=True)
+    return out, run_atlas(out, quick=True, duration_s=5.0)  # every key; half the quick runs' length
 
 
 def test_quick_atlas_writes_every_key_of_results_json(quick):
