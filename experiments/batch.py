@@ -437,6 +437,7 @@ def run_batch(
     sat = np.zeros(n, dtype=np.int64)
     over_s, diverged = zero.copy(), np.zeros(n, dtype=bool)
     faulted = np.zeros(n, dtype=bool)  # robots whose controller commanded a NaN or an infinity
+    any_faulted = False  # so that a run without one tests one array a step, not two
     since = np.zeros(n)  # time since the last SAMPLE that reached the host
     silent = np.zeros(n, dtype=np.int64)  # periods without a PWM, for the watchdog
     history = np.zeros((4, 2, n))  # the duty voltages sent at samples k, k−1, k−2, k−3
@@ -465,8 +466,9 @@ def run_batch(
             ref = ref_at(t)
             u_r, u_l = team.step(Measurement(t, dt, pose, ds, dth, ref, (v, w)), lost if lossy else None)
             bad = ~(np.isfinite(u_r) & np.isfinite(u_l))
-            if bad.any() or faulted.any():  # as the host does: motors off, the run a failure
+            if any_faulted or bad.any():  # as the host does: motors off, the run a failure
                 faulted |= bad
+                any_faulted = True
                 u_r, u_l = np.where(faulted, 0.0, u_r), np.where(faulted, 0.0, u_l)
             duty_r = to_duty(u_r, supply, pwm_max, ARRAY)
             duty_l = to_duty(u_l, supply, pwm_max, ARRAY)

@@ -139,20 +139,14 @@ class ControlSession:
         self._counts = (count_r, count_l)
 
         ref = reference_at(self.reference, self.t_s)
-        at = f"at sample {self.metrics.n} (t = {self.t_s:.3f} s)"
         try:  # whatever a (plug-in) controller does wrong stops the run as a NaN does, named
             cmd = self.controller.step(Measurement(self.t_s, dt, self.pose, ds, dth, ref, velocity))
             finite = math.isfinite(cmd.u_r_V) and math.isfinite(cmd.u_l_V)
         except Exception as exc:  # noqa: BLE001 - shown in one line, the motors then stopped
             text = str(exc).strip().splitlines()
-            raise ControllerFault(
-                f"controller {self.controller.name!r} raised {type(exc).__name__}"
-                f"{': ' + text[0] if text else ''} {at}"
-            ) from exc
+            raise self._fault(f"raised {type(exc).__name__}{': ' + text[0] if text else ''}") from exc
         if not finite:
-            raise ControllerFault(
-                f"controller {self.controller.name!r} commanded u_r {cmd.u_r_V!r} V, u_l {cmd.u_l_V!r} V {at}"
-            )
+            raise self._fault(f"commanded u_r {cmd.u_r_V!r} V, u_l {cmd.u_l_V!r} V")
         supply = self.robot.supply_V
         duty_r = to_duty(cmd.u_r_V, supply, self.pwm_max)
         duty_l = to_duty(cmd.u_l_V, supply, self.pwm_max)
@@ -171,3 +165,10 @@ class ControlSession:
                "duty_r": duty_r, "duty_l": duty_l,
                "saturated": int(max(abs(cmd.u_r_V), abs(cmd.u_l_V)) > supply)}  # fmt: skip
         return Step(duty_r, duty_l, u_r, u_l, ref, cmd, row)
+
+    def _fault(self, what: str) -> ControllerFault:
+        """The fault of this sample's step, named by its sample and run time (built off the
+        16 ms path: only when a step went wrong)."""
+        return ControllerFault(
+            f"controller {self.controller.name!r} {what} at sample {self.metrics.n} (t = {self.t_s:.3f} s)"
+        )

@@ -11,8 +11,9 @@ from host.control.kinematic import KinematicGains
 from host.control.mlp import INPUTS, MlpGains
 from host.control.neuron import NeuronGains
 from host.control.neuron_actuator import VC_RATES, ActuatorNeuronGains
-from model import config_file, robot
+from model import config_file
 from model.config_file import REPO_ROOT, Override, TomlTable, read_table
+from model.robot import SECTIONS as ROBOT_SECTIONS
 
 DEFAULT_SETTINGS = REPO_ROOT / "config" / "controller.toml"
 # Protocol v1's CONFIG.period_ms range (protocol/SPEC.md §3; host.control may not import protocol,
@@ -110,7 +111,7 @@ def split_overrides(texts) -> tuple[tuple[Override, ...], tuple[Override, ...]]:
     """The `--set section.key=value` texts of a command line, parsed, as (those of the settings
     file, those of the robot file), by section. Raises ConfigError naming a bad one."""
     split = config_file.split_overrides(
-        config_file.parse_overrides(texts), {"settings": SECTIONS, "robot": robot.SECTIONS}
+        config_file.parse_overrides(texts), {"settings": SECTIONS, "robot": ROBOT_SECTIONS}
     )
     return split["settings"], split["robot"]
 
