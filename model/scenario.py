@@ -267,6 +267,8 @@ class Scenario:
     floor: Floor | None = None
     obstacles: tuple[Box, ...] = ()  # for the rigid-body plant
     encoder_faults: EncoderFaults = EncoderFaults()  # for the emulator
+    # (from_s, until_s): where a run is judged at steady state (model/metrics.py)
+    steady_state: tuple[float, float] = (0.0, 0.0)
     source: str = field(default="", compare=False)  # the file it was loaded from
 
 
@@ -357,6 +359,8 @@ def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
             raise faults_table.error(*bad)
         faults_table.finish()
 
+    steady_state = _read_steady_state(top.optional_table("steady_state"), duration_s)
+
     top.finish()
     return Scenario(
         name=name,
@@ -371,8 +375,23 @@ def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
         floor=floor,
         obstacles=obstacles,
         encoder_faults=encoder_faults,
+        steady_state=steady_state,
         source=top.file,
     )
+
+
+def _read_steady_state(table: TomlTable | None, duration_s: float) -> tuple[float, float]:
+    """[steady_state] from_s, until_s; without the table, the run's last quarter."""
+    if table is None:
+        return 0.75 * duration_s, duration_s
+    from_s = table.number("from_s", nonnegative=True)
+    until_s = table.number("until_s", positive=True, default=duration_s)
+    if until_s > duration_s:
+        raise table.error("until_s", f"must not exceed duration_s = {duration_s!r}, got {until_s!r}")
+    if until_s <= from_s:
+        raise table.error("until_s", f"must be after from_s = {from_s!r}, got {until_s!r}")
+    table.finish()
+    return from_s, until_s
 
 
 def _read_span(table: TomlTable) -> tuple[float, float]:
