@@ -258,7 +258,7 @@ class RunMetrics:
             out[f"{kind}_recovery_s"] = self._settled(i)
         if self._steady:
             e, eth, err_r, err_l, sat, u2 = (
-                np.concatenate(c, axis=0).astype(float) for c in zip(*self._steady)
+                np.concatenate(c, axis=0).astype(float) for c in zip(*self._steady, strict=True)
             )
             finite = np.all(np.isfinite(e), axis=0)
             out["peak_error_m"] = np.where(finite, e.max(axis=0), np.nan)
