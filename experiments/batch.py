@@ -43,6 +43,7 @@ from host.control.interface import Measurement
 from host.control.odometry import advance, displacement, wheel_increment_rad
 from host.control.registry import CONTROLLERS, make_controller
 from model.elementwise import ARRAY
+from model.metrics import RunMetrics, windows_for
 from model.robot import RobotParams
 from model.scenario import Scenario
 from model.trajectory import RefPoint, reference_at
@@ -96,6 +97,10 @@ class Conditions:
     command_delay_s: object = 0.0  # from a sample to its command taking effect, 0 to 2 periods
     sample_loss: object = 0.0  # probability that a SAMPLE does not reach the host
     reference_speed_scale: object = 1.0  # the circle's speed (and so ωr) scaled, same radius
+    # a constant load torque at each wheel from load_on_s, N·m, + against the wheel's forward
+    # turn (as a scenario's [[load]]): (right, left), floats or arrays of shape (N,)
+    load_Nm: tuple[object, object] = (0.0, 0.0)
+    load_on_s: float | None = None
     watchdog_periods: int = 6  # the firmware's: this many periods without a PWM stop the motors
     # computed torque, the ideal reference, knows each robot's own m and I; False: only what
     # controller_robot says (a payload not told to the controllers)
@@ -114,21 +119,20 @@ class BatchResult:
     final: dict[str, np.ndarray] = field(default_factory=dict)  # the controller's state at the end
     effort_V: np.ndarray | None = None  # RMS applied motor voltage over both motors
     saturated: np.ndarray | None = None  # fraction of samples with a duty at ±pwm_max
-    # error over 1 m, a NaN, a wheel over no-load speed > 1 s, or a non-finite command (motors off)
+    # model.metrics.Divergence, a non-finite command (motors off) included
     diverged: np.ndarray | None = None
     weights_norm: np.ndarray | None = None  # ‖Û‖ (proposed), ‖W‖ (MLP) at the end; NaN for others
     odometry_index_x: np.ndarray | None = None  # I(xr − x) on the odometry pose, as the host sees it
     odometry_index_y: np.ndarray | None = None
     velocity_end: np.ndarray | None = None  # (v_m_s, ω_rad_s) of each robot at the end, shape (2, N)
     emf_weights: np.ndarray | None = None  # (ĉv, ĉω) of proposed-actuator at the end, (2, N); NaN for others
+    # every metric of model.metrics.RESULT_KEYS on the true pose, arrays of shape (N,)
+    metrics: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def robot_steps_per_s(self) -> float:
         return self.robot_steps / self.elapsed_s
 
-
-DIVERGED_ERROR_M = 1.0
-OVERSPEED_LIMIT_S = 1.0
 
 # --- the plant's pieces, on arrays of N robots ---------------------------------------------------
 
@@ -392,7 +396,6 @@ def run_batch(
     disturbed = bool(wf) and bool(np.any(amp))
     cpr, supply = robot.encoder_cpr, robot.supply_V
     events = sorted(fleet.payload, key=lambda ev: ev[0])
-    no_load_wheel = robot.no_load_speed_rad_s / robot.gear_ratio  # rad/s at the wheel
 
     delay = np.broadcast_to(np.asarray(cond.command_delay_s, float), (n,))
     dead_zone = np.broadcast_to(np.asarray(cond.dead_zone_V, float), (n,))
@@ -401,7 +404,11 @@ def run_batch(
     loss = np.broadcast_to(np.asarray(cond.sample_loss, float), (n,))
     if np.any((delay < 0.0) | (delay > 2.0 * period_s + 1e-12)):
         raise ValueError(f"command_delay_s must be 0 to 2 periods ({2 * period_s} s)")
-    per_substep = bool(np.any(delay) or np.any(dead_zone) or np.any(friction_V))
+    load_V = np.stack(
+        [np.broadcast_to(np.asarray(lo, float) / robot.torque_gain, (n,)) for lo in cond.load_Nm]
+    )
+    loaded = cond.load_on_s is not None and bool(np.any(load_V))
+    per_substep = bool(np.any(delay) or np.any(dead_zone) or np.any(friction_V) or loaded)
     lossy = bool(np.any(loss))
     rng = np.random.default_rng(cond.seed)
     scales = np.broadcast_to(np.asarray(cond.reference_speed_scale, float), (n,))
@@ -432,10 +439,9 @@ def run_batch(
         return voltage_at_motor(u, xi, dead_zone, friction_V, band)
 
     c_r, c_l = counts()
-    sx, sy, su, emax = zero.copy(), zero.copy(), zero.copy(), zero.copy()
+    judged = RunMetrics(n, robot, period_s, windows_for(scenario, duration_s, cond.load_on_s), wf)
     ox, oy = zero.copy(), zero.copy()
-    sat = np.zeros(n, dtype=np.int64)
-    over_s, diverged = zero.copy(), np.zeros(n, dtype=bool)
+    v_seen, w_seen = zero.copy(), zero.copy()  # the encoders' velocity over the last period received
     faulted = np.zeros(n, dtype=bool)  # robots whose controller commanded a NaN or an infinity
     any_faulted = False  # so that a run without one tests one array a step, not two
     since = np.zeros(n)  # time since the last SAMPLE that reached the host
@@ -480,20 +486,15 @@ def run_batch(
                 sent = np.where(lost, history[0], sent)
                 sent = np.where(silent >= cond.watchdog_periods, 0.0, sent)
             history = np.concatenate([sent[None], history[:-1]])
-            # saturated: the duty in force is ±pwm_max on either wheel
-            saturated_now = np.any(np.abs(sent) >= supply * (1.0 - 1e-12), axis=0)
-            ex, ey = ref.x_m - x, ref.y_m - y
-            err = np.hypot(ex, ey)
-            sx += ex * ex
-            sy += ey * ey
             ox += (ref.x_m - pose[0]) ** 2
             oy += (ref.y_m - pose[1]) ** 2
-            su += 0.5 * (sent[0] * sent[0] + sent[1] * sent[1])
-            sat += saturated_now
-            np.maximum(emax, err, out=emax)
-            fast = np.maximum(np.abs(v + big_r * w), np.abs(v - big_r * w)) / r > no_load_wheel
-            over_s = np.where(fast, over_s + period_s, 0.0)
-            diverged |= (err > DIVERGED_ERROR_M) | ~np.isfinite(err) | (over_s > OVERSPEED_LIMIT_S) | faulted
+            if k > 0:
+                got = ~lost if lossy else True
+                v_seen, w_seen = np.where(got, ds / dt, v_seen), np.where(got, dth / dt, w_seen)
+            judged.add(
+                t, ref.x_m - x, ref.y_m - y, ARRAY.wrap(ref.theta_rad - th), v_seen, w_seen,
+                ref.v_m_s, ref.omega_rad_s, sent[0], sent[1], faulted if any_faulted else None,
+            )  # fmt: skip
             if k == steps:
                 break
             i = 0
@@ -506,6 +507,8 @@ def run_batch(
                     u = history[lag, :, np.arange(n)].T
                     xi_r, xi_l = (v + big_r * w) / r, (v - big_r * w) / r
                     u = (at_motor(u[0], xi_r), at_motor(u[1], xi_l))
+                    if loaded and t_sub >= cond.load_on_s - 1e-9:
+                        u = (u[0] - load_V[0], u[1] - load_V[1])
                     j = i + 1
                 else:
                     u = (history[0, 0], history[0, 1])
@@ -518,22 +521,24 @@ def run_batch(
     elapsed = time.perf_counter() - start
     samples = steps + 1
     final, norm, emf = team.final()
+    m = judged.result()
     return BatchResult(
-        np.sqrt(sx / samples),
-        np.sqrt(sy / samples),
-        emax,
+        m["I_x"],
+        m["I_y"],
+        m["max_error_m"],
         samples,
         n * steps * nsub,
         elapsed,
         final,
-        np.sqrt(su / samples),
-        sat / samples,
-        diverged,
+        m["effort_V"],
+        m["saturated"],
+        m["diverged"],
         norm,
         np.sqrt(ox / samples),
         np.sqrt(oy / samples),
         np.stack([v, w]),
         emf,
+        m,
     )
 
 

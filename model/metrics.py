@@ -126,6 +126,11 @@ def count_quantum_m_s(robot: RobotParams, period_s: float):
     return 2.0 * math.pi * robot.wheel_radius_m / (robot.encoder_cpr * robot.gear_ratio * period_s)
 
 
+def no_load_wheel_rad_s(robot: RobotParams) -> np.ndarray:
+    """The motor's no-load speed on the supply, at the wheel (an array if the robot's fields are)."""
+    return np.asarray(robot.no_load_speed_rad_s / robot.gear_ratio, float)
+
+
 class Divergence:
     """A robot diverged when its position error went over DIVERGED_ERROR_M or stopped being a
     number, when a wheel, as its encoder measured it over a period, ran above the motor's no-load
@@ -133,7 +138,7 @@ class Divergence:
     is not a number (the caller says so). Once diverged, a robot stays so until reset."""
 
     def __init__(self, robots: int, robot: RobotParams, period_s: float) -> None:
-        self.no_load_rad_s = np.asarray(robot.no_load_speed_rad_s / robot.gear_ratio, float)  # at the wheel
+        self.no_load_rad_s = no_load_wheel_rad_s(robot)  # per robot, or one for all
         self.limit_samples = OVERSPEED_LIMIT_S / period_s
         self.run = np.zeros(robots, np.int64)  # samples in a row with a wheel over no-load speed
         self.flag = np.zeros(robots, bool)

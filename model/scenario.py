@@ -381,13 +381,12 @@ def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
 
 
 def _read_steady_state(table: TomlTable | None, duration_s: float) -> tuple[float, float]:
-    """[steady_state] from_s, until_s; without the table, the run's last quarter."""
+    """[steady_state] from_s, until_s; without the table, the run's last quarter. A window past
+    duration_s is kept: a run that does not reach it has no steady-state metrics."""
     if table is None:
         return 0.75 * duration_s, duration_s
     from_s = table.number("from_s", nonnegative=True)
     until_s = table.number("until_s", positive=True, default=duration_s)
-    if until_s > duration_s:
-        raise table.error("until_s", f"must not exceed duration_s = {duration_s!r}, got {until_s!r}")
     if until_s <= from_s:
         raise table.error("until_s", f"must be after from_s = {from_s!r}, got {until_s!r}")
     table.finish()

@@ -21,12 +21,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from experiments.batch import DIVERGED_ERROR_M, Drive, karnopp_band, voltage_at_motor
+from experiments.batch import Drive, karnopp_band, voltage_at_motor
 from experiments.gym.config import CONDITIONS, Task
 from host.control.actuator import duty_voltage, to_duty
 from host.control.kinematic import tracking_error
 from host.control.odometry import advance, displacement, wheel_increment_rad
 from model.elementwise import ARRAY
+from model.metrics import Divergence, no_load_wheel_rad_s
 from model.robot import RobotParams
 from model.scenario import Scenario
 from model.trajectory import RefPoint, reference_at
@@ -149,6 +150,7 @@ class TrackingFleet:
         self.pending = np.zeros((len(self.events), n), dtype=bool)  # payload events not taken yet
         self.cond = {name: np.full(n, value) for name, value in CONDITIONS.items()}
         self.dphi = (zero.copy(), zero.copy())
+        self.divergence = Divergence(n, robot, period_s)
         self._parameters()
         self.counts = self._counts()
 
@@ -171,6 +173,7 @@ class TrackingFleet:
         tau_v = time_constants_s(self.plant, self.base_mass, self.inertia)[0]
         self.band = karnopp_band(self.plant, self.friction_V, tau_v, self.h)
         self.frictional = bool(np.any(self.friction_V))
+        self.divergence.no_load_rad_s = no_load_wheel_rad_s(self.plant)
 
     def reset(self, robots: np.ndarray, conditions: dict[str, np.ndarray]) -> None:
         """Restart the robots (indices) at the initial pose, with conditions[name][j] for robots[j]."""
@@ -185,6 +188,9 @@ class TrackingFleet:
         self.pending[:, robots] = True
         self.dphi[0][robots] = 0.0
         self.dphi[1][robots] = 0.0
+        mask = np.zeros(self.n, bool)
+        mask[robots] = True
+        self.divergence.reset(mask)
         self._parameters()
         starting = np.full(self.n, -np.inf)
         starting[robots] = 0.0
@@ -252,6 +258,7 @@ class TrackingFleet:
             self.odometry = list(advance(self.odometry, ds, dth, ARRAY))
             ref = self.ref_table[:, self.k]
             error = np.hypot(ref[0] - self.state[0], ref[1] - self.state[1])
+            self.divergence.update(error, self.dphi[0] / self.period_s, self.dphi[1] / self.period_s)
         return np.stack(sent), error
 
     def observe(self) -> np.ndarray:
@@ -266,8 +273,8 @@ class TrackingFleet:
         voltage = (sent[0] * sent[0] + sent[1] * sent[1]) / (2.0 * supply * supply)
         return -((error / task.position_scale_m) ** 2 + task.voltage_weight * voltage)
 
-    def ended(self, error: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(terminated, truncated): terminated when the position error is over 1 m or not finite
-        (the batch engine's divergence), truncated at the scenario's last sample."""
-        terminated = ~(error <= DIVERGED_ERROR_M)
+    def ended(self) -> tuple[np.ndarray, np.ndarray]:
+        """(terminated, truncated): terminated when the robot diverged (model.metrics.Divergence, the
+        atlas's and the batch engine's definition), truncated at the scenario's last sample."""
+        terminated = self.divergence.flag.copy()
         return terminated, (self.k >= self.steps) & ~terminated
