@@ -78,6 +78,14 @@ class RobotParams:
         return self.mass_kg * self.wheel_radius_m**2 / (2.0 * self.damping)
 
 
+def load_voltage_V(robot: RobotParams, load_Nm):
+    """The motor voltage a wheel load is worth, V: in (23) a torque at a wheel's axle enters as
+    the motor's torque_gain·u does, so a load load_Nm (+ against forward rotation) is the same as
+    load_Nm / torque_gain volts taken off that motor's terminal voltage, after the driver (its
+    dead zone and saturation). One robot (a float) or N (an array)."""
+    return load_Nm / robot.torque_gain
+
+
 def load_robot(path: str | Path = DEFAULT_ROBOT, overrides: tuple[Override, ...] = ()) -> RobotParams:
     """Read and check a robot file (default config/robot.toml), with `--set` overrides of its
     SECTIONS put in place."""

@@ -1,6 +1,6 @@
 """Scenarios (scenarios/*.toml): the reference, the initial poses, the disturbance, payload
-changes, pushes, floor, obstacles and encoder faults of one run; read by the host and the
-simulators alike."""
+changes, pushes, wheel loads, floor, obstacles and encoder faults of one run; read by the host
+and the simulators alike."""
 
 from __future__ import annotations
 
@@ -68,6 +68,31 @@ def push_totals(pushes: tuple[Push, ...], t_s: float) -> tuple[float, float]:
             force += push.force_N
             torque += push.torque_Nm
     return force, torque
+
+
+@dataclass(frozen=True)
+class Load:
+    """From t_s until until_s a constant torque acts at each wheel's axle, right_Nm and left_Nm,
+    positive against the wheel's forward rotation: a drag or a slope (both wheels), a yaw
+    disturbance too (one wheel). Loads that overlap add up; the host does not know of them."""
+
+    t_s: float
+    right_Nm: float = 0.0
+    left_Nm: float = 0.0
+    until_s: float = math.inf
+
+    def active(self, t_s: float) -> bool:
+        return self.t_s <= t_s < self.until_s
+
+
+def load_totals(loads: tuple[Load, ...], t_s: float) -> tuple[float, float]:
+    """(right_Nm, left_Nm) of the loads acting at t_s."""
+    right = left = 0.0
+    for load in loads:
+        if load.active(t_s):
+            right += load.right_Nm
+            left += load.left_Nm
+    return right, left
 
 
 @dataclass(frozen=True)
@@ -264,6 +289,7 @@ class Scenario:
     disturbance: Disturbance = Disturbance()
     payload: tuple[PayloadEvent, ...] = ()  # sorted by time
     pushes: tuple[Push, ...] = ()  # sorted by time
+    loads: tuple[Load, ...] = ()  # sorted by time
     floor: Floor | None = None
     obstacles: tuple[Box, ...] = ()  # for the rigid-body plant
     encoder_faults: EncoderFaults = EncoderFaults()  # for the emulator
@@ -336,6 +362,8 @@ def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
         push_table.finish()
     pushes.sort(key=lambda e: e.t_s)
 
+    loads = sorted((read_load(t, duration_s) for t in top.tables("load")), key=lambda e: e.t_s)
+
     floor = None
     floor_table = top.optional_table("floor")
     if floor_table is not None:
@@ -368,6 +396,7 @@ def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
         disturbance=disturbance,
         payload=tuple(events),
         pushes=tuple(pushes),
+        loads=tuple(loads),
         floor=floor,
         obstacles=obstacles,
         encoder_faults=encoder_faults,
@@ -382,6 +411,20 @@ def _read_span(table: TomlTable) -> tuple[float, float]:
     if until_s <= from_s:
         raise table.error("until_s", f"must be after from_s = {from_s!r}, got {until_s!r}")
     return from_s, until_s
+
+
+def read_load(table: TomlTable, duration_s: float) -> Load:
+    """A [[load]] table of a scenario lasting duration_s."""
+    t_s = table.number("t_s", nonnegative=True)
+    if t_s > duration_s:
+        raise table.error("t_s", f"must not exceed duration_s = {duration_s!r}, got {t_s!r}")
+    right_Nm = table.number("right_Nm", default=0.0)
+    left_Nm = table.number("left_Nm", default=0.0)
+    until_s = table.number("until_s", default=math.inf)
+    if until_s <= t_s:
+        raise table.error("until_s", f"must be after t_s = {t_s!r}, got {until_s!r}")
+    table.finish()
+    return Load(t_s, right_Nm, left_Nm, until_s)
 
 
 def read_floor_patch(table: TomlTable) -> FloorPatch:

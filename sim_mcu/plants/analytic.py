@@ -18,7 +18,9 @@ State: x, y, θ (the pose of C, which is the axle midpoint P for d = 0), v, ω, 
 of P. The wheel angles are integrals of (v ± R ω)/r, so they are (s ± R (θ − θ(0)))/r exactly;
 this is the same as integrating ξ = X v alongside (RK4 is linear), one state fewer.
 Payload events change m at their times (the step is split there); I is unchanged, i.e. the
-payload is taken as a point mass at P. V̄m = 0 is exact only for d = 0 (config/robot.toml).
+payload is taken as a point mass at P. A wheel load τ (N·m at the axle, + against forward
+rotation) enters (23) as the motor's torque does: it is τ/(N KT/Ra) volts off that wheel's u
+(model.robot.load_voltage_V), from its start to its end (the step is split at both). V̄m = 0 is exact only for d = 0 (config/robot.toml).
 
 Integration: fixed-step classical RK4; step(dt) splits dt into equal substeps of at most
 max_substep_s. The back-EMF damping through N² makes the translational time constant
@@ -58,12 +60,12 @@ from collections.abc import Iterable
 from model.config_file import REPO_ROOT
 from model.elementwise import SCALAR
 from model.robot import RobotParams
-from model.scenario import Disturbance, InitialPose, PayloadEvent, Push, Scenario
+from model.scenario import Disturbance, InitialPose, Load, PayloadEvent, Push, Scenario
 from sim_mcu.plants.clib import doubles, load
 from sim_mcu.plants.interface import Timeline, check_step
 
 LIBRARY = REPO_ROOT / "build" / "plant_analytic.so"
-ABI_VERSION = 1  # csrc/analytic.h AP_ABI_VERSION
+ABI_VERSION = 2  # csrc/analytic.h AP_ABI_VERSION
 
 DEFAULT_MAX_SUBSTEP_S = 1e-3
 # The default substep is at most this fraction of the translational time constant.
@@ -74,8 +76,9 @@ _MAX_STABLE_RATIO = 2.5
 _double_p = ctypes.POINTER(ctypes.c_double)
 _DOUBLES = """t_s x_m y_m th_rad s_m v_m_s w_rad_s mass_kg th0_rad force_per_V torque_per_V damp_v damp_w
     inertia_kgm2 com_offset_m com_offset_sq_m2 dist_amp dist_freq_rad_s max_substep_s gear_ratio
-    wheel_radius_m half_axle_m"""
-_ARRAYS = "payload_t_s payload_kg push_t_s push_duration_s push_force_N push_torque_Nm edges_t_s"
+    wheel_radius_m half_axle_m torque_gain"""
+_ARRAYS = """payload_t_s payload_kg push_t_s push_duration_s push_force_N push_torque_Nm
+    load_t_s load_until_s load_right_Nm load_left_Nm edges_t_s"""
 
 
 class _State(ctypes.Structure):
@@ -84,7 +87,10 @@ class _State(ctypes.Structure):
     _fields_ = [
         *((name, ctypes.c_double) for name in _DOUBLES.split()),
         *((name, _double_p) for name in _ARRAYS.split()),
-        *((name, ctypes.c_uint32) for name in ["n_payload", "next_payload", "n_pushes", "n_edges"]),
+        *(
+            (name, ctypes.c_uint32)
+            for name in ["n_payload", "next_payload", "n_pushes", "n_loads", "n_edges"]
+        ),
     ]
 
 
@@ -109,12 +115,13 @@ class AnalyticPlant:
         disturbance: Disturbance | None = None,
         payload: Iterable[PayloadEvent] = (),
         pushes: Iterable[Push] = (),
+        loads: Iterable[Load] = (),
         *,
         max_substep_s: float | None = None,
     ) -> None:
         self.robot = robot
         pose = initial_pose.as_tuple() if isinstance(initial_pose, InitialPose) else tuple(initial_pose)
-        timeline = Timeline(payload, pushes)
+        timeline = Timeline(payload, pushes, loads=loads)
         dist = disturbance or Disturbance()
 
         masses = [robot.mass_kg]
@@ -145,6 +152,10 @@ class AnalyticPlant:
             "push_duration_s": doubles([q.duration_s for q in timeline.pushes]),
             "push_force_N": doubles([q.force_N for q in timeline.pushes]),
             "push_torque_Nm": doubles([q.torque_Nm for q in timeline.pushes]),
+            "load_t_s": doubles([q.t_s for q in timeline.loads]),
+            "load_until_s": doubles([q.until_s for q in timeline.loads]),
+            "load_right_Nm": doubles([q.right_Nm for q in timeline.loads]),
+            "load_left_Nm": doubles([q.left_Nm for q in timeline.loads]),
             "edges_t_s": doubles(timeline.edges),
         }
         r, big_r = robot.wheel_radius_m, robot.half_axle_m
@@ -170,8 +181,10 @@ class AnalyticPlant:
             gear_ratio=robot.gear_ratio,
             wheel_radius_m=r,
             half_axle_m=big_r,
+            torque_gain=robot.torque_gain,
             n_payload=len(timeline.payload),
             n_pushes=len(timeline.pushes),
+            n_loads=len(timeline.loads),
             n_edges=len(timeline.edges),
             **{name: ctypes.cast(array, _double_p) for name, array in arrays.items()},
         )
@@ -179,8 +192,8 @@ class AnalyticPlant:
 
     @classmethod
     def from_scenario(cls, robot: RobotParams, scenario: Scenario, **options: float | None) -> AnalyticPlant:
-        """A plant starting at the scenario's robot pose, with its disturbance, payload events and
-        pushes; it warns (UserWarning) about the floor patches and obstacles it does not model."""
+        """A plant starting at the scenario's robot pose, with its disturbance, payload events,
+        pushes and wheel loads; it warns (UserWarning) about the floor patches and obstacles it does not model."""
         ignored = [
             what
             for what, items in (
@@ -201,6 +214,7 @@ class AnalyticPlant:
             scenario.disturbance,
             scenario.payload,
             scenario.pushes,
+            scenario.loads,
             **options,
         )
 
@@ -217,7 +231,8 @@ class AnalyticPlant:
         return self._c.mass_kg
 
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
-        """Advance by dt_s with the motor voltages (right, left) held; splits at payload events."""
+        """Advance by dt_s with the motor voltages (right, left) held; splits at payload events and
+        at the starts and ends of pushes and loads."""
         check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
         self._lib.ap_step(self._c, dt_s, u_r_V, u_l_V)
 

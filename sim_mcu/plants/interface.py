@@ -12,7 +12,7 @@ from collections.abc import Iterable, Iterator
 from typing import Protocol, runtime_checkable
 
 from model.elementwise import SCALAR, Ops
-from model.scenario import PayloadEvent, Push, push_totals
+from model.scenario import Load, PayloadEvent, Push, load_totals, push_totals
 
 
 @runtime_checkable
@@ -28,7 +28,8 @@ class Plant(Protocol):
         """Advance by dt_s with the motor terminal voltages (right, left) held constant.
 
         The voltages are the zero-order hold of the PWM output, within ±supply_V; scenario events
-        (payload changes) that fall inside the interval take effect at their own times.
+        (payload changes, pushes, wheel loads) that fall inside the interval take effect at their
+        own times.
         """
         ...
 
@@ -47,11 +48,15 @@ class Plant(Protocol):
 
 
 class Timeline:
-    """A scenario's timed events as a plant meets them: payload changes (instants) and pushes
-    (spans). A plant integrates piece by piece, so that nothing changes inside a piece."""
+    """A scenario's timed events as a plant meets them: payload changes (instants), pushes and
+    wheel loads (spans). A plant integrates piece by piece, so that nothing changes inside a piece."""
 
     def __init__(
-        self, payload: Iterable[PayloadEvent] = (), pushes: Iterable[Push] = (), edges: Iterable[float] = ()
+        self,
+        payload: Iterable[PayloadEvent] = (),
+        pushes: Iterable[Push] = (),
+        edges: Iterable[float] = (),
+        loads: Iterable[Load] = (),
     ) -> None:
         """edges: further times at which the plant changes (floor patches, obstacles)."""
         self.payload = sorted(payload, key=lambda e: e.t_s)
@@ -59,11 +64,14 @@ class Timeline:
             if not math.isfinite(event.t_s) or event.t_s < 0.0:
                 raise ValueError(f"payload event time must be >= 0 s, got {event.t_s!r}")
         self.pushes = tuple(pushes)
-        self.edges = sorted({*edges, *(e for q in self.pushes for e in (q.t_s, q.t_s + q.duration_s))})
+        self.loads = tuple(loads)
+        push_edges = (e for q in self.pushes for e in (q.t_s, q.t_s + q.duration_s))
+        load_edges = (e for q in self.loads for e in (q.t_s, q.until_s) if e < math.inf)
+        self.edges = sorted({*edges, *push_edges, *load_edges})
         self._next = 0
 
     def piece_end(self, t_s: float, t_end_s: float) -> float:
-        """Where the piece from t_s towards t_end_s ends: the next payload event or push edge."""
+        """Where the piece from t_s towards t_end_s ends: the next payload event, push or load edge."""
         stop = t_end_s
         if self._next < len(self.payload) and self.payload[self._next].t_s < stop:
             stop = self.payload[self._next].t_s
@@ -93,6 +101,10 @@ class Timeline:
     def push(self, t_s: float) -> tuple[float, float]:
         """(force_N, torque_Nm) of the pushes acting at t_s."""
         return push_totals(self.pushes, t_s) if self.pushes else (0.0, 0.0)
+
+    def load(self, t_s: float) -> tuple[float, float]:
+        """(right_Nm, left_Nm) of the wheel loads acting at t_s."""
+        return load_totals(self.loads, t_s) if self.loads else (0.0, 0.0)
 
 
 def check_step(dt_s: float, u_r_V: float, u_l_V: float, supply_V: float) -> None:

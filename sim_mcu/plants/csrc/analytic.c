@@ -9,7 +9,7 @@ int ap_abi_version(void)
     return AP_ABI_VERSION;
 }
 
-/* Timeline.piece_end: the next payload event or push edge after t_s, or t_end_s. */
+/* Timeline.piece_end: the next payload event, push or load edge after t_s, or t_end_s. */
 static double piece_end(const ap_plant_t *p, double t_s, double t_end_s)
 {
     double stop = t_end_s;
@@ -47,6 +47,21 @@ static void push_totals(const ap_plant_t *p, double t_s, double *force_N, double
             *torque_Nm += p->push_torque_Nm[i];
         }
     }
+}
+
+/* model.scenario.load_totals, each total then in volts as model.robot.load_voltage_V has it */
+static void load_volts(const ap_plant_t *p, double t_s, double *right_V, double *left_V)
+{
+    double right_Nm = 0.0, left_Nm = 0.0;
+    uint32_t i;
+    for (i = 0; i < p->n_loads; i++) {
+        if (p->load_t_s[i] <= t_s && t_s < p->load_until_s[i]) {
+            right_Nm += p->load_right_Nm[i];
+            left_Nm += p->load_left_Nm[i];
+        }
+    }
+    *right_V = right_Nm / p->torque_gain;
+    *left_V = left_Nm / p->torque_gain;
 }
 
 /* The model's rates at speed v, turn rate w and heading th, with sd the disturbance's sine there:
@@ -131,11 +146,15 @@ void ap_step(ap_plant_t *p, double dt_s, double u_r_V, double u_l_V)
         const double span = stop - p->t_s;
         if (span > 0.0) {
             const uint32_t n = plant_substeps(span, p->max_substep_s);
-            double push_N = 0.0, push_Nm = 0.0;
+            double push_N = 0.0, push_Nm = 0.0, load_r_V = 0.0, load_l_V = 0.0;
             if (p->n_pushes != 0u) {
                 push_totals(p, p->t_s + 0.5 * span, &push_N, &push_Nm);
             }
-            integrate(p, span / (double)n, n, u_r_V, u_l_V, push_N, push_Nm);
+            if (p->n_loads != 0u) {
+                load_volts(p, p->t_s + 0.5 * span, &load_r_V, &load_l_V);
+            }
+            /* a wheel load acts as its volts taken off the motor's, after the driver */
+            integrate(p, span / (double)n, n, u_r_V - load_r_V, u_l_V - load_l_V, push_N, push_Nm);
         }
         p->t_s = stop;
         ap_take_due_payload(p);

@@ -11,7 +11,7 @@
 
 #include <stdint.h>
 
-#define AP_ABI_VERSION 1
+#define AP_ABI_VERSION 2
 
 typedef struct {
     /* state */
@@ -24,11 +24,14 @@ typedef struct {
     double dist_amp, dist_freq_rad_s;
     double max_substep_s;
     double gear_ratio, wheel_radius_m, half_axle_m;
-    /* timeline: payload events sorted by time, push spans, and the sorted push edges */
+    double torque_gain; /* N·KT/Ra, N·m per volt at the wheel: a wheel load's volts */
+    /* timeline: payload events sorted by time, push spans, wheel load spans, and the sorted
+     * edges of both */
     const double *payload_t_s, *payload_kg;
     const double *push_t_s, *push_duration_s, *push_force_N, *push_torque_Nm;
+    const double *load_t_s, *load_until_s, *load_right_Nm, *load_left_Nm;
     const double *edges_t_s;
-    uint32_t n_payload, next_payload, n_pushes, n_edges;
+    uint32_t n_payload, next_payload, n_pushes, n_loads, n_edges;
 } ap_plant_t;
 
 int ap_abi_version(void);
