@@ -21,9 +21,12 @@
  *     u_eff = sign(u_s)·max(0, |u_s| − u_dead),  u_s = clamp(u, ±limit_V)    dead zone, saturation
  *     motor torque = (N·KT/Ra)·u_eff − (N²·KT·Kb/Ra)·ω_motor                    (21), no inductance
  *     friction (motor side): −τ_c·sign(ω_motor) (stuck while |torque| <= τ_c) − b_v·ω_motor
- *     gear closed: (J_R + J_w)·ω' = motor torque + friction − r·F_long
+ *     gear closed: (J_R + J_w)·ω' = motor torque + friction − r·F_long − τ_load
  *     gear open (|motor angle/N − wheel angle| < backlash/2): J_R·ω_motor' = motor torque +
- *     friction, J_w·ω_wheel' = −r·F_long
+ *     friction, J_w·ω_wheel' = −r·F_long − τ_load
+ * τ_load is the scenario's load at the wheel's axle (+ against forward rotation), on the wheel's
+ * side of the backlash: it closes the gear on its driving side, and a massless free wheel
+ * (J_w = 0, gear open) balances it with its tyre, r·F_long = −τ_load.
  * The teeth part when the torque through them would pull, and meet in a plastic impact (one
  * shared speed, momentum kept). The encoder is on the motor shaft.
  *
@@ -270,10 +273,10 @@ static void speed_coefficients(const pp_plant_t *p, double h, double coef[2][4])
             }
             k_i = p->k_engaged;
             a_i = (p->rotor_at_wheel_kgm2 + p->wheel_kgm2) * p->w[i] / h + p->drive_Nm[i] -
-                  p->coulomb_Nm * (double)p->sigma[i];
+                  p->coulomb_Nm * (double)p->sigma[i] - p->load_Nm[i];
         } else if (p->wheel_kgm2 > 0.0) {
             k_i = p->k_wheel;
-            a_i = p->wheel_kgm2 * p->w[i] / h;
+            a_i = p->wheel_kgm2 * p->w[i] / h - p->load_Nm[i];
         } else {
             coef[i][0] = coef[i][1] = coef[i][2] = coef[i][3] = 0.0;
             continue;
@@ -300,7 +303,8 @@ static int respond(pp_plant_t *p, double h, double coef[2][4], const double forc
         f_l = force[2 * i];
         if (tau_c > 0.0) {
             if (p->sigma[i] == 0) {
-                need = (p->rotor_at_wheel_kgm2 + p->wheel_kgm2) * p->w[i] / h + p->drive_Nm[i] - r * f_l;
+                need = (p->rotor_at_wheel_kgm2 + p->wheel_kgm2) * p->w[i] / h + p->drive_Nm[i] - r * f_l -
+                       p->load_Nm[i];
                 if (fabs(need) > tau_c) { /* the torque friction must hold */
                     p->sigma[i] = need > 0.0 ? 1 : -1;
                     consistent = 0;
@@ -311,7 +315,7 @@ static int respond(pp_plant_t *p, double h, double coef[2][4], const double forc
             }
         }
         if (p->side[i]) {
-            gear_torque = jw * (w_new[i] - p->w[i]) / h + r * f_l;
+            gear_torque = jw * (w_new[i] - p->w[i]) / h + r * f_l + p->load_Nm[i];
             if (gear_torque * (double)p->side[i] < 0.0) { /* the teeth would pull: they part */
                 p->engaged[i] = 0;
                 p->massless[i] = jw == 0.0;
@@ -424,7 +428,7 @@ static void solve_contacts(pp_plant_t *p, double h, const double vel[4], const d
     rim[0] = r * p->w[0];
     rim[1] = r * p->w[1];
     for (pass = 0; pass < MAX_MODE_PASSES; pass++) {
-        /* a massless free wheel has no longitudinal slip, F_long = 0, and rolls with the ground */
+        /* a massless free wheel rolls with the ground, r·F_long = −τ_load (0 without a load) */
         free_r = p->massless[0];
         free_l = p->massless[1];
         tyre_linearisation(p, free_r ? 0.0 : rim[0] - vel[0], -vel[1], limits[0], tyres[0]);
@@ -452,6 +456,13 @@ static void solve_contacts(pp_plant_t *p, double h, const double vel[4], const d
                 rows[2][k] = k == 2 ? 1.0 : 0.0;
             }
             rows[4][k] = row_c[k];
+        }
+        /* 0 − τ/r, not −τ/r: without a load the right-hand side stays +0 */
+        if (free_r) {
+            rows[0][5] -= p->load_Nm[0] / r;
+        }
+        if (free_l) {
+            rows[2][5] -= p->load_Nm[1] / r;
         }
         pp_solve5(rows, force);
         /* each wheel to its friction circle, the caster to its limit: the linearisation may

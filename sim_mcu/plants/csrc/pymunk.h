@@ -2,8 +2,8 @@
  * implicitly, then one step of the pymunk space, whose chipmunk functions it calls directly.
  *
  * pymunk/plant.py builds the space, computes and checks every constant, handles the
- * scenario's events (payload, pushes, patches and obstacles come and go only between pieces of a
- * step) and keeps its state here; a step that meets no event runs in C from start to end. The
+ * scenario's events (payload, pushes, wheel loads, patches and obstacles come and go only
+ * between pieces of a step) and keeps its state here; a step that meets no event runs in C from start to end. The
  * equations are in pymunk.c. Each expression is evaluated in a fixed order, with no fused
  * multiply-adds and math.hypot's algorithm, so the trajectories are pinned floats
  * (tests/test_plant_pymunk_pinned.py). */
@@ -12,7 +12,7 @@
 
 #include <stdint.h>
 
-#define PP_ABI_VERSION 2
+#define PP_ABI_VERSION 3
 /* What pp_step and pp_integrate return: 0, PP_FAILED (step_in_pieces raised) or PP_DIVERGED. */
 #define PP_FAILED 1
 #define PP_DIVERGED 2
@@ -46,8 +46,10 @@ typedef struct {
     double dist_amp, dist_freq_rad_s, max_substep_s;
     /* the mass properties, payload included */
     double xg_m, inv_m, inv_i, load_caster_N, load_wheel_N;
-    /* what holds until next_change_s: pushes, friction limits off the patches (inf: none) */
+    /* what holds until next_change_s: pushes, friction limits off the patches (inf: none), and
+     * the wheel loads (right, left; + against forward rotation) */
     double push_f_N, push_t_Nm, limit_wheel_N, limit_caster_N, floor_mu, next_change_s;
+    double load_Nm[2];
     const double *patches; /* the floor patches there, PP_PATCH_DOUBLES each, later ones on top */
 
     /* state */

@@ -19,7 +19,7 @@ from model.config_file import REPO_ROOT
 from sim_mcu.plants.clib import load
 
 LIBRARY = REPO_ROOT / "build" / "plant_pymunk.so"
-ABI_VERSION = 2  # sim_mcu/plants/csrc/pymunk.h PP_ABI_VERSION
+ABI_VERSION = 3  # sim_mcu/plants/csrc/pymunk.h PP_ABI_VERSION
 
 # pp_plant_t's function pointers, in order, and the chipmunk function each one is
 CHIPMUNK = (
@@ -52,6 +52,7 @@ class PlantState(ctypes.Structure):
         *((field, ctypes.c_void_p) for field, _ in CHIPMUNK),
         ("step_in_pieces", ctypes.c_void_p),
         *((name, ctypes.c_double) for name in _CONSTANTS.split()),
+        ("load_Nm", _double2),
         ("patches", ctypes.POINTER(ctypes.c_double)),
         ("t_s", ctypes.c_double),
         ("beta_rad", ctypes.c_double),

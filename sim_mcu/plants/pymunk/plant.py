@@ -3,6 +3,8 @@
 The scenario's disturbance τ̄d(t) of (23) is a force −τ̄d1 along the axis at the centre of mass and
 a torque −τ̄d2. Payload events add a point mass at P at their times, as in the analytic plant;
 the mass, the centre of mass, the moment about it and the normal loads follow, the velocities stay.
+A wheel load (the scenario's [[load]]) is a torque on the wheel, on its side of the backlash,
+so that it reaches the chassis through the tyre and the motor through the gear.
 
 Integration. step(dt) splits dt at payload events and into n equal substeps of at most
 max_substep_s (0.5 ms); time is t_end = t + dt per call, so t_s is the float sum of the dts. Per
@@ -41,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from model.robot import RobotParams
-from model.scenario import Box, Disturbance, FloorPatch, InitialPose, PayloadEvent, Push, Scenario
+from model.scenario import Box, Disturbance, FloorPatch, InitialPose, Load, PayloadEvent, Push, Scenario
 from sim_mcu.plants.clib import doubles
 from sim_mcu.plants.interface import Timeline, check_step, substeps
 from sim_mcu.plants.pymunk.config import (
@@ -91,6 +93,7 @@ class PymunkPlant:
         pushes: Iterable[Push] = (),
         patches: Iterable[FloorPatch] = (),
         obstacles: Iterable[Box] = (),
+        loads: Iterable[Load] = (),
         *,
         max_substep_s: float | None = None,
     ) -> None:
@@ -109,10 +112,9 @@ class PymunkPlant:
         # Patches and boxes come and go at piece boundaries, as payload events do.
         windows = [*self._patches, *obstacles, *(cfg.walls.boxes if cfg.walls.enabled else ())]
         edges = [t for w in windows for t in (w.from_s, w.until_s) if 0.0 < t < math.inf]
-        self._timeline = Timeline(payload, pushes, edges)
+        self._timeline = Timeline(payload, pushes, edges, loads)
         # every time at which step() must split or something changes; the times between are quiet
-        pushes_edges = [e for q in self._timeline.pushes for e in (q.t_s, q.t_s + q.duration_s)]
-        self._changes = sorted({*edges, *pushes_edges, *(ev.t_s for ev in self._timeline.payload)})
+        self._changes = sorted({*self._timeline.edges, *(ev.t_s for ev in self._timeline.payload)})
         mass = robot.mass_kg
         for event in self._timeline.payload:
             mass += event.added_mass_kg
@@ -198,6 +200,7 @@ class PymunkPlant:
             scenario.pushes,
             scenario.floor.patches if scenario.floor is not None else (),
             scenario.obstacles,
+            scenario.loads,
             **options,
         )
 
@@ -225,7 +228,7 @@ class PymunkPlant:
 
     def step(self, dt_s: float, u_r_V: float, u_l_V: float) -> None:
         """Advance by dt_s with the motor voltages (right, left) held; splits at payload events,
-        at the starts and ends of pushes and where patches and obstacles come and go."""
+        at the starts and ends of pushes and loads and where patches and obstacles come and go."""
         check_step(dt_s, u_r_V, u_l_V, self.robot.supply_V)
         if self._lib.pp_step(self._c, dt_s, u_r_V, u_l_V):
             raise self.take_native_error()
@@ -298,8 +301,8 @@ class PymunkPlant:
             c = self._c
             for start, stop in self._timeline.pieces(c.t_s, c.t_s + dt_s):
                 if stop > start:
-                    # step() splits at the pushes' edges, so the middle of the first substep is
-                    # inside or out for the whole piece
+                    # step() splits at the pushes' and loads' edges, so the middle of the first
+                    # substep is inside or out for the whole piece
                     h = (stop - start) / substeps(stop - start, c.max_substep_s)
                     self._hold(start + 0.5 * h)
                     if self._lib.pp_integrate(c, start, stop):
@@ -315,9 +318,11 @@ class PymunkPlant:
 
     def _hold(self, t_s: float) -> None:
         """Give the C substep what holds over the piece around t_s (nothing changes inside it):
-        the pushes, the floor patches there (from the piece's start) and the friction limits."""
+        the pushes, the wheel loads, the floor patches there (from the piece's start) and the
+        friction limits."""
         c = self._c
         c.push_f_N, c.push_t_Nm = self._timeline.push(t_s)
+        c.load_Nm[0], c.load_Nm[1] = self._timeline.load(t_s)
         active = [patch for patch in self._patches if patch.active(c.t_s)]
         # PP_PATCH_DOUBLES each, kept alive here while C points into them
         self._patch_array = doubles([v for patch in active for v in (*patch.min_m, *patch.max_m, patch.mu)])
