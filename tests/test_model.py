@@ -12,11 +12,13 @@ from model.robot import DEFAULT_ROBOT, load_robot
 from model.scenario import (
     SCENARIO_DIR,
     CircleReference,
+    Load,
     PayloadEvent,
     PolygonReference,
     Push,
     available_scenarios,
     load_scenario,
+    load_totals,
     push_totals,
 )
 
@@ -290,6 +292,35 @@ def test_a_push_without_a_positive_duration_is_refused(tmp_path):
     text = CIRCLE_TEXT + "\n[[push]]\nt_s = 3.0\nduration_s = 0.0\n"
     with pytest.raises(ConfigError, match=r"push.*duration_s must be a positive number"):
         load_scenario(write(tmp_path, text))
+
+
+def test_loads_are_read_sorted_with_defaults_and_add_up_where_they_overlap(tmp_path):
+    text = CIRCLE_TEXT + "\n[[load]]\nt_s = 20.0\nleft_Nm = -0.5\nuntil_s = 30.0\n"
+    text += "\n[[load]]\nt_s = 10.0\nright_Nm = 0.25\nleft_Nm = 1.0\n"
+    sc = load_scenario(write(tmp_path, text))
+    assert sc.loads == (Load(10.0, 0.25, 1.0), Load(20.0, left_Nm=-0.5, until_s=30.0))
+    assert sc.loads[0].until_s == math.inf  # to the end of the run
+    assert load_totals(sc.loads, 9.9) == (0.0, 0.0)
+    assert load_totals(sc.loads, 10.0) == (0.25, 1.0)
+    assert load_totals(sc.loads, 25.0) == (0.25, 0.5)
+    assert load_totals(sc.loads, 30.0) == (0.25, 1.0)  # until_s is the first moment without it
+    assert load_scenario("circle").loads == ()
+
+
+@pytest.mark.parametrize(
+    "table, expected",
+    [
+        ("t_s = -1.0\nright_Nm = 1.0", "load[0].t_s must be a non-negative number, got -1.0"),
+        ("t_s = 141.0", "load[0].t_s must not exceed duration_s = 140.0, got 141.0"),
+        ("t_s = 5.0\nuntil_s = 5.0", "load[0].until_s must be after t_s = 5.0, got 5.0"),
+        ("t_s = 5.0\nright_Nm = '1'", "load[0].right_Nm must be a number, got '1' (str)"),
+        ("t_s = 5.0\nleft_Nm = inf", "load[0].left_Nm must be a finite number, got inf"),
+        ("right_Nm = 1.0", "load[0].t_s is missing"),
+        ("t_s = 5.0\nright_N = 1.0", "unknown key load[0].right_N; did you mean 'right_Nm'?"),
+    ],
+)
+def test_a_bad_load_names_the_field(tmp_path, table, expected):
+    assert expected in scenario_error(tmp_path, CIRCLE_TEXT + f"\n[[load]]\n{table}\n", "", "")
 
 
 def test_hazards_are_read_with_their_time_windows():

@@ -9,8 +9,8 @@ from dataclasses import replace
 
 import pytest
 
-from model.robot import load_robot
-from model.scenario import Disturbance, PayloadEvent, Push, load_scenario
+from model.robot import load_robot, load_voltage_V
+from model.scenario import Disturbance, Load, PayloadEvent, Push, load_scenario
 from sim_mcu.plants.analytic import AnalyticPlant
 from sim_mcu.plants.interface import Plant
 from sim_mcu.plants.registry import make_plant
@@ -255,6 +255,51 @@ def test_push_moves_the_robot_and_acts_exactly_over_its_span():
     assert during.velocity()[0] == pytest.approx(
         50.0 * ROBOT.wheel_radius_m**2 / (2 * ROBOT.damping), rel=1e-3
     )
+
+
+def test_a_load_on_both_wheels_settles_at_the_speed_of_its_volts_less():
+    # (23): a wheel torque τ enters as torque_gain·u does, so it is τ/torque_gain volts off u
+    u, tau = 6.0, 1.0
+    loaded = AnalyticPlant(ROBOT, loads=[Load(0.0, right_Nm=tau, left_Nm=tau)])
+    run(loaded, 0.1, u, u)
+    u_net = u - tau * ROBOT.ra_ohm / (N * ROBOT.kt_Nm_per_A)
+    assert loaded.velocity() == pytest.approx((R_WHEEL * u_net / (N * KB), 0.0), rel=0.005)
+    lighter = AnalyticPlant(ROBOT)
+    run(lighter, 0.1, u - load_voltage_V(ROBOT, tau), u - load_voltage_V(ROBOT, tau))
+    assert loaded.state() == lighter.state()
+
+
+@pytest.mark.parametrize("right_Nm, left_Nm, turn", [(1.0, 0.0, -1.0), (0.0, 1.0, 1.0)])
+def test_a_load_on_one_wheel_turns_the_robot_towards_that_wheel(right_Nm, left_Nm, turn):
+    u = 6.0
+    plant = AnalyticPlant(ROBOT, loads=[Load(0.0, right_Nm=right_Nm, left_Nm=left_Nm)])
+    run(plant, 0.6, u, u)  # 9 time constants of ω
+    drop_r, drop_l = load_voltage_V(ROBOT, right_Nm), load_voltage_V(ROBOT, left_Nm)
+    v_ss = R_WHEEL * (2.0 * u - drop_r - drop_l) / (2.0 * N * KB)
+    w_ss = R_WHEEL * (drop_l - drop_r) / (2.0 * R_HALF * N * KB)
+    assert plant.velocity() == pytest.approx((v_ss, w_ss), rel=1e-3)
+    assert math.copysign(1.0, w_ss) == turn and plant.pose()[2] * turn > 0.0
+
+
+def test_a_load_acts_exactly_from_its_start_until_its_end():
+    # at 0 V the motors are shorted: a load on both wheels rolls the robot back, as a slope would
+    loads = [Load(0.0105, right_Nm=1.0, left_Nm=1.0, until_s=0.2105)]
+    coarse, fine, free = (
+        AnalyticPlant(ROBOT, loads=loads),
+        AnalyticPlant(ROBOT, loads=loads),
+        AnalyticPlant(ROBOT),
+    )
+    coarse.step(0.010, 0.0, 0.0)
+    free.step(0.010, 0.0, 0.0)
+    assert coarse.state() == free.state()  # nothing before it
+    run(coarse, 0.2, 0.0, 0.0)
+    run(fine, 0.21, 0.0, 0.0, dt=0.0003)
+    assert coarse.velocity()[0] == pytest.approx(-R_WHEEL * load_voltage_V(ROBOT, 1.0) / (N * KB), rel=1e-3)
+    assert coarse.pose() == pytest.approx(fine.pose(), abs=1e-9)
+    run(coarse, 0.4, 0.0, 0.0)
+    x, y, th = coarse.pose()
+    assert x < -1e-3 and y == 0.0 and th == 0.0
+    assert abs(coarse.velocity()[0]) < 1e-12  # and nothing after it
 
 
 def test_the_plant_warns_about_the_scenario_parts_it_does_not_model():

@@ -9,8 +9,8 @@ import random
 
 import pytest
 
-from model.robot import load_robot
-from model.scenario import Disturbance, PayloadEvent, Push
+from model.robot import load_robot, load_voltage_V
+from model.scenario import Disturbance, Load, PayloadEvent, Push
 from sim_mcu.plants.analytic import AnalyticPlant, motor_angles_rad, rk4
 from sim_mcu.plants.interface import Timeline, substeps
 
@@ -20,8 +20,8 @@ ROBOT = load_robot()
 class ReferencePlant:
     """AnalyticPlant.step in Python: pieces between the timeline's events, substeps, rk4."""
 
-    def __init__(self, pose, disturbance, payload, pushes, max_substep_s):
-        self.timeline = Timeline(payload, pushes)
+    def __init__(self, pose, disturbance, payload, pushes, max_substep_s, loads=()):
+        self.timeline = Timeline(payload, pushes, loads=loads)
         self.x, self.y, self.th = pose
         self.th0 = self.th
         self.s = self.v = self.w = self.t = 0.0
@@ -39,11 +39,14 @@ class ReferencePlant:
             if span > 0.0:
                 n = substeps(span, self.h_max)
                 force, torque = self.timeline.push(start + 0.5 * span)
+                load_r, load_l = self.timeline.load(start + 0.5 * span)
+                u_r_net = u_r - load_voltage_V(ROBOT, load_r)
+                u_l_net = u_l - load_voltage_V(ROBOT, load_l)
                 m = self.mass
                 j = ROBOT.inertia_kgm2 - m * ROBOT.com_offset_m**2
                 k = (
-                    (self.gains[0] * (u_r + u_l) + force) / m,
-                    (self.gains[1] * (u_r - u_l) + torque) / j,
+                    (self.gains[0] * (u_r_net + u_l_net) + force) / m,
+                    (self.gains[1] * (u_r_net - u_l_net) + torque) / j,
                     self.damping[0] / m,
                     self.damping[1] / j,
                     self.amp / m,
@@ -73,13 +76,32 @@ def random_case(rng: random.Random) -> dict:
     }
 
 
-@pytest.mark.parametrize("seed", range(8))
-def test_the_c_plant_gives_the_bits_of_the_python_model(seed):
+def random_loads(rng: random.Random) -> list[Load]:
+    """One to three loads, overlapping or not, some to the end of the run."""
+    loads = []
+    for _ in range(rng.randint(1, 3)):
+        t_s = rng.uniform(0.0, 1.0)
+        until_s = rng.choice([math.inf, t_s + rng.uniform(1e-4, 0.5)])
+        loads.append(Load(t_s, rng.uniform(-2.0, 2.0), rng.choice([0.0, rng.uniform(-2.0, 2.0)]), until_s))
+    return loads
+
+
+@pytest.mark.parametrize(
+    "seed, loaded", [(seed, False) for seed in range(8)] + [(8, True), (9, True), (10, True)]
+)
+def test_the_c_plant_gives_the_bits_of_the_python_model(seed, loaded):
     rng = random.Random(seed)
     case = random_case(rng)
+    if loaded:
+        case["loads"] = random_loads(rng)
     plant = AnalyticPlant(ROBOT, **case)
     reference = ReferencePlant(
-        case["initial_pose"], case["disturbance"], case["payload"], case["pushes"], plant.max_substep_s
+        case["initial_pose"],
+        case["disturbance"],
+        case["payload"],
+        case["pushes"],
+        plant.max_substep_s,
+        case.get("loads", ()),
     )
     for _ in range(1500):
         # the emulator's chunk spans (1 ms, cut short at a byte or a drive change), and longer
