@@ -12,7 +12,7 @@ import pytest
 from experiments.compare_plants import circle_voltages, compare_with_analytic
 from model.config_file import ConfigError
 from model.robot import load_robot
-from model.scenario import Box, Disturbance, FloorPatch, PayloadEvent, Push, load_scenario
+from model.scenario import Box, Disturbance, FloorPatch, Load, PayloadEvent, Push, load_scenario
 from sim_mcu.plants.interface import Plant
 from sim_mcu.plants.pymunk import PymunkPlant
 from sim_mcu.plants.pymunk.config import (
@@ -363,6 +363,42 @@ def test_push_turns_and_shoves_the_robot_only_while_it_acts():
     assert x > 1e-4 and th > 1e-3
     run(plant, 1.0, 0.0, 0.0)
     assert abs(plant.velocity()[1]) < 1e-3  # it comes to rest after the push
+
+
+def test_a_load_on_both_wheels_slows_the_robot():
+    loads = [Load(0.0, right_Nm=0.5, left_Nm=0.5)]
+    loaded, free = PymunkPlant(ROBOT, CONFIG, loads=loads), PymunkPlant(ROBOT, CONFIG)
+    run(loaded, 1.0, 6.0, 6.0)
+    run(free, 1.0, 6.0, 6.0)
+    assert 0.0 < loaded.velocity()[0] < free.velocity()[0]
+    # ideal: each wheel settles where its drive balances the load, torque_gain·u = damping·ω + τ
+    ideal = PymunkPlant(ROBOT, replace(CONFIG, ideal=True), loads=loads)
+    run(ideal, 0.5, 6.0, 6.0)
+    assert ideal.velocity()[0] == pytest.approx(per_wheel_speed(6.0, coulomb=0.5), rel=2e-3)
+
+
+@pytest.mark.parametrize("right_Nm, left_Nm, turn", [(0.5, 0.0, -1.0), (0.0, 0.5, 1.0)])
+def test_a_load_on_one_wheel_turns_the_robot_towards_that_wheel(right_Nm, left_Nm, turn):
+    plant = PymunkPlant(ROBOT, CONFIG, loads=[Load(0.0, right_Nm=right_Nm, left_Nm=left_Nm)])
+    run(plant, 1.0, 6.0, 6.0)
+    assert plant.velocity()[1] * turn > 0.0 and plant.pose()[2] * turn > 0.01
+
+
+@pytest.mark.parametrize("sections", [("backlash",), ("backlash", "inertia", "friction")])
+def test_a_load_at_the_wheel_backdrives_the_motor_through_the_closed_gear(sections):
+    # the load turns the wheel back across the band until the teeth take it on the side that
+    # drives forward; massless wheels (backlash alone) hold it with their tyres until then
+    band = CONFIG.backlash.wheel_rad
+    plant = PymunkPlant(
+        ROBOT, CONFIG.only(*sections), loads=[Load(0.02, right_Nm=1.0, left_Nm=1.0, until_s=0.4)]
+    )
+    run(plant, 0.019, 0.0, 0.0)
+    assert plant.velocity() == (0.0, 0.0)  # nothing before it
+    run(plant, 0.3, 0.0, 0.0)
+    assert plant.gear_gap_rad() == pytest.approx((0.5 * band, 0.5 * band), abs=1e-12)
+    assert plant.velocity()[0] < 0.0 and plant.motor_angles_rad()[0] < 0.0
+    run(plant, 0.5, 0.0, 0.0)
+    assert abs(plant.velocity()[0]) < 1e-4  # the load has ended
 
 
 def steady_speed(cfg, u: float, seconds: float = 1.5) -> float:
