@@ -362,7 +362,7 @@ def load_scenario(name_or_path: str | Path, what: str = "scenario") -> Scenario:
         push_table.finish()
     pushes.sort(key=lambda e: e.t_s)
 
-    loads = sorted((read_load(t, duration_s) for t in top.tables("load")), key=lambda e: e.t_s)
+    loads = sorted((_read_load(t, duration_s) for t in top.tables("load")), key=lambda e: e.t_s)
 
     floor = None
     floor_table = top.optional_table("floor")
@@ -413,7 +413,7 @@ def _read_span(table: TomlTable) -> tuple[float, float]:
     return from_s, until_s
 
 
-def read_load(table: TomlTable, duration_s: float) -> Load:
+def _read_load(table: TomlTable, duration_s: float) -> Load:
     """A [[load]] table of a scenario lasting duration_s."""
     t_s = table.number("t_s", nonnegative=True)
     if t_s > duration_s:

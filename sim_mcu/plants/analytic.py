@@ -18,9 +18,10 @@ State: x, y, θ (the pose of C, which is the axle midpoint P for d = 0), v, ω, 
 of P. The wheel angles are integrals of (v ± R ω)/r, so they are (s ± R (θ − θ(0)))/r exactly;
 this is the same as integrating ξ = X v alongside (RK4 is linear), one state fewer.
 Payload events change m at their times (the step is split there); I is unchanged, i.e. the
-payload is taken as a point mass at P. A wheel load τ (N·m at the axle, + against forward
-rotation) enters (23) as the motor's torque does: it is τ/(N KT/Ra) volts off that wheel's u
-(model.robot.load_voltage_V), from its start to its end (the step is split at both). V̄m = 0 is exact only for d = 0 (config/robot.toml).
+payload is taken as a point mass at P. V̄m = 0 is exact only for d = 0 (config/robot.toml).
+A wheel load τ (N·m at the axle, + against forward rotation) enters (23) as the motor's torque
+does: it is τ/(N KT/Ra) volts off that wheel's u (model.robot.load_voltage_V), from its start
+to its end (the step is split at both).
 
 Integration: fixed-step classical RK4; step(dt) splits dt into equal substeps of at most
 max_substep_s. The back-EMF damping through N² makes the translational time constant
@@ -193,7 +194,8 @@ class AnalyticPlant:
     @classmethod
     def from_scenario(cls, robot: RobotParams, scenario: Scenario, **options: float | None) -> AnalyticPlant:
         """A plant starting at the scenario's robot pose, with its disturbance, payload events,
-        pushes and wheel loads; it warns (UserWarning) about the floor patches and obstacles it does not model."""
+        pushes and wheel loads; it warns (UserWarning) about the floor patches and obstacles it
+        does not model."""
         ignored = [
             what
             for what, items in (

@@ -3,10 +3,10 @@
  *
  * pymunk/plant.py builds the space, computes and checks every constant, handles the
  * scenario's events (payload, pushes, wheel loads, patches and obstacles come and go only
- * between pieces of a step) and keeps its state here; a step that meets no event runs in C from start to end. The
- * equations are in pymunk.c. Each expression is evaluated in a fixed order, with no fused
- * multiply-adds and math.hypot's algorithm, so the trajectories are pinned floats
- * (tests/test_plant_pymunk_pinned.py). */
+ * between pieces of a step) and keeps its state here; a step that meets no event runs in C
+ * from start to end. The equations are in pymunk.c. Each expression is evaluated in a fixed
+ * order, with no fused multiply-adds and math.hypot's algorithm, so the trajectories are pinned
+ * floats (tests/test_plant_pymunk_pinned.py). */
 #ifndef PLANT_PYMUNK_H
 #define PLANT_PYMUNK_H
 
