@@ -15,7 +15,7 @@ from pathlib import Path
 
 from experiments.cluster_security import scheduler_settings
 from experiments.configuration import DEFAULTS, Configuration
-from model.cli import SET_OPTION, OneLineParser, UsageError
+from model.cli import BELIEVE_OPTION, SET_OPTION, OneLineParser, UsageError
 from model.config_file import ConfigError
 
 
@@ -80,6 +80,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--config", type=Path, help="controller settings (default config/controller.toml)")
         p.add_argument("--robot", type=Path, help="robot parameters (default config/robot.toml)")
         p.add_argument("--set", **SET_OPTION)
+        p.add_argument("--believe", **BELIEVE_OPTION)
     figures = sub.add_parser("figures", help="redraw the figures of a paper or atlas folder, running nothing")
     figures.add_argument(
         "--from",
@@ -107,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     config = DEFAULTS
     if args.command in ("paper", "atlas", "sweep"):
         try:
-            config = Configuration.from_command_line(args.config, args.robot, args.set)
+            config = Configuration.from_command_line(args.config, args.robot, args.set, args.believe)
         except ConfigError as exc:
             print(f"{args.command}: error: {exc}", file=sys.stderr)
             return 2

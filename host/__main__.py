@@ -16,7 +16,7 @@ from pathlib import Path
 from host.control.gains import DEFAULT_SETTINGS
 from host.control.registry import CONTROLLERS
 from host.recording.live import DEFAULT_ADDRESS, parse_address
-from model.cli import SET_OPTION, OneLineParser, UsageError
+from model.cli import BELIEVE_OPTION, SET_OPTION, OneLineParser, UsageError
 from model.robot import DEFAULT_ROBOT
 from model.scenario import available_scenarios
 from protocol.link import DEFAULT_BAUD
@@ -49,6 +49,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--robot", type=Path, default=DEFAULT_ROBOT, help="robot parameters (config/robot.toml)")
     run.add_argument("--set", **SET_OPTION)
+    run.add_argument("--believe", **BELIEVE_OPTION)
     run.add_argument("--out", type=Path, help="output folder (default runs/DATE-TIME-TRAJECTORY-CONTROLLER)")
     run.add_argument("--baud", type=int, default=DEFAULT_BAUD)
     run.add_argument("--no-record", action="store_true", help="do not write run.mcap")
@@ -146,6 +147,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             record=not args.no_record,
             live=args.live,
             overrides=tuple(args.set),
+            believe=tuple(args.believe),
         )
     )
 

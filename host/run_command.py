@@ -25,7 +25,7 @@ from pathlib import Path
 from foxglove.messages import LogLevel
 
 import protocol as p
-from host.control.gains import Settings, load_settings, split_overrides
+from host.control.gains import Settings, believed_overrides, load_settings, split_overrides
 from host.control.interface import Controller
 from host.control.plugins import is_spec, resolve
 from host.control.registry import make_controller
@@ -80,6 +80,8 @@ class RunArgs:
     record: bool = True  # write run.mcap
     live: tuple[str, int] | None = None  # serve the live view here
     overrides: tuple[str, ...] = ()  # `--set section.key=value`, over --config and --robot
+    # `--believe section.key=value`, over --robot after --set: what the plant was not given
+    believe: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -100,12 +102,13 @@ def load_setup(
     scenario: str | Path | None,
     controller: str,
     overrides: tuple[str, ...] = (),
+    believe: tuple[str, ...] = (),
 ) -> Setup:
-    """Raises ConfigError or ValueError naming the file and field (or the `--set` override), or
-    the unknown name."""
+    """Raises ConfigError or ValueError naming the file and field (or the `--set` or `--believe`
+    override), or the unknown name."""
     settings_set, robot_set = split_overrides(overrides)
     settings = load_settings(config, settings_set)
-    params = load_robot(robot, robot_set)
+    params = load_robot(robot, robot_set + believed_overrides(believe))
     reference = load_scenario(trajectory, what="trajectory")
     start = load_scenario(scenario) if scenario else reference
     return Setup(settings, params, reference, start, make_controller(controller, params, settings))
@@ -148,7 +151,13 @@ def run(args: RunArgs) -> int:
         signal.signal(sig, _terminate)
     try:
         setup = load_setup(
-            args.config, args.robot, args.trajectory, args.scenario, args.controller, args.overrides
+            args.config,
+            args.robot,
+            args.trajectory,
+            args.scenario,
+            args.controller,
+            args.overrides,
+            args.believe,
         )
     except (ConfigError, ValueError) as exc:
         print(f"host run: error: {exc}", file=sys.stderr)
@@ -221,6 +230,7 @@ def _mcap_file(out: Path, setup: Setup, args: RunArgs, duration_s: float, channe
         "columns": ",".join(log_columns(setup.controller)),
         "started": dt.datetime.now().astimezone().isoformat(timespec="seconds"),
         "overrides": json.dumps(list(args.overrides)),
+        "believe": json.dumps(list(args.believe)),
     }
     if is_spec(args.controller):  # what replay loads it by
         facts["controller_spec"] = resolve(args.controller)
@@ -324,6 +334,7 @@ def _run_session(link, session, setup, duration, out, args, recording: Recording
             "settings": setup.settings.source,
             "robot": session.robot.source,
             "overrides": list(args.overrides),
+            "believe": list(args.believe),  # the controller's only: the plant was not told
         },
     }
     write_json(out / "summary.json", summary)

@@ -22,3 +22,11 @@ SET_OPTION = {
     "metavar": "SECTION.KEY=VALUE",
     "help": "replace one value of the settings or robot file, e.g. proposed.kv=2.5 (repeatable)",
 }
+# `--believe section.key=value`, repeatable: a robot-file value only the controllers are given
+BELIEVE_OPTION = {
+    "action": "append",
+    "default": [],
+    "metavar": "SECTION.KEY=VALUE",
+    "help": "replace one value of the robot file for the controllers only, the plant keeps its own, "
+    "e.g. motor.kt_Nm_per_A=0.05 (repeatable)",
+}

@@ -71,28 +71,34 @@ class Override:
     keys: tuple[str, ...]  # ("proposed", "kv")
     value: Any
     text: str  # as given, for messages and records
+    option: str = "--set"  # the option that gave it (--set, --believe), for messages
 
     @property
     def field(self) -> str:
         return ".".join(self.keys)
 
+    @property
+    def named(self) -> str:
+        """As messages name it: `--set proposed.kv=2`."""
+        return f"{self.option} {self.text}"
 
-def parse_override(text: str) -> Override:
+
+def parse_override(text: str, option: str = "--set") -> Override:
     """`section.key=value`, the value written as in TOML (`2.5`, `[1, 2, 3]`, `true`, `"vc"`); a
     bare word that is not TOML (`measured`) is taken as a string. Raises ConfigError."""
     name, sep, raw = text.partition("=")
     keys = tuple(k.strip() for k in name.split("."))
     if not sep or len(keys) < 2 or not all(keys) or not raw.strip():
-        raise ConfigError(f"--set {text!r}: expected section.key=value, for example proposed.kv=2.5")
+        raise ConfigError(f"{option} {text!r}: expected section.key=value, for example proposed.kv=2.5")
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw.strip()
-    return Override(keys, value, f"{'.'.join(keys)}={raw.strip()}")
+    return Override(keys, value, f"{'.'.join(keys)}={raw.strip()}", option)
 
 
-def parse_overrides(texts) -> tuple[Override, ...]:
-    return tuple(parse_override(t) for t in texts or ())
+def parse_overrides(texts, option: str = "--set") -> tuple[Override, ...]:
+    return tuple(parse_override(t, option) for t in texts or ())
 
 
 def split_overrides(
@@ -106,7 +112,7 @@ def split_overrides(
         owner = next((k for k, sections in owners.items() if o.keys[0] in sections), None)
         if owner is None:
             raise ConfigError(
-                f"--set {o.text}: unknown section {o.keys[0]!r}{did_you_mean(o.keys[0], known)} "
+                f"{o.named}: unknown section {o.keys[0]!r}{did_you_mean(o.keys[0], known)} "
                 f"(sections: {', '.join(known)})"
             )
         out[owner].append(o)
@@ -123,7 +129,7 @@ def with_overrides(data: dict[str, Any], overrides: tuple[Override, ...]) -> dic
             table = table.setdefault(key, {})
             if not isinstance(table, dict):
                 shown = ".".join(o.keys[: depth + 1])
-                raise ConfigError(f"--set {o.text}: {shown} is not a table ({_kind_of(table)})")
+                raise ConfigError(f"{o.named}: {shown} is not a table ({_kind_of(table)})")
         table[o.keys[-1]] = o.value
     return data
 
@@ -154,7 +160,7 @@ class TomlTable:
         """Where a field's value came from: the last override that set it (or a table holding it), or the file."""
         for o in reversed(self.overrides):
             if field == o.field or field.startswith(o.field + ".") or field.startswith(o.field + "["):
-                return f"--set {o.text}"
+                return o.named
         return self.file
 
     def error(self, key: str, message: str) -> ConfigError:

@@ -71,14 +71,22 @@ def point_files(
     axis: str, value: float, folder: Path, config: Configuration = DEFAULTS
 ) -> tuple[Path, Path, Path]:
     """(the emulator's robot file, the host's robot file, the host's settings) for a point: the
-    configuration's files with the point's values (its --set overrides apply over them)."""
-    true, believed, settings = point_values(axis, value, config.robot())
+    configuration's files with the point's values (its --set and --believe overrides apply over
+    them)."""
+    true, believed, settings = _point_keys(axis, value, config)
     text = config.robot_path.read_text()
     paths = (folder / "true.toml", folder / "believed.toml", folder / "controller.toml")
     paths[0].write_text(with_values(text, true))
     paths[1].write_text(with_values(text, believed))
     paths[2].write_text(with_values(config.settings_path.read_text(), settings))
     return paths
+
+
+def _point_keys(axis: str, value: float, config: Configuration) -> tuple[dict, dict, dict]:
+    """point_values with the believed robot's values scaled where the point scales them (a
+    believed KT times the motor-model error), as the batch engine does."""
+    true, _, settings = point_values(axis, value, config.robot())
+    return true, point_values(axis, value, config.believed_robot())[1], settings
 
 
 def run_point(
@@ -94,7 +102,7 @@ def run_point(
     with tempfile.TemporaryDirectory(prefix="atlas-") as tmp:
         folder = Path(tmp)
         true, believed, settings = point_files(axis, value, folder, config)
-        keys = point_values(axis, value, config.robot())
+        keys = _point_keys(axis, value, config)
         emu = ["--clock", "lockstep", "--plant", plant, "--scenario", "circle"]
         emu += ["--robot", str(true), *config.emulator_args(files=False, skip=tuple(keys[0]))]
         host = ["--trajectory", "circle", "--scenario", "circle", "--controller", controller]

@@ -191,10 +191,12 @@ def run_points(
     robot: RobotParams | None = None,
     scenario: Scenario | None = None,
     seed: int = 0,
+    believed_robot: RobotParams | None = None,
 ) -> list[dict[str, float]] | dict[str, list[dict[str, float]]]:
     """The metrics of each point: for one controller a list over the points, for several a dict
     of such lists. Every controller runs every point, all in one batch pass at period_s (a
-    point's sampling_period, if any, must be period_s); settings, one or one per controller."""
+    point's sampling_period, if any, must be period_s); settings, one or one per controller;
+    believed_robot, what the controllers are given before a point's errors (default robot)."""
     one = isinstance(controllers, str)
     names = [controllers] if one else list(controllers)
     if not isinstance(settings, list):
@@ -211,11 +213,14 @@ def run_points(
         gear_ratio=_column(every, "gear_ratio"),
         encoder_cpr=_column(every, "encoder_resolution").astype(np.int64),
     )
+    told = believed_robot or robot
     believed = replace(
-        true,
-        kt_Nm_per_A=robot.kt_Nm_per_A * model_error,
-        kb_V_s_per_rad=robot.kb_V_s_per_rad * model_error,
-        ra_ohm=robot.ra_ohm * _column(every, "motor_resistance_error"),
+        told,
+        gear_ratio=true.gear_ratio,
+        encoder_cpr=true.encoder_cpr,
+        kt_Nm_per_A=told.kt_Nm_per_A * model_error,
+        kb_V_s_per_rad=told.kb_V_s_per_rad * model_error,
+        ra_ohm=told.ra_ohm * _column(every, "motor_resistance_error"),
     )
     nominal = Fleet.nominal(robot, scenario, n)
     fleet = replace(nominal, mass_kg=robot.mass_kg * payload, inertia_kgm2=robot.inertia_kgm2 * payload)
@@ -443,8 +448,8 @@ def tuned_settings(settings: Settings, override) -> Settings:
 def run_pass(
     p: Pass, duration_s: float | None, seed: int = 0, config: Configuration = DEFAULTS
 ) -> dict[str, list[dict[str, float]]]:
-    """A pass's metrics: per controller, a list over the pass's points, with config's settings
-    and robot."""
+    """A pass's metrics: per controller, a list over the pass's points, with config's settings,
+    robot and believed robot."""
     settings = config.settings()
     per = (
         [tuned_settings(settings, o) for o in p.overrides] if p.overrides else [settings] * len(p.controllers)
@@ -457,6 +462,7 @@ def run_pass(
         settings=per,
         robot=config.robot(),
         seed=seed,
+        believed_robot=config.believed_robot(),
     )
 
 

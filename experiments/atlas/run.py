@@ -43,7 +43,7 @@ def run_atlas(
     starts from; the tasks run on the sweep runner
     (experiments.dask_runner): a local cluster of `workers`, or the one at `scheduler`."""
     identities = atlas.controller_identities(
-        controllers, config.settings(), config.robot()
+        controllers, config.settings(), config.believed_robot()
     )  # a bad plug-in: nothing runs
     label = {spec: ident["name"] for spec, ident in identities.items()}
     out.mkdir(parents=True, exist_ok=True)

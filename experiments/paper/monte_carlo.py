@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.batch import Fleet, run_batch
+from experiments.batch import Conditions, Fleet, run_batch
 from experiments.configuration import DEFAULTS, Configuration
 from experiments.dask_runner import SweepError, Task, run_sweep
 from model.scenario import Scenario, load_scenario
@@ -53,7 +53,10 @@ def sweep_task(
     sc = load_scenario(scenario)
     sc = replace(sc, duration_s=duration_s, payload=sc.payload if payload else ())
     cfg = Configuration.from_params(config)
-    res = run_batch(controller, cfg.robot(), sc, sweep_fleet(sc, n, seed), settings=cfg.settings())
+    told = Conditions(controller_robot=cfg.believed_robot())
+    res = run_batch(
+        controller, cfg.robot(), sc, sweep_fleet(sc, n, seed), settings=cfg.settings(), conditions=told
+    )
     return {"I_x": res.index_x.tolist(), "I_y": res.index_y.tolist(), "max_error_m": res.max_error_m.tolist()}
 
 

@@ -75,14 +75,15 @@ def _circle(
     circle: Scenario,
     progress: Progress,
     plugins: dict[str, str],
+    believed: RobotParams,
 ) -> dict:
     """Every controller on the paper's circle: Table 1 and the baselines' table (the plug-ins,
-    {spec: name}, among the baselines)."""
+    {spec: name}, among the baselines); the controllers are given the believed robot."""
     table = {}
     for i, spec in enumerate((*CONTROLLERS, *plugins)):
         name = plugins.get(spec, spec)
         progress.update(2.0 * min(i, 5), f"circle: {name}, in-process")
-        res = simulate(make_controller(spec, robot, settings), robot, circle)
+        res = simulate(make_controller(spec, believed, settings), robot, circle)
         if name in PAPER_TABLE1:  # the paper's two, the two with a figure
             _write_log(log_path(out, f"circle_{name}"), res.rows)
         table[name] = table1_row(name, res, settings)
@@ -92,10 +93,18 @@ def _circle(
     }
 
 
-def _square(out: Path, robot: RobotParams, settings: Settings, square: Scenario, progress: Progress) -> dict:
-    """The proposed controller on the paper's square: its indices and corner peaks."""
+def _square(
+    out: Path,
+    robot: RobotParams,
+    settings: Settings,
+    square: Scenario,
+    progress: Progress,
+    believed: RobotParams,
+) -> dict:
+    """The proposed controller on the paper's square (given the believed robot): its indices
+    and corner peaks."""
     progress.update(10.0, "square: proposed, in-process")
-    sq = simulate(make_controller("proposed", robot, settings), robot, square)
+    sq = simulate(make_controller("proposed", believed, settings), robot, square)
     _write_log(log_path(out, "square"), sq.rows)
     return {**sq.metrics.as_dict(), **square_corners(sq, square)}
 
@@ -153,13 +162,13 @@ def run_paper(
     """Everything, into out, with config's settings and robot; returns results.json's content.
     controllers: plug-in specs run beside the baselines (on the circle and in the sweep); each
     is built and checked before anything runs (a PluginError naming it)."""
-    robot, settings = config.robot(), config.settings()
+    robot, settings, believed = config.robot(), config.settings(), config.believed_robot()
     for s in controllers:
         if not is_spec(s):
             raise PluginError(
                 f"{s!r} is not a plug-in spec (module:factory, path/to/file.py:factory, an entry point)"
             )
-    plugins = {resolve(s): make_controller(s, robot, settings).name for s in controllers}
+    plugins = {resolve(s): make_controller(s, believed, settings).name for s in controllers}
     taken = [n for n in plugins.values() if n in CONTROLLERS]
     if taken or len(set(plugins.values())) < len(plugins):
         raise PluginError(f"a plug-in controller's name {(taken or list(plugins.values()))[0]!r} is taken")
@@ -181,8 +190,8 @@ def run_paper(
         "experiment_setup": scenario_setup(experiment),
     }
     started = time.monotonic()
-    results |= _circle(out, robot, settings, circle, progress, plugins)
-    results["square"] = _square(out, robot, settings, square, progress)
+    results |= _circle(out, robot, settings, circle, progress, plugins, believed)
+    results["square"] = _square(out, robot, settings, square, progress, believed)
     results["experiment"] = _experiment(out, experiment, progress, config)
     n = QUICK_SWEEP_RUNS if quick else sweep_runs
     results["sweep"] = _sweep(n, circle, progress, out, scheduler, config, plugins)

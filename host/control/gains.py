@@ -12,7 +12,7 @@ from host.control.mlp import INPUTS, MlpGains
 from host.control.neuron import NeuronGains
 from host.control.neuron_actuator import VC_RATES, ActuatorNeuronGains
 from model import config_file
-from model.config_file import REPO_ROOT, Override, TomlTable, read_table
+from model.config_file import REPO_ROOT, ConfigError, Override, TomlTable, read_table
 from model.robot import SECTIONS as ROBOT_SECTIONS
 
 DEFAULT_SETTINGS = REPO_ROOT / "config" / "controller.toml"
@@ -114,6 +114,20 @@ def split_overrides(texts) -> tuple[tuple[Override, ...], tuple[Override, ...]]:
         config_file.parse_overrides(texts), {"settings": SECTIONS, "robot": ROBOT_SECTIONS}
     )
     return split["settings"], split["robot"]
+
+
+def believed_overrides(texts) -> tuple[Override, ...]:
+    """The `--believe section.key=value` texts of a command line, parsed: robot-file overrides
+    that only the controllers are given, the plant keeps its own. Raises ConfigError naming a bad
+    one; a settings section is one, as it has no plant to differ from."""
+    believed = config_file.parse_overrides(texts, "--believe")
+    for o in believed:
+        if o.keys[0] in SECTIONS:
+            raise ConfigError(
+                f"{o.named}: {o.keys[0]!r} is a settings section; --believe takes the robot file's "
+                f"({', '.join(ROBOT_SECTIONS)}), --set the rest"
+            )
+    return config_file.split_overrides(believed, {"robot": ROBOT_SECTIONS})["robot"]
 
 
 def _keys(gains_class) -> tuple[str, ...]:

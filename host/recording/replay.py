@@ -177,8 +177,8 @@ def _summarise(recorded: Sequence[p.Pwm], replayed: Sequence[p.Pwm], rows, k: in
 
 def _setup(recording: Recording, args: ReplayArgs) -> Setup:
     """The recorded config, robot and scenario files with the recorded `--set` overrides, or
-    --config and --controller instead; then --set over them. A --config replaces the recorded
-    settings, their overrides included."""
+    --config and --controller instead; then --set over them, and the recorded `--believe` over
+    the robot. A --config replaces the recorded settings, their overrides included."""
     recorded = tuple(json.loads(recording.facts.get("overrides", "[]")))
     if args.config:
         settings_set, _ = split_overrides(recorded)
@@ -197,6 +197,7 @@ def _setup(recording: Recording, args: ReplayArgs) -> Setup:
             files["scenario.toml"],
             args.controller or recording.facts.get("controller_spec", recording.facts["controller"]),
             recorded + args.overrides,
+            tuple(json.loads(recording.facts.get("believe", "[]"))),
         )
 
 
