@@ -41,6 +41,7 @@ help:
 	@echo "                   DURATION=140 CLOCK=realtime|lockstep TRAJECTORY=circle PLANT=pymunk|analytic"
 	@echo "                   CONTROLLER=proposed SCENARIO=TRAJECTORY OUT=runs/DATE-... LIVE=HOST:PORT NO_RECORD=1"
 	@echo "                   CONFIG=config/controller.toml ROBOT=config/robot.toml SET='proposed.kv=2 motor.ra_ohm=2.5'"
+	@echo "                   BELIEVE='motor.kt_Nm_per_A=0.03': robot values the controller is given, not the plant"
 	@echo "make test        all tests (Python and C, sanitizers on)"
 	@echo "make setup       create .venv with the pinned packages (automatic)"
 	@echo "make firmware    the emulation image and the plants' C parts, into build/"
@@ -49,11 +50,11 @@ help:
 	@echo "make conformance PORT=... [BAUD=115200] [RESET_CMD=...]  check a device against protocol v1"
 	@echo "make variants    broken firmware builds for the conformance tests"
 	@echo "make paper       the paper's results: PAPER_OUT=runs/paper QUICK=1 SCHEDULER=tls://..."
-	@echo "                   CONFIG= ROBOT= SET= as for run"
+	@echo "                   CONFIG= ROBOT= SET= BELIEVE= as for run"
 	@echo "make atlas       where each controller breaks: ATLAS_OUT=runs/atlas QUICK=1 CONTROLLERS=a,b AXES=a,b"
-	@echo "                   SCHEDULER=tls://... RESUME=1 CONFIG= ROBOT= SET= as for run"
+	@echo "                   SCHEDULER=tls://... RESUME=1 CONFIG= ROBOT= SET= BELIEVE= as for run"
 	@echo "make sweep       a sweep from a TOML spec: SPEC=sweeps/example.toml SWEEP_OUT=runs/sweep"
-	@echo "                   SCHEDULER=tls://... RESUME=1 CONFIG= ROBOT= SET= as for run"
+	@echo "                   SCHEDULER=tls://... RESUME=1 CONFIG= ROBOT= SET= BELIEVE= as for run"
 	@echo "                 paper, atlas, sweep on a cluster: SCHEDULER=tls://HOST:8786 TLS_CA=ca.pem"
 	@echo "                   TLS_CERT=client.pem TLS_KEY=client.key (experiments/README.md); none: local"
 	@echo "make bench       speed and timing figures: BENCH_QUICK=1 for a short run"
@@ -192,8 +193,10 @@ CONTROLLER ?= proposed
 SCENARIO   ?= $(TRAJECTORY)
 # CONFIG, ROBOT: other settings and robot files; SET: overrides section.key=value, separated by
 # spaces (none inside one: SET="proposed.kv=2 proposed.gamma=[1,1,1]"). The emulator takes the
-# robot file's sections of them (model/robot.py SECTIONS): it simulates that robot.
-CONFIG_ARGS = $(if $(CONFIG),--config $(CONFIG)) $(if $(ROBOT),--robot $(ROBOT)) $(foreach s,$(SET),--set '$(s)')
+# robot file's sections of them (model/robot.py SECTIONS): it simulates that robot. BELIEVE:
+# robot-file overrides for the controllers only (--believe), the plant keeps its own values.
+CONFIG_ARGS = $(if $(CONFIG),--config $(CONFIG)) $(if $(ROBOT),--robot $(ROBOT)) $(foreach s,$(SET),--set '$(s)') \
+	$(foreach b,$(BELIEVE),--believe '$(b)')
 EMU_CONFIG_ARGS = $(if $(ROBOT),--robot $(ROBOT)) $(foreach s,$(filter robot.% motor.% encoder.%,$(SET)),--set '$(s)')
 run: $(STAMP) $(SIM)
 	$(PY) -m sim_mcu.with_host --clock $(CLOCK) --plant $(PLANT) --scenario $(SCENARIO) $(EMU_CONFIG_ARGS) -- \

@@ -66,3 +66,19 @@ def test_paper_atlas_and_sweep_take_a_tls_scheduler_and_its_files():
         assert "--tls-" not in _dry(target)
     text = subprocess.run(["make", "help"], cwd=REPO, capture_output=True, text=True, timeout=60).stdout
     assert all(v in text for v in ("TLS_CA=", "TLS_CERT=", "TLS_KEY="))
+
+
+def test_believe_reaches_the_host_and_not_the_emulator():
+    run = " ".join(
+        _dry("run", "SET=motor.ra_ohm=2.5", "BELIEVE=motor.kt_Nm_per_A=0.03 robot.mass_kg=8").split()
+    )
+    emulator, host = run.split(" -- ")
+    assert (
+        "--set 'motor.ra_ohm=2.5'" in emulator and "kt_Nm_per_A" not in emulator and "mass_kg" not in emulator
+    )
+    assert "--set 'motor.ra_ohm=2.5' --believe 'motor.kt_Nm_per_A=0.03' --believe 'robot.mass_kg=8'" in host
+    for target in ("paper", "atlas", "sweep"):
+        dry = " ".join(_dry(target, "SET=pi.kp=3", "BELIEVE=motor.kt_Nm_per_A=0.03").split())
+        assert "--set 'pi.kp=3' --believe 'motor.kt_Nm_per_A=0.03'" in dry, target
+    text = subprocess.run(["make", "help"], cwd=REPO, capture_output=True, text=True, timeout=60).stdout
+    assert "BELIEVE=" in text

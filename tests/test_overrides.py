@@ -185,6 +185,7 @@ def test_an_atlas_task_carries_its_configuration_to_the_worker():
         "settings": "config/controller.toml",
         "robot": "config/robot.toml",
         "overrides": [],
+        "believe": [],
     }
 
 
