@@ -55,8 +55,16 @@ def test_make_run_with_believe_reproduces_the_atlas_model_error_point(tmp_path, 
     assert tracking["I_y"] == pytest.approx(model_error_point["I_y_odometry"], rel=0.02)
     # a reader tells the host-only values from those the plant got too
     assert summary["config"]["believe"] == believe and summary["config"]["overrides"] == []
-    facts = read_recording(tmp_path / "run" / "run.mcap", set()).facts
-    assert json.loads(facts["believe"]) == believe
+    mcap = tmp_path / "run" / "run.mcap"
+    assert json.loads(read_recording(mcap, set()).facts["believe"]) == believe
+    replay = subprocess.run(  # the recorded --believe is given again: every command as recorded
+        [sys.executable, "-m", "host", "replay", str(mcap)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert replay.stdout.startswith("identical"), replay.stdout + replay.stderr
 
 
 def test_a_believed_robot_changes_only_the_controllers(model_error_point):
