@@ -18,9 +18,10 @@ motor model), Coulomb friction, a driver dead zone, a command delay, lost SAMPLE
 firmware's watchdog), and a scaled reference speed; RobotParams fields may be arrays (a gear or an
 encoder per robot). Several controllers can share one pass, each on its block of the fleet.
 
-Differences from simulate(), all below the measured 1 % on the indices: a payload event is applied
-at the first plant substep boundary at or after its time (exact for the scenarios' whole-ms
-times); pushes, floor patches and obstacles are not modelled (refused).
+Differences from simulate(), all below the measured 1 % on the indices: a payload event, and a
+load's start and end (a scenario's [[load]] or Conditions' load), are applied at the first plant
+substep boundary at or after its time (exact for whole-ms times); pushes, floor patches and
+obstacles are not modelled (refused).
 
 Speed, in robot-steps per second (a robot-step is one RK4 substep of one robot, 16 per 16 ms
 period): `make bench` (bench/micro.py). `python -m experiments.batch` prints every controller's
@@ -29,6 +30,7 @@ indices on the nominal circle.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -44,8 +46,8 @@ from host.control.odometry import advance, displacement, wheel_increment_rad
 from host.control.registry import CONTROLLERS, make_controller
 from model.elementwise import ARRAY
 from model.metrics import RunMetrics, windows_for
-from model.robot import RobotParams
-from model.scenario import Scenario
+from model.robot import RobotParams, load_voltage_V
+from model.scenario import Scenario, load_totals
 from model.trajectory import RefPoint, reference_at
 from protocol.link import count_delta
 from sim_mcu.mcu import PWM_MAX
@@ -128,11 +130,17 @@ class BatchResult:
     emf_weights: np.ndarray | None = None  # (ĉv, ĉω) of proposed-actuator at the end, (2, N); NaN for others
     # every metric of model.metrics.RESULT_KEYS on the true pose, arrays of shape (N,)
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
+    # with run_batch(trace=True): TRACE_FIELDS, arrays of shape (samples, N) (t_s of (samples,))
+    trace: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def robot_steps_per_s(self) -> float:
         return self.robot_steps / self.elapsed_s
 
+
+# the time series a traced run keeps: the position and heading errors on the true pose, the
+# wheel-rim speed errors against the reference (the encoders' velocity), the applied voltages
+TRACE_FIELDS = ("t_s", "error_m", "heading_error_rad", "rim_error_r_m_s", "rim_error_l_m_s", "u_r_V", "u_l_V")
 
 # --- the plant's pieces, on arrays of N robots ---------------------------------------------------
 
@@ -359,13 +367,15 @@ def run_batch(
     period_s: float = 0.016,
     pwm_max: int = PWM_MAX,
     conditions: Conditions = Conditions(),
+    trace: bool = False,
 ) -> BatchResult:
     """Run the named controller (host.control.registry.CONTROLLERS, or a plug-in spec) on every robot of the fleet
     (default: the nominal robot) over the scenario; the reference is the scenario's. robot is the
     true robot (its fields may be arrays of shape (N,): a gear ratio or an encoder per robot);
     conditions says what else differs from the nominal run. Several controllers (a sequence of
     names, with a Settings each or one for all) split the fleet into equal contiguous blocks, the
-    first block the first controller's: one plant pass serves them all."""
+    first block the first controller's: one plant pass serves them all. With trace the result
+    keeps every sample's TRACE_FIELDS."""
     if scenario.pushes or scenario.obstacles:
         raise ValueError(
             f"scenario {scenario.name!r} has pushes or obstacles, which the batch does not model"
@@ -405,10 +415,25 @@ def run_batch(
     if np.any((delay < 0.0) | (delay > 2.0 * period_s + 1e-12)):
         raise ValueError(f"command_delay_s must be 0 to 2 periods ({2 * period_s} s)")
     load_V = np.stack(
-        [np.broadcast_to(np.asarray(lo, float) / robot.torque_gain, (n,)) for lo in cond.load_Nm]
+        [np.broadcast_to(load_voltage_V(robot, np.asarray(lo, float)), (n,)) for lo in cond.load_Nm]
     )
     loaded = cond.load_on_s is not None and bool(np.any(load_V))
-    per_substep = bool(np.any(delay) or np.any(dead_zone) or np.any(friction_V) or loaded)
+    # the times a load starts or ends: a run of substeps with the same voltages stops there
+    load_edges = sorted(
+        {*([cond.load_on_s] if loaded else []), *(e for ld in scenario.loads for e in (ld.t_s, ld.until_s))}
+        - {math.inf}
+    )
+
+    def load_off(t_s: float, u):
+        """The voltages u with the loads at t_s taken off (Conditions' and the scenario's)."""
+        if loaded and t_s >= cond.load_on_s - 1e-9:
+            u = (u[0] - load_V[0], u[1] - load_V[1])
+        if scenario.loads:
+            right, left = load_totals(scenario.loads, t_s + 1e-9)
+            u = (u[0] - load_voltage_V(robot, right), u[1] - load_voltage_V(robot, left))
+        return u
+
+    per_substep = bool(np.any(delay) or np.any(dead_zone) or np.any(friction_V))
     lossy = bool(np.any(loss))
     rng = np.random.default_rng(cond.seed)
     scales = np.broadcast_to(np.asarray(cond.reference_speed_scale, float), (n,))
@@ -442,6 +467,7 @@ def run_batch(
     judged = RunMetrics(n, robot, period_s, windows_for(scenario, duration_s, cond.load_on_s), wf)
     ox, oy = zero.copy(), zero.copy()
     v_seen, w_seen = zero.copy(), zero.copy()  # the encoders' velocity over the last period received
+    traced: list[tuple] = []
     faulted = np.zeros(n, dtype=bool)  # robots whose controller commanded a NaN or an infinity
     any_faulted = False  # so that a run without one tests one array a step, not two
     since = np.zeros(n)  # time since the last SAMPLE that reached the host
@@ -491,10 +517,16 @@ def run_batch(
             if k > 0:
                 got = ~lost if lossy else True
                 v_seen, w_seen = np.where(got, ds / dt, v_seen), np.where(got, dth / dt, w_seen)
+            heading = ARRAY.wrap(ref.theta_rad - th)
             judged.add(
-                t, ref.x_m - x, ref.y_m - y, ARRAY.wrap(ref.theta_rad - th), v_seen, w_seen,
+                t, ref.x_m - x, ref.y_m - y, heading, v_seen, w_seen,
                 ref.v_m_s, ref.omega_rad_s, sent[0], sent[1], faulted if any_faulted else None,
             )  # fmt: skip
+            if trace:
+                rim = (v_seen - ref.v_m_s, big_r * (w_seen - ref.omega_rad_s))
+                traced.append(
+                    (t, np.hypot(ref.x_m - x, ref.y_m - y), heading, rim[0] + rim[1], rim[0] - rim[1], *sent)
+                )
             if k == steps:
                 break
             i = 0
@@ -506,14 +538,15 @@ def run_batch(
                     lag = np.clip(np.ceil((delay - i * h) / period_s - 1e-9), 0, 3).astype(np.int64)
                     u = history[lag, :, np.arange(n)].T
                     xi_r, xi_l = (v + big_r * w) / r, (v - big_r * w) / r
-                    u = (at_motor(u[0], xi_r), at_motor(u[1], xi_l))
-                    if loaded and t_sub >= cond.load_on_s - 1e-9:
-                        u = (u[0] - load_V[0], u[1] - load_V[1])
+                    u = load_off(t_sub, (at_motor(u[0], xi_r), at_motor(u[1], xi_l)))
                     j = i + 1
                 else:
-                    u = (history[0, 0], history[0, 1])
+                    u = load_off(t_sub, (history[0, 0], history[0, 1]))
                     j = i + 1
-                    while j < nsub and not (events and events[0][0] <= t + j * h + 1e-9):
+                    while j < nsub and not (
+                        (events and events[0][0] <= t + j * h + 1e-9)
+                        or any(t_sub + 1e-9 < e <= t + j * h + 1e-9 for e in load_edges)
+                    ):
                         j += 1
                 state = rk4((x, y, th, s, v, w), coefficients(*u), d, wf, t_sub, h, j - i, disturbed, ARRAY)
                 x, y, th, s, v, w = state
@@ -539,6 +572,12 @@ def run_batch(
         np.stack([v, w]),
         emf,
         m,
+        {
+            key: np.array([row[i] for row in traced]) if i == 0 else np.stack([row[i] for row in traced])
+            for i, key in enumerate(TRACE_FIELDS)
+        }
+        if trace
+        else {},
     )
 
 

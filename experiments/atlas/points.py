@@ -39,12 +39,14 @@ from typing import Any
 
 import numpy as np
 
+from experiments.atlas import judgement
 from experiments.batch import Conditions, Fleet, run_batch
 from experiments.configuration import DEFAULTS, Configuration
 from host.control.gains import Settings, load_settings
 from host.control.plugins import PluginError, identity, is_spec, resolve, source_digests
 from host.control.registry import CONTROLLERS, make_controller
 from model.config_file import did_you_mean
+from model.metrics import RESULT_KEYS
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario
 from sim_mcu.plants.analytic import default_max_substep_s, shortest_time_constant_s
@@ -88,7 +90,26 @@ AXES: dict[str, Axis] = {
         "counts/rev",
         "encoder counts per motor revolution",
     ),
+    # a constant load from LOAD_ON_S; moving at 0.05 m/s leaves a wheel about 8.7 N·m of its
+    # 12.9 N·m stall torque at 24 V
+    "load_torque": Axis((0.0, 0.1, 0.3, 1.0, 2.0, 4.0, 8.0), 0.0, "N·m", "load torque at both wheels"),
+    "load_torque_right": Axis(
+        (0.0, 0.1, 0.3, 1.0, 2.0, 4.0, 8.0), 0.0, "N·m", "load torque at the right wheel"
+    ),
 }
+
+# The trajectories every axis runs on (scenarios/*.toml), the paper's circle first; the reference
+# speed is scaled on the circle only (the batch engine scales a circle's speed alone).
+TRAJECTORIES = ("circle", "square", "figure8", "line")
+CIRCLE_ONLY = ("reference_speed",)
+# When the load axes step their torque on: after the first transient (the circle's payload step
+# at 60 s, the square's first corner at 60 s), before each scenario's [steady_state] window
+LOAD_ON_S = {"circle": 70.0, "square": 70.0, "figure8": 70.0, "line": 30.0}
+
+
+def axis_trajectories(axis: str) -> tuple[str, ...]:
+    return TRAJECTORIES[:1] if axis in CIRCLE_ONLY else TRAJECTORIES
+
 
 # name: (x axis, x values, y axis, y values)
 MAPS: dict[str, tuple[str, tuple[float, ...], str, tuple[float, ...]]] = {
@@ -130,7 +151,10 @@ TUNED_GAINS = {  # controller: (settings field, gain names)
     "computed-torque": ("computed_torque", ("kd_v", "kd_w")),
 }
 
-QUICK_DURATION_S = 10.0
+# model.metrics' judgement of each run (on the true pose), then the batch engine's extras
+JUDGED = tuple(
+    k for k in RESULT_KEYS if k not in ("I_x", "I_y", "max_error_m", "effort_V", "saturated", "diverged")
+)
 METRICS = (
     "I_x",
     "I_y",
@@ -138,6 +162,7 @@ METRICS = (
     "effort",
     "saturated",
     "diverged",
+    *JUDGED,
     "weights_norm",
     "I_x_odometry",
     "I_y_odometry",
@@ -192,11 +217,14 @@ def run_points(
     scenario: Scenario | None = None,
     seed: int = 0,
     believed_robot: RobotParams | None = None,
+    trace: bool = False,
 ) -> list[dict[str, float]] | dict[str, list[dict[str, float]]]:
     """The metrics of each point: for one controller a list over the points, for several a dict
     of such lists. Every controller runs every point, all in one batch pass at period_s (a
-    point's sampling_period, if any, must be period_s); settings, one or one per controller;
-    believed_robot, what the controllers are given before a point's errors (default robot)."""
+    point's sampling_period, if any, must be period_s) on the scenario (default the circle);
+    settings, one or one per controller; believed_robot, what the controllers are given before a
+    point's errors (default robot); with trace each point's metrics carry its time series under
+    "trace" (experiments.batch's trace)."""
     one = isinstance(controllers, str)
     names = [controllers] if one else list(controllers)
     if not isinstance(settings, list):
@@ -233,6 +261,11 @@ def run_points(
         reference_speed_scale=_column(every, "reference_speed"),
         computed_torque_knows_mass=False,
         seed=seed,
+        load_Nm=(
+            _column(every, "load_torque") + _column(every, "load_torque_right"),
+            _column(every, "load_torque"),
+        ),
+        load_on_s=LOAD_ON_S.get(scenario.name),
     )
     res = run_batch(
         [name for name, _ in runs],
@@ -243,12 +276,17 @@ def run_points(
         duration_s=duration_s,
         period_s=period_s,
         conditions=conditions,
+        trace=trace,
     )
     columns = (
-        res.index_x, res.index_y, res.max_error_m, res.effort_V, res.saturated, res.diverged, res.weights_norm,
+        res.index_x, res.index_y, res.max_error_m, res.effort_V, res.saturated, res.diverged,
+        *(res.metrics[k] for k in JUDGED), res.weights_norm,
         res.odometry_index_x, res.odometry_index_y, res.emf_weights[0], res.emf_weights[1],
     )  # fmt: skip
     rows = [dict(zip(METRICS, (_number(c[i]) for c in columns), strict=True)) for i in range(n)]
+    if trace:
+        for i, row in enumerate(rows):
+            row["trace"] = {key: series[:, i] for key, series in res.trace.items()}
     k = len(points)
     per = {c: rows[b * k : (b + 1) * k] for b, c in enumerate(names)}
     return per[names[0]] if one else per
@@ -286,16 +324,15 @@ def breaking_points(
     diverged: list[bool],
     nominal_i: tuple[float, float],
 ) -> dict[str, float | None]:
-    """On each side of nominal, the first value going outward where I_x or I_y is over twice
-    nominal_i, or the run diverged (an index of None counts as diverged); None where there is none."""
+    """The paper's rule: on each side of nominal, the first value going outward where I_x or I_y
+    is over twice nominal_i, or the run diverged (an index of None counts as diverged); None where
+    there is none."""
 
     if None in nominal_i:  # the nominal run failed: nothing to compare with
         return {"low": None, "high": None}
 
     def broken(k: int) -> bool:
-        if diverged[k] or i_x[k] is None or i_y[k] is None:
-            return True
-        return i_x[k] > 2.0 * nominal_i[0] or i_y[k] > 2.0 * nominal_i[1]
+        return index_doubled({"I_x": i_x[k], "I_y": i_y[k], "diverged": diverged[k]}, nominal_i)
 
     centre = values.index(nominal)
     low = next((values[k] for k in range(centre - 1, -1, -1) if broken(k)), None)
@@ -315,6 +352,7 @@ class Pass:
     points: tuple[Point, ...]
     # per controller: ((settings field, gain, per-robot factors), ...), for the tuning
     overrides: tuple[tuple[tuple[str, str, tuple[float, ...]], ...], ...] = ()
+    trajectory: str = SCENARIO
 
 
 def _selected(names: str | None, known: tuple[str, ...], what: str) -> tuple[str, ...]:
@@ -374,31 +412,47 @@ def plan(
     robot: RobotParams | None = None,
 ) -> tuple[dict[str, tuple[float, ...]], dict[str, tuple], list[Pass]]:
     """The axis values, the maps and the batch passes of the atlas (without the tuning): every
-    axis, or those of axes_run (then no map, unless both of its axes are among them)."""
+    axis, or those of axes_run (then no map, unless both of its axes are among them), each on
+    the trajectories it runs on (the maps on the circle)."""
     axes = {k: quick_values(a) if quick else a.values for k, a in AXES.items() if k in axes_run}
     maps = {}
     for name, (xa, xv, ya, yv) in MAPS.items():
         if xa in axes_run and ya in axes_run:
             maps[name] = (xa, (xv[0], xv[-1]) if quick else xv, ya, (yv[0], yv[-1]) if quick else yv)
-    pts = [point()]
-    pts += [point(**{axis: v}) for axis, values in axes.items() for v in values]
-    pts += [point(**{xa: x, ya: y}) for xa, xv, ya, yv in maps.values() for x in xv for y in yv]
-    return axes, maps, passes_for(pts, controllers, robot)
+    passes = []
+    for trajectory in TRAJECTORIES:
+        pts = [point()]
+        pts += [
+            point(**{axis: v})
+            for axis, values in axes.items()
+            if trajectory in axis_trajectories(axis)
+            for v in values
+        ]
+        if trajectory == SCENARIO:
+            pts += [point(**{xa: x, ya: y}) for xa, xv, ya, yv in maps.values() for x in xv for y in yv]
+        passes += passes_for(pts, controllers, robot, trajectory)
+    return axes, maps, passes
 
 
 def passes_for(
-    points: list[Point], controllers: tuple[str, ...], robot: RobotParams | None = None
+    points: list[Point],
+    controllers: tuple[str, ...],
+    robot: RobotParams | None = None,
+    trajectory: str = SCENARIO,
 ) -> list[Pass]:
-    """The batch passes that run every controller at every point: one per sampling period and
-    plant substep count, so that a robot needing short plant substeps (a high gear ratio, a light
-    body) does not slow the others down."""
+    """The batch passes that run every controller at every point of a trajectory: one per
+    sampling period and plant substep count, so that a robot needing short plant substeps (a
+    high gear ratio, a light body) does not slow the others down."""
     groups: dict[tuple[float, int], set[Point]] = {}
-    robot, scenario = robot or load_robot(), load_scenario(SCENARIO)
+    robot, scenario = robot or load_robot(), load_scenario(trajectory)
     for p in points:
         period = dict(p).get("sampling_period", NOMINAL_PERIOD_S)
         rest = tuple((k, v) for k, v in p if k != "sampling_period")
         groups.setdefault((period, plant_substeps(rest, period, robot, scenario)), set()).add(rest)
-    return [Pass(controllers, period, tuple(sorted(pts))) for (period, _), pts in sorted(groups.items())]
+    return [
+        Pass(controllers, period, tuple(sorted(pts)), trajectory=trajectory)
+        for (period, _), pts in sorted(groups.items())
+    ]
 
 
 def tuning_passes(
@@ -461,6 +515,7 @@ def run_pass(
         duration_s=duration_s,
         settings=per,
         robot=config.robot(),
+        scenario=load_scenario(p.trajectory),
         seed=seed,
         believed_robot=config.believed_robot(),
     )
@@ -479,6 +534,7 @@ def pass_params(
             "duration_s": duration_s,
             "seed": seed,
         }
+        | ({"trajectory": p.trajectory} if p.trajectory != SCENARIO else {})
         | config.params()
         | source_params(p.controllers)
     )
@@ -491,7 +547,7 @@ def source_params(controllers) -> dict[str, Any]:
 
 
 def pass_task(
-    controllers, period_s, points, overrides, duration_s, seed, config=None, sources=None
+    controllers, period_s, points, overrides, duration_s, seed, config=None, sources=None, trajectory=SCENARIO
 ) -> dict[str, list[dict[str, float]]]:
     """run_pass from pass_params' parameters: the atlas's task for the sweep runner (sources,
     the plug-ins' digests, only tell tasks apart)."""
@@ -500,6 +556,7 @@ def pass_task(
         float(period_s),
         tuple(tuple((a, float(v)) for a, v in pt) for pt in points),
         tuple(tuple((f, g, tuple(fs)) for f, g, fs in o) for o in overrides),
+        trajectory,
     )
     return run_pass(p, duration_s, seed, Configuration.from_params(config))
 
@@ -515,77 +572,70 @@ def empty_metrics() -> dict[str, None]:
 def assemble(
     axes, maps, passes: list[Pass], outcomes, controllers: tuple[str, ...] = ATLAS_CONTROLLERS
 ) -> dict:
-    """results.json's nominal, axes and maps from the passes' outcomes."""
-    table: dict[tuple[str, Point, float], dict] = {}
+    """results.json's trajectories (each its nominal runs and axes), the circle's nominal, axes
+    and maps as before, and the scores, from the passes' outcomes. Every axis value carries each
+    controller's metrics, why it broke (judgement.broke_because, [] when it held) and whether an
+    index doubled; every axis its breaking points by both rules."""
+    table: dict[tuple[str, str, Point, float], dict] = {}
     for p, per in zip(passes, outcomes, strict=True):
         for controller, metrics in per.items():
             for pt, m in zip(p.points, metrics, strict=True):
-                table[(controller, pt, p.period_s)] = m
+                table[(controller, p.trajectory, pt, p.period_s)] = m
 
-    def at(controller: str, pt: Point) -> dict:
+    def at(controller: str, trajectory: str, pt: Point) -> dict:
         d = dict(pt)
         period = d.pop("sampling_period", NOMINAL_PERIOD_S)
-        return table[(controller, tuple(sorted(d.items())), period)]
+        return table[(controller, trajectory, tuple(sorted(d.items())), period)]
 
-    nominal = {c: {k: at(c, point())[k] for k in ("I_x", "I_y")} for c in controllers}
-    result_axes: dict[str, Any] = {}
-    for axis, values in axes.items():
-        entry: dict[str, Any] = {"values": list(values), "nominal": AXES[axis].nominal}
-        for c in controllers:
-            rows = [at(c, point(**{axis: v})) for v in values]
-            cols = {k: [r[k] for r in rows] for k in METRICS}
-            cols["breaking_point"] = breaking_points(
-                list(values), AXES[axis].nominal, cols["I_x"], cols["I_y"], cols["diverged"],
-                (nominal[c]["I_x"], nominal[c]["I_y"]),
-            )  # fmt: skip
-            entry[c] = cols
-        result_axes[axis] = entry
+    trajectories: dict[str, Any] = {}
+    for trajectory in sorted({p.trajectory for p in passes}, key=TRAJECTORIES.index):
+        nominal = {c: at(c, trajectory, point()) for c in controllers}
+        result_axes: dict[str, Any] = {}
+        for axis, values in axes.items():
+            if trajectory not in axis_trajectories(axis):
+                continue
+            entry: dict[str, Any] = {"values": list(values), "nominal": AXES[axis].nominal}
+            for c in controllers:
+                rows = [at(c, trajectory, point(**{axis: v})) for v in values]
+                cols = {k: [r[k] for r in rows] for k in METRICS}
+                cols["broke_because"] = [judgement.broke_because(r, nominal[c]) for r in rows]
+                nominal_i = (nominal[c]["I_x"], nominal[c]["I_y"])
+                cols["index_doubled"] = [index_doubled(r, nominal_i) for r in rows]
+                cols["breaking_point"] = judgement.breaking_points(
+                    list(values), AXES[axis].nominal, cols["broke_because"]
+                )
+                cols["breaking_point_indices"] = breaking_points(
+                    list(values), AXES[axis].nominal, cols["I_x"], cols["I_y"], cols["diverged"], nominal_i
+                )
+                entry[c] = cols
+            result_axes[axis] = entry
+        trajectories[trajectory] = {"nominal": nominal, "axes": result_axes}
     result_maps: dict[str, Any] = {}
     for name, (xa, xv, ya, yv) in maps.items():
         entry = {"x_axis": xa, "y_axis": ya, "x_values": list(xv), "y_values": list(yv)}
         for c in controllers:
-            grid = [[at(c, point(**{xa: x, ya: y})) for x in xv] for y in yv]
+            grid = [[at(c, SCENARIO, point(**{xa: x, ya: y})) for x in xv] for y in yv]
+            nominal = trajectories[SCENARIO]["nominal"][c]
             entry[c] = {k: [[cell[k] for cell in row] for row in grid] for k in ("I_x", "I_y", "diverged")}
+            entry[c]["broken"] = [
+                [bool(judgement.broke_because(cell, nominal)) for cell in row] for row in grid
+            ]
         result_maps[name] = entry
+    circle = trajectories.get(SCENARIO, {"nominal": {}, "axes": {}})
     return {
-        "nominal": nominal,
-        "axes": result_axes,
+        "nominal": {c: {k: m[k] for k in ("I_x", "I_y")} for c, m in circle["nominal"].items()},
+        "axes": circle["axes"],
         "maps": result_maps,
-        "scores": benchmark_scores(result_axes, controllers),
+        "trajectories": trajectories,
+        "scores": judgement.scores(trajectories, controllers),
     }
 
 
-# --- the benchmark's score -------------------------------------------------------------------------
-
-SCORE_WITHIN = 0.10  # a controller "is as good as the best" within this relative margin
-
-
-def axis_score(entry: dict, controllers: tuple[str, ...]) -> dict[str, float]:
-    """Per controller, the share of the axis's values at which its index I_x + I_y is within
-    SCORE_WITHIN of the smallest of all the controllers at that value; a diverged or missing run
-    is never within. 1: never worse than the best by more than 10 %; 0: never that close."""
-    values = entry["values"]
-
-    def index(c: str, k: int) -> float | None:
-        ix, iy, bad = entry[c]["I_x"][k], entry[c]["I_y"][k], entry[c]["diverged"][k]
-        return None if bad or ix is None or iy is None else ix + iy
-
-    hits = dict.fromkeys(controllers, 0)
-    for k in range(len(values)):
-        got = {c: index(c, k) for c in controllers}
-        best = min((i for i in got.values() if i is not None), default=None)
-        for c, i in got.items():
-            hits[c] += best is not None and i is not None and i <= (1.0 + SCORE_WITHIN) * best
-    return {c: hits[c] / len(values) for c in controllers}
-
-
-def benchmark_scores(result_axes: dict, controllers: tuple[str, ...]) -> dict:
-    """The benchmark: axis_score on every axis, their mean per controller, and the controllers
-    ranked by that mean (best first; ties in the run's order)."""
-    per_axis = {axis: axis_score(entry, controllers) for axis, entry in result_axes.items()}
-    mean = {c: float(np.mean([per_axis[a][c] for a in per_axis])) if per_axis else 0.0 for c in controllers}
-    ranking = sorted(controllers, key=lambda c: -mean[c])
-    return {"within": SCORE_WITHIN, "axes": per_axis, "mean": mean, "ranking": ranking}
+def index_doubled(m: dict, nominal_i: tuple[float, float]) -> bool:
+    """The paper's rule at one point: an index over twice nominal, or the run diverged."""
+    if m["diverged"] or m["I_x"] is None or m["I_y"] is None or None in nominal_i:
+        return True
+    return m["I_x"] > 2.0 * nominal_i[0] or m["I_y"] > 2.0 * nominal_i[1]
 
 
 def assemble_best(tuning: list[tuple[str, Pass]], outcomes) -> dict:
