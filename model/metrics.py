@@ -57,6 +57,11 @@ OSC_HARMONICS = 3  # the disturbance's frequency and its harmonics up to this or
 OSC_EXCLUDE_BINS = 3  # either side of each: the Hann window's main lobe is two bins wide
 OSC_PROMINENCE = 8.0  # a tone's peak over the median bin; white noise's bins vary by < 3×
 DIVERGED_ERROR_M = 1.0
+# A motor on the supply alone cannot pass its no-load speed; a load or the disturbance can drive
+# a wheel past it (a 4 N·m load, the atlas's largest, to 1.3× on a wheel turning backwards).
+# 1.5× is the firmware's own plausibility limit on encoder pulses (firmware/README.md): past it
+# for more than a second, something else drives the wheel, or the encoder lies.
+OVERSPEED_FACTOR = 1.5
 OVERSPEED_LIMIT_S = 1.0
 LIMIT_MARGIN = 1e-9  # a voltage within this fraction of the supply is at the limit
 
@@ -133,8 +138,8 @@ def no_load_wheel_rad_s(robot: RobotParams) -> np.ndarray:
 
 class Divergence:
     """A robot diverged when its position error went over DIVERGED_ERROR_M or stopped being a
-    number, when a wheel, as its encoder measured it over a period, ran above the motor's no-load
-    speed for more than OVERSPEED_LIMIT_S in a row, or when its controller commanded a value that
+    number, when a wheel, as its encoder measured it over a period, ran above OVERSPEED_FACTOR
+    times the motor's no-load speed for more than OVERSPEED_LIMIT_S in a row, or when its controller commanded a value that
     is not a number (the caller says so). Once diverged, a robot stays so until reset."""
 
     def __init__(self, robots: int, robot: RobotParams, period_s: float) -> None:
@@ -153,7 +158,8 @@ class Divergence:
         error_m, wr, wl = (
             np.atleast_2d(np.asarray(a, float)) for a in (error_m, wheel_r_rad_s, wheel_l_rad_s)
         )
-        fast = (np.abs(wr) > self.no_load_rad_s) | (np.abs(wl) > self.no_load_rad_s)
+        limit = OVERSPEED_FACTOR * self.no_load_rad_s
+        fast = (np.abs(wr) > limit) | (np.abs(wl) > limit)
         k = fast.shape[0]
         index = np.arange(1, k + 1)[:, None]
         last_slow = np.maximum.accumulate(np.where(fast, 0, index), axis=0)

@@ -139,3 +139,23 @@ def write_points(rows: list[dict], path: Path) -> None:
         writer = csv.DictWriter(f, fieldnames=POINT_COLUMNS, lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
+
+
+def worst_point(trajectories: dict, controller: str) -> dict:
+    """The controller's worst run: the one broken for the most reasons, then the one with the
+    largest steady-state error (the largest one where it holds everywhere)."""
+
+    def badness(item):
+        _, _, k, cols = item
+        ss = cols["ss_rms_m"][k]
+        return (len(cols["broke_because"][k]), -math.inf if ss is None else ss)
+
+    items = [
+        (trajectory, axis, k, entry[controller])
+        for trajectory, result in trajectories.items()
+        for axis, entry in result["axes"].items()
+        for k in range(len(entry["values"]))
+    ]
+    trajectory, axis, k, cols = max(items, key=badness)
+    value = trajectories[trajectory]["axes"][axis]["values"][k]
+    return {"trajectory": trajectory, "axis": axis, "value": value, "broke_because": cols["broke_because"][k]}

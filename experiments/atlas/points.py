@@ -90,25 +90,24 @@ AXES: dict[str, Axis] = {
         "counts/rev",
         "encoder counts per motor revolution",
     ),
-    # a constant load from LOAD_ON_S; moving at 0.05 m/s leaves a wheel about 8.7 N·m of its
-    # 12.9 N·m stall torque at 24 V
-    "load_torque": Axis((0.0, 0.1, 0.3, 1.0, 2.0, 4.0, 8.0), 0.0, "N·m", "load torque at both wheels"),
-    "load_torque_right": Axis(
-        (0.0, 0.1, 0.3, 1.0, 2.0, 4.0, 8.0), 0.0, "N·m", "load torque at the right wheel"
-    ),
+    # a constant load from LOAD_ON_S, + against the wheel's forward turn; moving at 0.05 m/s
+    # leaves a wheel 8.7 N·m of its 12.9 N·m stall torque at 24 V, and 4 N·m drives a wheel
+    # that turns backwards (the square's corners) to 1.3 times its no-load speed
+    "load_torque": Axis((0.0, 0.1, 0.3, 1.0, 2.0, 4.0), 0.0, "N·m", "load torque at both wheels"),
+    "load_torque_right": Axis((0.0, 0.1, 0.3, 1.0, 2.0, 4.0), 0.0, "N·m", "load torque at the right wheel"),
 }
 
-# The trajectories every axis runs on (scenarios/*.toml), the paper's circle first; the reference
-# speed is scaled on the circle only (the batch engine scales a circle's speed alone).
+# The trajectories (scenarios/*.toml), the paper's circle first: every axis runs on the circle,
+# these on all four (the reference speed could not: the batch engine scales a circle's alone)
 TRAJECTORIES = ("circle", "square", "figure8", "line")
-CIRCLE_ONLY = ("reference_speed",)
+EVERY_TRAJECTORY = ("motor_model_error", "gear_ratio", "payload", "load_torque", "load_torque_right")
 # When the load axes step their torque on: after the first transient (the circle's payload step
 # at 60 s, the square's first corner at 60 s), before each scenario's [steady_state] window
 LOAD_ON_S = {"circle": 70.0, "square": 70.0, "figure8": 70.0, "line": 30.0}
 
 
 def axis_trajectories(axis: str) -> tuple[str, ...]:
-    return TRAJECTORIES[:1] if axis in CIRCLE_ONLY else TRAJECTORIES
+    return TRAJECTORIES if axis in EVERY_TRAJECTORY else TRAJECTORIES[:1]
 
 
 # name: (x axis, x values, y axis, y values)
@@ -286,7 +285,9 @@ def run_points(
     rows = [dict(zip(METRICS, (_number(c[i]) for c in columns), strict=True)) for i in range(n)]
     if trace:
         for i, row in enumerate(rows):
-            row["trace"] = {key: series[:, i] for key, series in res.trace.items()}
+            row["trace"] = {
+                key: series if series.ndim == 1 else series[:, i] for key, series in res.trace.items()
+            }
     k = len(points)
     per = {c: rows[b * k : (b + 1) * k] for b, c in enumerate(names)}
     return per[names[0]] if one else per

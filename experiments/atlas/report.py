@@ -1,8 +1,10 @@
-"""The atlas's figures (a line plot per axis, a heatmap per map) and its report.md, both drawn
-from results.json alone."""
+"""The atlas's figures (a line plot per axis, a heatmap per map, the scorecard's heat maps, the
+worst point of each controller) and its report.md and summary.md, drawn from results.json (and
+the worst points' traces, worst_points.json)."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -12,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from experiments.atlas.judgement import SATURATION_LIMIT, SS_FACTOR  # noqa: E402
 from experiments.atlas.points import ABLATIONS, AXES, PAPER_ABLATIONS  # noqa: E402
 from experiments.paper.analysis import PAPER_TABLE1  # noqa: E402
 from model.robot import load_robot  # noqa: E402
@@ -110,8 +113,86 @@ def _plot_map(results: dict, name: str, path: Path) -> None:
     plt.close(fig)
 
 
+def _scorecard_cell(entry: dict, controller: str, metric: str) -> float:
+    """One heat-map cell: over an axis's values, the share broken or oscillating, or the worst
+    value of a metric (NaN where no run reached it)."""
+    cols = entry[controller]
+    if metric == "broken":
+        return float(np.mean([bool(r) for r in cols["broke_because"]]))
+    if metric == "oscillation":
+        return float(np.mean([bool(o) for o in cols["oscillation"]]))
+    values = [x for x in cols[metric] if x is not None]
+    return float(max(values)) if values else math.nan
+
+
+SCORECARD = (
+    ("broken", "share of the values broken", False),
+    ("ss_rms_m", "largest steady-state RMS error [m]", True),
+    ("saturation_frac", "largest saturated share", False),
+    ("oscillation", "share of the values oscillating", False),
+)
+
+
+def plot_scorecard(results: dict, path: Path) -> None:
+    """scorecard.png: a heat map per metric, controllers × (trajectory, axis)."""
+    controllers = _controllers(results)
+    columns = [(t, a) for t, r in results["trajectories"].items() for a in r["axes"]]
+    fig, panes = plt.subplots(
+        len(SCORECARD), 1, figsize=(max(8.0, 0.32 * len(columns) + 3), 3.6 * len(SCORECARD))
+    )
+    for pane, (metric, title, log) in zip(np.atleast_1d(panes), SCORECARD, strict=True):
+        grid = np.array(
+            [
+                [_scorecard_cell(results["trajectories"][t]["axes"][a], c, metric) for t, a in columns]
+                for c in controllers
+            ]
+        )
+        shown = np.log10(np.maximum(grid, 1e-7)) if log else grid
+        image = pane.imshow(
+            shown, aspect="auto", cmap="viridis", vmin=None if log else 0.0, vmax=None if log else 1.0
+        )
+        pane.set_yticks(range(len(controllers)), controllers, fontsize=7)
+        pane.set_xticks(range(len(columns)), [f"{t}/{a}" for t, a in columns], rotation=90, fontsize=6)
+        pane.set_title(title + (" (log10)" if log else ""), fontsize=9)
+        fig.colorbar(image, ax=pane, fraction=0.02)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def plot_worst_points(worst: dict, path: Path) -> None:
+    """worst_points.png: for each controller its worst point's wheel-rim speed errors and motor
+    voltages over the first seconds of the steady-state window, where a limit cycle shows."""
+    if not worst:
+        return
+    fig, panes = plt.subplots(len(worst), 2, figsize=(12, 1.9 * len(worst) + 0.6), squeeze=False)
+    for (c, w), (left, right) in zip(worst.items(), panes, strict=True):
+        tr = w["trace"]
+        t = np.array(tr["t_s"])
+        left.plot(t, tr["rim_error_r_m_s"], lw=0.7, label="right")
+        left.plot(t, tr["rim_error_l_m_s"], lw=0.7, label="left")
+        right.plot(t, tr["u_r_V"], lw=0.7)
+        right.plot(t, tr["u_l_V"], lw=0.7)
+        why = ", ".join(w["broke_because"]) or "holds everywhere"
+        left.set_title(
+            f"{c}: {w['trajectory']}, {w['axis']} = {w['value']:g} ({why})", fontsize=8, loc="left"
+        )
+        left.set_ylabel("rim speed error [m/s]", fontsize=7)
+        right.set_ylabel("motor voltage [V]", fontsize=7)
+        for pane in (left, right):
+            pane.tick_params(labelsize=7)
+            pane.grid(True, alpha=0.3)
+    panes[0][0].legend(fontsize=7)
+    for pane in panes[-1]:
+        pane.set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def draw_figures(results: dict, out: Path) -> list[Path]:
-    """axis_<name>.png for every axis and map_<name>.png for every map, into out."""
+    """axis_<name>.png for every axis of the circle, map_<name>.png for every map, scorecard.png,
+    and worst_points.png from out/worst_points.json when it is there, into out."""
     paths = []
     for axis in results["axes"]:
         paths.append(out / f"axis_{axis}.png")
@@ -119,6 +200,13 @@ def draw_figures(results: dict, out: Path) -> list[Path]:
     for name in results["maps"]:
         paths.append(out / f"map_{name}.png")
         _plot_map(results, name, paths[-1])
+    if results.get("trajectories"):
+        paths.append(out / "scorecard.png")
+        plot_scorecard(results, paths[-1])
+    worst = out / "worst_points.json"
+    if worst.exists():
+        paths.append(out / "worst_points.png")
+        plot_worst_points(json.loads(worst.read_text()), paths[-1])
     return paths
 
 
@@ -237,10 +325,26 @@ def _why(robot, damping_v: float) -> list[str]:
 ACTUATOR = "proposed-actuator"
 
 
-def _breaking_cell(entry: dict, controller: str) -> str:
-    """A controller's breaking points on an axis as "low / high", "–" where there is none."""
-    bp = entry[controller]["breaking_point"]
-    return " / ".join("–" if x is None else f"{x:g}" for x in (bp["low"], bp["high"]))
+SHORT = {
+    "diverged": "div",
+    "steady-state error": "ss",
+    "heading error": "hdg",
+    "saturation": "sat",
+    "oscillation": "osc",
+}
+
+
+def _breaking_cell(entry: dict, controller: str, key: str = "breaking_point") -> str:
+    """A controller's breaking points on an axis as "low / high", "–" where there is none, each
+    with why it broke (ss, hdg, sat, osc, div) by the atlas's rule."""
+    bp = entry[controller][key]
+    cells = []
+    for side in ("low", "high"):
+        x, why = bp[side], bp.get(f"{side}_because", [])
+        cells.append(
+            "–" if x is None else f"{x:g}" + (f" ({', '.join(SHORT[w] for w in why)})" if why else "")
+        )
+    return " / ".join(cells)
 
 
 def _section_actuator(results: dict) -> list[str]:
@@ -287,46 +391,68 @@ def _section_actuator(results: dict) -> list[str]:
     return lines
 
 
+RULE = (
+    "A point breaks when it diverged, when its steady-state RMS position (heading) error is over "
+    f"{SS_FACTOR:g}× the same controller's at nominal and over the 2 mm (0.01 rad) band, when a wheel "
+    f"is at the supply voltage in more than {SATURATION_LIMIT:.0%} of the steady-state window, or when "
+    "the wheel-speed error holds a sustained tone (experiments/atlas/judgement.py, model/metrics.py)."
+)
+
+
 def _section_breaking(results: dict) -> list[str]:
     controllers = _controllers(results)
-    lines = [
-        "## Breaking points",
+    lines = ["## Breaking points", "", RULE, "", "Low / high, with why (– where none breaks in range).", ""]
+    for trajectory, result in results["trajectories"].items():
+        lines += [f"### {trajectory}", "", "| axis | " + " | ".join(controllers) + " |"]
+        lines.append("|---|" + "---|" * len(controllers))
+        for axis, entry in result["axes"].items():
+            cells = [_breaking_cell(entry, c) for c in controllers]
+            lines.append(f"| {axis} (nominal {entry['nominal']:g}) | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += [
+        "### The paper's rule, on the circle",
         "",
-        "The first value on each side of nominal where I_x or I_y is more than twice its nominal value,",
-        "or the run diverged (low / high; – where there is none in range).",
+        "The first value where I_x or I_y is more than twice its nominal value, or the run diverged:",
         "",
         "| axis | " + " | ".join(controllers) + " |",
         "|---|" + "---|" * len(controllers),
     ]
     for axis, entry in results["axes"].items():
-        cells = [_breaking_cell(entry, c) for c in controllers]
-        lines.append(f"| {axis} (nominal {entry['nominal']:g}) | " + " | ".join(cells) + " |")
+        cells = [_breaking_cell(entry, c, "breaking_point_indices") for c in controllers]
+        lines.append(f"| {axis} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
 
-def _score_line(results: dict) -> str:
-    within = results["scores"]["within"]
+def _score_line() -> str:
     return (
-        f"Score on an axis: the share of its values at which the controller's I_x + I_y is within {within:.0%} "
-        "of the best controller's at that value (a diverged run never is; experiments/atlas/points.py, "
-        "axis_score); mean: over the axes run. It ranks the controllers run together, nothing more."
+        "Score: the share of the points each controller holds (not broken), per trajectory over its "
+        "axes, and their mean; ties go to the smaller steady-state error (ss ratio: the geometric mean, "
+        "where it holds, of its steady-state RMS error over the best controller's at the same point). "
+        "It ranks the controllers run together, nothing more."
     )
 
 
 def _section_ranking(results: dict) -> list[str]:
     sc = results["scores"]
-    axes = list(sc["axes"])
+    trajectories = list(results["trajectories"])
+
+    def held_on(trajectory: str, c: str) -> float:
+        shares = [h[c] for k, h in sc["held"].items() if k.startswith(f"{trajectory}/")]
+        return sum(shares) / len(shares) if shares else math.nan
+
     lines = [
         "## Ranking",
         "",
-        _score_line(results),
+        _score_line(),
         "",
-        "| rank | controller | mean score | " + " | ".join(axes) + " |",
-        "|---|---|---|" + "---|" * len(axes),
+        "| rank | controller | held | ss ratio | " + " | ".join(trajectories) + " |",
+        "|---|---|---|---|" + "---|" * len(trajectories),
     ]
     for k, c in enumerate(sc["ranking"], 1):
-        cells = [f"{sc['axes'][a][c]:.2f}" for a in axes]
-        lines.append(f"| {k} | {c} | {sc['mean'][c]:.2f} | " + " | ".join(cells) + " |")
+        cells = [f"{held_on(t, c):.2f}" for t in trajectories]
+        lines.append(
+            f"| {k} | {c} | {sc['mean'][c]:.2f} | {_f(sc['ss_ratio'][c], 3)} | " + " | ".join(cells) + " |"
+        )
     return [*lines, "", *_identities(results), ""]
 
 
@@ -344,24 +470,90 @@ def _identities(results: dict) -> list[str]:
 
 
 def write_summary(results: dict) -> str:
-    """summary.md: one table to paste, a row per controller (ranked): its breaking points
-    (low / high) and score on each axis, and its mean score."""
+    """summary.md: one table to paste, a row per controller (ranked): its share of points held
+    and its breaking points (low / high, why) on each axis of the circle, and its held share on
+    each trajectory."""
     sc = results["scores"]
-    axes = list(sc["axes"])
     setup = results["setup"]
+    axes = list(results["axes"])
+    trajectories = list(results["trajectories"])
     lines = [
-        f"Robustness atlas ({'quick, ' if setup['quick'] else ''}{setup['duration_s']:g} s runs of the "
-        "paper's circle): breaking points low / high (– none in range) and score per axis.",
+        _transient_warning(results)
+        or f"Robustness atlas ({'quick, ' if setup['quick'] else ''}full-length runs): share of points held, "
+        "then breaking points low / high (why) per axis of the paper's circle.",
         "",
-        "| controller | mean score | "
-        + " | ".join(f"{a} (nominal {results['axes'][a]['nominal']:g})" for a in axes)
-        + " |",
-        "|---|---|" + "---|" * len(axes),
-    ]
+        "| controller | held | " + " | ".join(f"held, {t}" for t in trajectories) + " | "
+        + " | ".join(f"{a} (nominal {results['axes'][a]['nominal']:g})" for a in axes) + " |",
+        "|---|---|" + "---|" * (len(trajectories) + len(axes)),
+    ]  # fmt: skip
     for c in sc["ranking"]:
-        cells = [f"{_breaking_cell(results['axes'][a], c)} · {sc['axes'][a][c]:.2f}" for a in axes]
-        lines.append(f"| {c} | {sc['mean'][c]:.2f} | " + " | ".join(cells) + " |")
-    return "\n".join([*lines, "", _score_line(results), ""])
+        held = []
+        for t in trajectories:
+            shares = [h[c] for k, h in sc["held"].items() if k.startswith(f"{t}/")]
+            held.append(f"{sum(shares) / len(shares):.2f}" if shares else "n/a")
+        cells = [_breaking_cell(results["axes"][a], c) for a in axes]
+        lines.append(f"| {c} | {sc['mean'][c]:.2f} | " + " | ".join(held + cells) + " |")
+    return "\n".join([*lines, "", RULE, "", _score_line(), ""])
+
+
+def _transient_warning(results: dict) -> str:
+    """The first line of a report whose runs end before the steady-state windows: it then ranks
+    transients only (divergence is all it judges); "" for full-length runs."""
+    if any(
+        m.get("ss_rms_m") is not None for r in results["trajectories"].values() for m in r["nominal"].values()
+    ):
+        return ""
+    return (
+        f"**These runs ({_f(results['setup']['duration_s'])} s) end before the steady-state windows: this atlas "
+        "judges divergence only and ranks transients only.**"
+    )
+
+
+METRIC_COLUMNS = (
+    ("I_x", "I_x [m]", 4),
+    ("I_y", "I_y [m]", 4),
+    ("settling_s", "settling [s]", 3),
+    ("peak_error_m", "peak [m]", 3),
+    ("ss_rms_m", "ss RMS [m]", 3),
+    ("ss_heading_rms_rad", "ss heading [rad]", 3),
+    ("effort_rms_V", "effort [V]", 3),
+    ("saturation_frac", "saturated", 2),
+    ("oscillation_amplitude_m_s", "tone [m/s]", 2),
+)
+
+
+def _metrics_row(m: dict) -> str:
+    cells = [_f(m.get(k), d) for k, _, d in METRIC_COLUMNS]
+    osc = f"{_f(m.get('oscillation_hz'), 3)} Hz" if m.get("oscillation") else "no"
+    return " | ".join([*cells, osc])
+
+
+def _section_points(results: dict) -> list[str]:
+    """Every metric of every controller at nominal and at gear ratio 10, on each trajectory."""
+    controllers = _controllers(results)
+    head = " | ".join(label for _, label, _ in METRIC_COLUMNS)
+    lines = [
+        "## Every metric at two points",
+        "",
+        "The nominal point and gear ratio 10, on the true pose; steady state over each scenario's",
+        "[steady_state] window, settling into 2 mm, tone: the largest sustained wheel-speed",
+        "oscillation (model/metrics.py).",
+        "",
+    ]
+    for trajectory, result in results["trajectories"].items():
+        rows = [("nominal", c, result["nominal"][c]) for c in controllers]
+        gear = result["axes"].get("gear_ratio")
+        if gear and 10.0 in gear["values"]:
+            k = gear["values"].index(10.0)
+            rows += [
+                ("N = 10", c, {key: col[k] for key, col in gear[c].items() if isinstance(col, list)})
+                for c in controllers
+            ]
+        lines += [f"### {trajectory}", "", f"| point | controller | {head} | oscillation |"]
+        lines.append("|---|---|" + "---|" * (len(METRIC_COLUMNS) + 1))
+        lines += [f"| {p} | {c} | {_metrics_row(m)} |" for p, c, m in rows]
+        lines.append("")
+    return lines
 
 
 def _section_best(results: dict) -> list[str]:
@@ -448,31 +640,32 @@ def _section_failed(results: dict) -> list[str]:
 
 def write_report(results: dict, elapsed_s: float) -> str:
     setup = results["setup"]
-    head = [
+    warning = _transient_warning(results)
+    head = [warning, ""] if warning else []
+    head += [
         "# The robustness atlas",
         "",
         f"Made by `make atlas` (`python -m experiments atlas`){' with --quick' if setup['quick'] else ''} "
-        f"in {elapsed_s:.0f} s. The paper's circle with its disturbance and +1.5 kg at 60 s,",
-        f"{setup['duration_s']:g} s, every controller with the gains of config/controller.toml (as in `make paper`),",
-        "one axis changed at a time from the nominal robot; indices I(·) on the true pose. What each axis value",
-        "means is in `experiments/atlas/points.py`. Figures: `axis_<name>.png` (nominal marked, the paper's",
-        "Table 1 point as a red star) and `map_<name>.png`.",
+        f"in {elapsed_s:.0f} s. Every trajectory ({', '.join(results['trajectories'])}) with its scenario's",
+        "disturbance and events, every controller with the gains of config/controller.toml (as in `make",
+        "paper`), one axis changed at a time from the nominal robot, metrics on the true pose. What each",
+        "axis value means is in `experiments/atlas/points.py`; every run is a row of `points.csv`.",
+        "Figures: `axis_<name>.png` (the circle's indices, the paper's Table 1 point as a red star),",
+        "`map_<name>.png`, `scorecard.png` (controllers × axes per metric) and `worst_points.png`.",
         "",
     ]
     if setup["quick"]:
         head += [
-            f"**A quick run: {setup['duration_s']:g} s runs at three values per axis.** The indices of so short a run",
-            "are set by the initial offset, so an index seldom reaches twice its nominal value: the",
-            "breaking points below cannot be resolved here, and '–' does not mean a controller holds.",
-            "Run `make atlas AXES=NAME` for one axis at full length.",
+            "**A quick run: three values per axis.** Run `make atlas AXES=NAME` for every value of one axis.",
             "",
         ]
     sections = (
         _section_nominal,
         _section_ranking,
+        _section_points,
+        _section_breaking,
         _section_adaptive,
         _section_actuator,
-        _section_breaking,
         _section_best,
         _section_full_stack,
         _section_failed,

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from experiments.atlas import full_stack as atlas_full_stack
+from experiments.atlas import judgement
 from experiments.atlas import points as atlas
 from experiments.atlas.report import draw_figures, write_report, write_summary
 from experiments.configuration import DEFAULTS, Configuration
@@ -16,6 +17,7 @@ from experiments.dask_runner import SweepError, Task, run_sweep, task_seed
 from experiments.full_stack import FullStackError
 from host.control.plugins import PluginError
 from model.config_file import display_path
+from model.scenario import load_scenario
 
 ATLAS_SEED = 13  # each task's seed is drawn from this and the task's index
 
@@ -34,7 +36,7 @@ def run_atlas(
     config: Configuration = DEFAULTS,
 ) -> dict:
     """Everything the atlas measures, into out; returns results.json's content. duration_s
-    overrides the runs' length (default 140 s, 10 s with quick); controllers, a subset of
+    overrides the runs' length (default: each scenario's, quick too); controllers, a subset of
     atlas.ATLAS_CONTROLLERS and plug-in specs (resolved: atlas.selected_controllers), are the ones
     run (the full-stack subset runs those of them it has, and every plug-in that needs no
     velocity);
@@ -47,7 +49,7 @@ def run_atlas(
     )  # a bad plug-in: nothing runs
     label = {spec: ident["name"] for spec, ident in identities.items()}
     out.mkdir(parents=True, exist_ok=True)
-    duration = duration_s or (atlas.QUICK_DURATION_S if quick else None)
+    duration = duration_s  # None: each scenario's own length
     axes_run = axes
     axes, maps, passes = atlas.plan(quick, controllers, axes_run, config.robot())
     tuning = atlas.tuning_passes(config.settings(), controllers, axes_run)
@@ -57,7 +59,7 @@ def run_atlas(
         if pt[0] in axes_run
     ]
     stack_jobs = [
-        (a, v, plant, controller, duration or 140.0)
+        (a, v, plant, controller, duration or load_scenario(atlas.SCENARIO).duration_s)
         for controller in controllers
         if controller in atlas_full_stack.CONTROLLERS or _on_the_wire(controller, identities)
         for a, v in points
@@ -100,7 +102,8 @@ def run_atlas(
     results["failed_tasks"] = outcome.failed
     results["setup"] = {
         "scenario": atlas.SCENARIO,
-        "duration_s": duration or 140.0,
+        "trajectories": list(results["trajectories"]),
+        "duration_s": duration,  # None: each scenario's own
         "quick": quick,
         "controllers": list(labels),
         "identities": {label[c]: identities[c] for c in controllers},
@@ -113,10 +116,40 @@ def run_atlas(
         },
     }
     (out / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False) + "\n")
+    judgement.write_points(judgement.point_rows(results["trajectories"], labels), out / "points.csv")
+    spec = {label[c]: c for c in controllers}
+    worst = {c: worst_trace(spec[c], c, results, duration, config) for c in labels}
+    (out / "worst_points.json").write_text(json.dumps(worst, allow_nan=False) + "\n")
     draw_figures(results, out)
     (out / "report.md").write_text(write_report(results, time.perf_counter() - started))
     (out / "summary.md").write_text(write_summary(results))
     return results
+
+
+WORST_SHOWN_S = 10.0  # of the steady-state window, in worst_points.json and its figure
+
+
+def worst_trace(spec: str, name: str, results: dict, duration_s: float | None, config: Configuration) -> dict:
+    """The worst point (judgement.worst_point) of the controller spec, named name in results,
+    rerun traced in the batch engine: its time series over the first WORST_SHOWN_S of the
+    trajectory's steady-state window."""
+    worst = judgement.worst_point(results["trajectories"], name)
+    pt = atlas.point(**{worst["axis"]: worst["value"]})
+    period = dict(pt).pop("sampling_period", atlas.NOMINAL_PERIOD_S)
+    pt = tuple((k, v) for k, v in pt if k != "sampling_period")
+    scenario = load_scenario(worst["trajectory"])
+    row = atlas.run_points(
+        spec, [pt], period_s=period, duration_s=duration_s, settings=config.settings(), robot=config.robot(),
+        scenario=scenario, believed_robot=config.believed_robot(), trace=True,
+    )[0]  # fmt: skip
+    start = scenario.steady_state[0]
+    trace = row["trace"]
+    t = trace["t_s"]
+    if t[-1] < start:  # a run shorter than the window: its last seconds
+        start = max(0.0, t[-1] - WORST_SHOWN_S)
+    keep = (t >= start) & (t < start + WORST_SHOWN_S)
+    shown = {k: [round(float(x), 7) for x in v[keep]] for k, v in trace.items() if k != "heading_error_rad"}
+    return worst | {"trace": shown}
 
 
 def _on_the_wire(spec: str, identities: dict) -> bool:
