@@ -3,10 +3,10 @@ the metrics of model.metrics that every run carries.
 
 A point breaks (our rule; each broken point says why):
 - "diverged": model.metrics.Divergence;
-- "steady-state error": its steady-state RMS position error is over SS_FACTOR times the same
-  controller's at the trajectory's nominal point and over the settling band (so that a
-  controller holding 0.01 mm is not broken at 0.03 mm, and one that never settles into the
-  band breaks at nominal already);
+- "steady-state error": its steady-state RMS position error is outside the settling band and
+  over SS_FACTOR times the same controller's at the trajectory's nominal point, or outside the
+  band where that nominal is outside it too (so that a controller holding 0.01 mm is not broken
+  at 0.03 mm, and one that does not hold the band breaks at nominal already);
 - "heading error": the same for the steady-state heading error and HEADING_BAND_RAD;
 - "saturation": a wheel at the supply voltage in more than SATURATION_LIMIT of the steady-state
   window's samples (a feasible steady state needs none; 2 % leaves room for isolated samples);
@@ -30,10 +30,10 @@ REASONS = ("diverged", "steady-state error", "heading error", "saturation", "osc
 
 
 def _over(value, nominal, band: float) -> bool:
-    if value is None:
+    """Outside the band, and either over SS_FACTOR times nominal or with a nominal outside it too."""
+    if value is None or value <= band:
         return False
-    reference = max(SS_FACTOR * (nominal or 0.0), band)
-    return value > reference
+    return nominal is None or nominal > band or value > SS_FACTOR * nominal
 
 
 def broke_because(m: dict, nominal: dict) -> list[str]:

@@ -392,8 +392,9 @@ def _section_actuator(results: dict) -> list[str]:
 
 
 RULE = (
-    "A point breaks when it diverged, when its steady-state RMS position (heading) error is over "
-    f"{SS_FACTOR:g}× the same controller's at nominal and over the 2 mm (0.01 rad) band, when a wheel "
+    "A point breaks when it diverged, when its steady-state RMS position (heading) error is outside "
+    f"the 2 mm (0.01 rad) band and over {SS_FACTOR:g}× the same controller's at nominal (or that is "
+    "outside the band too), when a wheel "
     f"is at the supply voltage in more than {SATURATION_LIMIT:.0%} of the steady-state window, or when "
     "the wheel-speed error holds a sustained tone (experiments/atlas/judgement.py, model/metrics.py)."
 )
