@@ -4,6 +4,7 @@ of results.json, and two runs write the same results.json."""
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -118,7 +119,28 @@ def test_quick_atlas_writes_every_key_of_results_json(quick):
         for c in controllers:
             for key in ("I_x", "I_y", "max_error", "effort", "saturated", "diverged"):
                 assert len(entry[c][key]) == len(entry["values"]), (axis, c, key)
-            assert set(entry[c]["breaking_point"]) == {"low", "high"}
+            assert set(entry[c]["breaking_point"]) == {"low", "high", "low_because", "high_because"}
+            assert set(entry[c]["breaking_point_indices"]) == {"low", "high"}
+            assert len(entry[c]["broke_because"]) == len(entry["values"])
+    assert list(written["trajectories"]) == list(atlas.TRAJECTORIES)
+    for trajectory, result in written["trajectories"].items():
+        want = {a for a in atlas.AXES if trajectory in atlas.axis_trajectories(a)}
+        assert set(result["axes"]) == want and set(result["nominal"]) == set(controllers)
+    with (out / "points.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    per_controller = sum(
+        len(entry["values"]) for r in written["trajectories"].values() for entry in r["axes"].values()
+    )
+    assert len(rows) == per_controller * len(controllers)
+    assert set(rows[0]) >= {
+        "controller",
+        "trajectory",
+        "axis",
+        "value",
+        "ss_rms_m",
+        "oscillation",
+        "broke_because",
+    }
     for name, entry in written["maps"].items():
         for c in controllers:
             assert len(entry[c]["I_x"]) == len(entry["y_values"])
@@ -129,7 +151,13 @@ def test_quick_atlas_writes_every_key_of_results_json(quick):
         if row["plant"] == "analytic":  # the same model: the engines agree closely
             assert row["I_x"] == pytest.approx(row["batch_I_x"], rel=0.02)
     assert set(written["best"]) == set(atlas.BEST_POINTS)
-    for name in [*(f"axis_{a}" for a in atlas.AXES), *(f"map_{m}" for m in atlas.MAPS)]:
+    names = [
+        *(f"axis_{a}" for a in atlas.AXES),
+        *(f"map_{m}" for m in atlas.MAPS),
+        "scorecard",
+        "worst_points",
+    ]
+    for name in names:
         assert (out / f"{name}.png").stat().st_size > 1000
     (out / "axis_payload.png").unlink()  # redrawn from results.json alone
     redraw = subprocess.run(
@@ -140,7 +168,9 @@ def test_quick_atlas_writes_every_key_of_results_json(quick):
     report = (out / "report.md").read_text()
     for heading in ("What the adaptive level buys", "Breaking points", "At its best", "The full stack"):
         assert heading in report
-    assert "cannot be resolved here" in report  # a quick run says what it cannot answer
+    # 5 s runs end before every steady-state window: the first line says what the atlas cannot answer
+    assert report.startswith("**These runs (5 s) end before the steady-state windows")
+    assert (out / "summary.md").read_text().startswith("**These runs (5 s)")
 
 
 def test_two_atlas_runs_on_different_worker_counts_write_the_same_results(tmp_path):

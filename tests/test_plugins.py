@@ -14,6 +14,7 @@ import sys
 import pytest
 from simhost import REPO, Sim
 
+from experiments.atlas import judgement
 from experiments.atlas import points as atlas
 from experiments.atlas.run import main as atlas_main
 from experiments.atlas.run import run_atlas
@@ -235,14 +236,22 @@ def test_a_bad_plugin_in_the_atlas_is_refused_before_anything_is_written(tmp_pat
     assert "step() must return a Command" in capsys.readouterr().err and not out.exists()
 
 
-def test_the_score_is_the_share_of_values_within_10_percent_of_the_best():
+def test_the_score_is_the_share_of_points_held_then_the_steady_state_error():
+    def cols(ss, broken):
+        return {"ss_rms_m": ss, "broke_because": [["saturation"] if b else [] for b in broken]}
+
     entry = {
         "values": [1.0, 2.0, 3.0, 4.0],
-        "a": {"I_x": [1.0, 1.0, 1.0, 1.0], "I_y": [0.0] * 4, "diverged": [False] * 4},
-        "b": {"I_x": [1.09, 2.0, 0.5, None], "I_y": [0.0] * 4, "diverged": [False] * 4},
-        "c": {"I_x": [0.5, 0.5, 0.5, 0.5], "I_y": [0.0] * 4, "diverged": [True, False, False, False]},
+        "a": cols([1e-4, 1e-4, 1e-4, 1e-4], [False, False, False, True]),
+        "b": cols([2e-4, 2e-4, 2e-4, 2e-4], [False, False, False, True]),
+        "c": cols([1e-5, 1e-5, 1e-5, 1e-5], [True, True, False, False]),
     }
-    assert atlas.axis_score(entry, ("a", "b", "c")) == {"a": 0.25, "b": 0.5, "c": 0.75}
+    scores = judgement.scores({"circle": {"axes": {"payload": entry}}}, ("a", "b", "c"))
+    assert scores["mean"] == {"a": 0.75, "b": 0.75, "c": 0.5}
+    # held alike; against the best that holds at each value: a 1, 1, 10; b 2, 2, 20 (c holds at 3)
+    assert scores["ss_ratio"]["a"] == pytest.approx(10 ** (1 / 3))
+    assert scores["ss_ratio"]["b"] == pytest.approx(2 * 10 ** (1 / 3))
+    assert scores["ranking"] == ["a", "b", "c"]
 
 
 def test_a_policys_identity_hashes_the_users_file_not_only_the_adapters(tmp_path):

@@ -73,14 +73,16 @@ def holds_share(entry: dict, controller: str) -> float:
 
 def ss_ratio(entry: dict, controller: str, controllers: tuple[str, ...]) -> float | None:
     """The geometric mean, over the axis's values where the controller holds, of its steady-state
-    error over the smallest any controller has there (1: always the best); None where it holds
-    nowhere or the runs did not reach steady state."""
+    error over the smallest of the controllers that hold there (1: always the best); None where
+    it holds nowhere or the runs did not reach steady state."""
     logs = []
     for k in range(len(entry["values"])):
         mine = entry[controller]["ss_rms_m"][k]
         if entry[controller]["broke_because"][k] or not mine:
             continue
-        best = min((entry[c]["ss_rms_m"][k] or math.inf) for c in controllers)
+        best = min(
+            (entry[c]["ss_rms_m"][k] or math.inf) for c in controllers if not entry[c]["broke_because"][k]
+        )
         logs.append(math.log(mine / best))
     return math.exp(sum(logs) / len(logs)) if logs else None
 
