@@ -8,17 +8,19 @@ dead link, a refused setting) raises LinkError with the port and the cause in it
 
 from __future__ import annotations
 
+import errno
 import functools
 import os
 import stat
 import time
 from collections.abc import Callable
 from dataclasses import fields
-from typing import Any, TypeVar
+from typing import Any, BinaryIO, TypeVar
 
 import serial
 
 import protocol as p
+from protocol.port_lock import PortBusy, busy, holder_of, lock_port
 
 DEFAULT_BAUD = 115200
 MAX_PENDING = 256  # frames kept unread before the oldest are dropped
@@ -53,12 +55,15 @@ class RobotLink:
         self.port_name = port
         self.baudrate = baudrate
         self.received: bytearray | None = bytearray() if record else None
-        if "://" not in port and os.path.exists(port) and not stat.S_ISCHR(os.stat(port).st_mode):
+        local = "://" not in port  # a device path, not a pyserial URL
+        if local and os.path.exists(port) and not stat.S_ISCHR(os.stat(port).st_mode):
             raise LinkError(f"cannot open {port}: not a serial device (a terminal or pty is needed)")
+        self._lock = _lock(port) if local and os.path.exists(port) else None
         try:
-            self._port = serial.serial_for_url(port, baudrate=baudrate, timeout=0.005, write_timeout=1.0)
-        except (serial.SerialException, ValueError) as exc:
-            raise LinkError(f"cannot open {port}: {exc}") from None
+            self._port = _open(port, baudrate, local)
+        except LinkError:
+            self._unlock()
+            raise
         self.decoder = p.Decoder("host")
         self._seq = 0
         self._pending: list[tuple[int, p.Message]] = []
@@ -69,6 +74,11 @@ class RobotLink:
 
     def close(self) -> None:
         self._port.close()
+        self._unlock()
+
+    def _unlock(self) -> None:
+        if self._lock is not None:
+            self._lock.close()  # releases the port's lock
 
     def wrap_port(self, wrap: Callable[[Any], T]) -> T:
         """Put wrap(the port) in the port's place, so that every byte read or written from now
@@ -216,6 +226,28 @@ class RobotLink:
 
     def stats(self) -> p.Stats:
         return self.request(p.GetStats(), p.Stats)
+
+
+def _lock(port: str) -> BinaryIO:
+    try:
+        return lock_port(port)
+    except PortBusy as exc:
+        raise LinkError(str(exc)) from None
+    except OSError as exc:
+        raise LinkError(f"cannot open {port}: cannot take its lock ({exc})") from None
+
+
+def _open(port: str, baudrate: int, local: bool) -> serial.SerialBase:
+    """The port, opened exclusively when it is a device (pyserial's flock on it)."""
+    extra = {"exclusive": True} if local else {}
+    try:
+        return serial.serial_for_url(port, baudrate=baudrate, timeout=0.005, write_timeout=1.0, **extra)
+    except serial.SerialException as exc:
+        if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):  # another program holds its flock
+            raise LinkError(str(busy(port, holder_of(os.stat(port))))) from None
+        raise LinkError(f"cannot open {port}: {exc}") from None
+    except ValueError as exc:
+        raise LinkError(f"cannot open {port}: {exc}") from None
 
 
 @functools.cache

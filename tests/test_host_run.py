@@ -175,6 +175,35 @@ def test_ctrl_c_stops_saves_and_prints_the_summary(tmp_path):
     assert summary["link"]["mcu_stats"] is not None  # STOP and GET_STATS went through
 
 
+def test_a_second_host_on_a_port_in_use_exits_2_naming_the_first(tmp_path):
+    sim = Sim(tmp_path, "--clock", "realtime", "--scenario", "circle")
+    first = host_run(sim.link, tmp_path / "first", "--duration", "30")
+    try:
+        wait_rows(tmp_path / "first" / "log.csv", 0.5, first)
+        tools = (
+            ["host", "run", "--port", str(sim.link), "--out", str(tmp_path / "second")],
+            ["host.probe", "--port", os.path.realpath(sim.link)],  # the pty the link points to
+            ["protocol.conformance", "--port", str(sim.link)],
+        )
+        for tool in tools:
+            done = subprocess.run(
+                [sys.executable, "-m", *tool], cwd=REPO, capture_output=True, text=True, timeout=60
+            )
+            assert done.returncode == 2, (tool, done.stdout, done.stderr)
+            assert len(done.stderr.splitlines()) == 1, done.stderr
+            assert f"is in use by PID {first.pid} (" in done.stderr, done.stderr
+        assert not (tmp_path / "second").exists()
+        assert first.poll() is None
+        first.send_signal(signal.SIGINT)
+        code, _, err = finish(first, timeout_s=30)
+    finally:
+        first.kill()
+        sim.close()
+    assert code == 130, err
+    summary = json.loads((tmp_path / "first" / "summary.json").read_text())
+    assert summary["events"] == [] and summary["loop"]["reboots"] == 0  # nobody took it over
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

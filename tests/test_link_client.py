@@ -339,3 +339,30 @@ def test_link_opens_a_pty_and_flushes_it():
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_a_second_link_to_a_port_is_refused_whatever_name_it_goes_by(tmp_path):
+    master, slave = os.openpty()
+    alias = tmp_path / "robot"
+    alias.symlink_to(os.ttyname(slave))  # as the emulator's link is
+    try:
+        with RobotLink(str(alias)), pytest.raises(LinkError) as caught:
+            RobotLink(os.ttyname(slave))
+        assert str(caught.value).startswith(f"{os.ttyname(slave)} is in use by PID {os.getpid()} (")
+        assert str(caught.value).endswith("): one host per robot")
+        RobotLink(os.ttyname(slave)).close()  # the lock went with the first link
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_port_another_program_holds_exclusively_is_refused():
+    master, slave = os.openpty()
+    try:
+        # pyserial's own flock on the device, as another program would hold it
+        with serial.Serial(os.ttyname(slave), exclusive=True), pytest.raises(LinkError) as caught:
+            RobotLink(os.ttyname(slave))
+        assert f"is in use by PID {os.getpid()} (" in str(caught.value)
+    finally:
+        os.close(master)
+        os.close(slave)
