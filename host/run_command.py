@@ -6,7 +6,7 @@ plot.png and run.mcap (host/recording/recorder.py; not with --no-record) into th
 the run (everything up to then is saved), 2 bad input or a device that cannot be set up
 (nothing was run), or a controller that commanded a voltage that is not a finite number (the
 run stops there, its motors stopped, everything up to then saved), 130 Ctrl-C and 143 SIGTERM or SIGHUP (the motors are stopped and everything is
-saved).
+saved; more of them meanwhile are held off, and only a third skips the plot).
 """
 
 from __future__ import annotations
@@ -56,14 +56,48 @@ from protocol.link import LinkError, LinkTimeout, RobotLink
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+SIGNALS_SKIPPING_PLOT = 3  # the plot, drawn last, is the one output a third Ctrl-C may cut
+
+
 class Terminated(Exception):
     """SIGTERM or SIGHUP arrived: handled as Ctrl-C is."""
 
 
-def _terminate(signum: int, _frame: object) -> None:
-    for sig in (signal.SIGTERM, signal.SIGHUP):  # once: a second one must not cut the saving short
-        signal.signal(sig, signal.SIG_IGN)
-    raise Terminated(signal.Signals(signum).name)
+class PlotSkipped(Exception):
+    """A third stop signal arrived while the plot was drawn."""
+
+
+class StopSignals:
+    """Ctrl-C, SIGTERM and SIGHUP over a run. The first stops the loop (KeyboardInterrupt or
+    Terminated). From then on, and once the loop has ended for any reason, they are counted and
+    absorbed: the STOP goes out and summary.json and run.mcap are written however often the key
+    is hit. Every wait in there is bounded (`_finish`), so a dead link cannot hang it."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.saving = False  # the loop is over: absorb
+        self.plotting = False
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[StopSignals]:
+        before = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
+        try:
+            yield self
+        finally:
+            for sig, handler in before.items():
+                signal.signal(sig, handler)
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self.count += 1
+        if self.plotting and self.count >= SIGNALS_SKIPPING_PLOT:
+            raise PlotSkipped
+        if self.saving:
+            return
+        self.saving = True
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Terminated(signal.Signals(signum).name)
 
 
 @dataclass(frozen=True)
@@ -144,8 +178,15 @@ def _warn_on_another_scenario(port: str, scenario: str) -> None:
 
 
 def run(args: RunArgs) -> int:
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _terminate)
+    with StopSignals().installed() as signals:
+        try:
+            return _set_up_and_run(args, signals)
+        except Terminated as exc:  # before the loop: nothing to stop or save
+            print(f"host run: {exc}", file=sys.stderr)
+            return EXIT_TERMINATED
+
+
+def _set_up_and_run(args: RunArgs, signals: StopSignals) -> int:
     try:
         setup = load_setup(
             args.config, args.robot, args.trajectory, args.scenario, args.controller, args.overrides
@@ -195,7 +236,8 @@ def run(args: RunArgs) -> int:
         session = start_session(setup, info)
         mcap = stack.enter_context(_mcap_file(out, setup, args, duration, channels)) if args.record else None
         sinks = [sink for sink in (mcap, live) if sink is not None]
-        return _run_session(link, session, setup, duration, out, args, Recording(tapped, mcap, sinks))
+        recording = Recording(tapped, mcap, sinks)
+        return _run_session(link, session, setup, duration, out, args, recording, signals)
 
 
 @dataclass(frozen=True)
@@ -243,7 +285,9 @@ def _mcap_file(out: Path, setup: Setup, args: RunArgs, duration_s: float, channe
         sink.close()
 
 
-def _run_session(link, session, setup, duration, out, args, recording: Recording) -> int:
+def _run_session(
+    link, session, setup, duration, out, args, recording: Recording, signals: StopSignals
+) -> int:
     log = RunLog(out / "log.csv", log_columns(session.controller))
     rows_written = 0  # the rows stay on disk only: an hour is 225,000 of them (about 450 MB)
     events: list[str] = []
@@ -296,6 +340,7 @@ def _run_session(link, session, setup, duration, out, args, recording: Recording
         _finish(link, dead=True)  # a bug in here: the motors still stop, the log stays
         raise
     finally:
+        signals.saving = True
         progress.close()
         log.close()
     if code in (EXIT_FAILED, EXIT_USAGE):  # at once: the saving and the plot take a while
@@ -333,14 +378,12 @@ def _run_session(link, session, setup, duration, out, args, recording: Recording
         outcome_facts = {"outcome": outcome, "samples": str(rows_written), "duration_s": repr(session.t_s)}
         finish_file(recording.mcap, (out / "summary.json").read_bytes(), outcome_facts, session.t_s)
     print(summary_table(summary), flush=True)
-    plotted = False
-    if rows_written:
-        try:
-            title = f"{setup.trajectory.name}, {session.controller.name}: {outcome}"
-            plot_run(read_log(out / "log.csv"), out / "plot.png", title)
-            plotted = True
-        except (KeyboardInterrupt, Terminated):
-            print("host run: the plot was skipped (interrupted)", file=sys.stderr)
+    if signals.count > 1:
+        print(
+            f"host run: {signals.count - 1} more stop signals held off until this was saved", file=sys.stderr
+        )
+    title = f"{setup.trajectory.name}, {session.controller.name}: {outcome}"
+    plotted = rows_written > 0 and _plot(out, title, signals)
     written = [
         "log.csv",
         "summary.json",
@@ -349,6 +392,19 @@ def _run_session(link, session, setup, duration, out, args, recording: Recording
     ]
     print(f"outputs: {display_path(out)}/ ({', '.join(written)})")
     return code
+
+
+def _plot(out: Path, title: str, signals: StopSignals) -> bool:
+    """plot.png, unless a third stop signal came before or while it was drawn."""
+    signals.plotting = True
+    try:
+        if signals.count >= SIGNALS_SKIPPING_PLOT:
+            raise PlotSkipped
+        plot_run(read_log(out / "log.csv"), out / "plot.png", title)
+        return True
+    except PlotSkipped:
+        print("host run: the plot was skipped (interrupted)", file=sys.stderr)
+        return False
 
 
 _OUTCOME_LEVEL = {

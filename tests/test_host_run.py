@@ -15,10 +15,13 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 from simhost import REPO, Sim
 
 import protocol as p
 from host.outputs import read_log
+from host.recording.channels import OUTCOME_METADATA, WIRE_TO_MCU
+from host.recording.payloads import wire_data
 
 REQUIRED_COLUMNS = {"t", "x", "y", "theta", "xr", "yr", "thetar", "e1", "e2", "e3", "vc", "wc"}
 
@@ -173,6 +176,51 @@ def test_ctrl_c_stops_saves_and_prints_the_summary(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "interrupted (Ctrl-C)"
     assert summary["link"]["mcu_stats"] is not None  # STOP and GET_STATS went through
+
+
+def recorded_outcome_and_motor_frames(mcap: Path) -> tuple[dict[str, str], list[str]]:
+    """run.mcap's outcome metadata, and the names of the host's PWM and STOP frames in order."""
+    with mcap.open("rb") as f:
+        reader = make_reader(f)
+        outcome = next(m.metadata for m in reader.iter_metadata() if m.name == OUTCOME_METADATA)
+        sent = b"".join(wire_data(json.loads(m.data)) for _, _, m in reader.iter_messages([WIRE_TO_MCU]))
+    frames = [type(msg).__name__ for _, msg in p.Decoder("mcu").feed(sent)]
+    return outcome, [name for name in frames if name in ("Pwm", "Stop")]
+
+
+@pytest.mark.parametrize(
+    ("sig", "gaps_s"),
+    [
+        (signal.SIGINT, (0.01,)),
+        (signal.SIGINT, (0.2,)),
+        (signal.SIGINT, (0.01, 0.01)),
+        (signal.SIGTERM, (0.01,)),
+    ],
+    ids=["ctrl-c-10ms", "ctrl-c-200ms", "ctrl-c-three", "sigterm-10ms"],
+)
+def test_more_signals_during_the_stop_still_stop_and_save(tmp_path, sig, gaps_s):
+    sim = Sim(tmp_path, "--clock", "lockstep", "--scenario", "circle")
+    out = tmp_path / "out"
+    try:
+        proc = host_run(sim.link, out, "--duration", "3600")
+        wait_rows(out / "log.csv", 2.0, proc)
+        proc.send_signal(sig)
+        for gap_s in gaps_s:
+            time.sleep(gap_s)
+            proc.send_signal(sig)
+        code, stdout, err = finish(proc, timeout_s=60)
+    finally:
+        sim.close()
+    expected = "interrupted (Ctrl-C)" if sig == signal.SIGINT else "terminated (SIGTERM)"
+    assert code == (130 if sig == signal.SIGINT else 143), err
+    assert "I(xr-x)" in stdout and "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == expected
+    assert summary["link"]["mcu_stats"] is not None  # STOP and GET_STATS went through
+    outcome, motor_frames = recorded_outcome_and_motor_frames(out / "run.mcap")
+    assert outcome["outcome"] == expected
+    assert motor_frames[-1] == "Stop" and motor_frames.count("Stop") == 1
+    assert (out / "plot.png").exists() == (len(gaps_s) < 2)  # only a third may skip the plot
 
 
 def test_a_second_host_on_a_port_in_use_exits_2_naming_the_first(tmp_path):
