@@ -70,14 +70,18 @@ class PlotSkipped(Exception):
 
 class StopSignals:
     """Ctrl-C, SIGTERM and SIGHUP over a run. The first stops the loop (KeyboardInterrupt or
-    Terminated). From then on, and once the loop has ended for any reason, they are counted and
-    absorbed: the STOP goes out and summary.json and run.mcap are written however often the key
-    is hit. Every wait in there is bounded (`_finish`), so a dead link cannot hang it."""
+    Terminated), though not inside the writing of a row (held): a stop that cut a run.mcap
+    record in half would leave a file no reader gets through. From then on, and once the loop
+    has ended for any reason, they are counted and absorbed: the STOP goes out and summary.json
+    and run.mcap are written however often the key is hit. Every wait in there is bounded
+    (`_finish`), so a dead link cannot hang it."""
 
     def __init__(self) -> None:
         self.count = 0
         self.saving = False  # the loop is over: absorb
         self.plotting = False
+        self._holding = False
+        self._pending: int | None = None  # a signal that came while held
 
     @contextlib.contextmanager
     def installed(self) -> Iterator[StopSignals]:
@@ -88,12 +92,29 @@ class StopSignals:
             for sig, handler in before.items():
                 signal.signal(sig, handler)
 
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """Around writes a stop must not cut in half: a signal meanwhile acts when they are done."""
+        self._holding = True
+        try:
+            yield
+        finally:
+            self._holding = False
+        if self._pending is not None:
+            self._stop(self._pending)
+
     def _on_signal(self, signum: int, _frame: object) -> None:
         self.count += 1
         if self.plotting and self.count >= SIGNALS_SKIPPING_PLOT:
             raise PlotSkipped
-        if self.saving:
+        if self.saving or self._pending is not None:
             return
+        if self._holding:
+            self._pending = signum
+            return
+        self._stop(signum)
+
+    def _stop(self, signum: int) -> None:
         self.saving = True
         if signum == signal.SIGINT:
             raise KeyboardInterrupt
@@ -296,11 +317,12 @@ def _run_session(
 
     def on_row(row: dict[str, float]) -> None:
         nonlocal rows_written
-        log.write(row)
-        rows_written += 1
-        if recorder is not None:
-            recorder.on_row(row)
-        progress.update(row["t"], lambda: health(row))
+        with signals.held():
+            log.write(row)
+            rows_written += 1
+            if recorder is not None:
+                recorder.on_row(row)
+            progress.update(row["t"], lambda: health(row))
 
     def health(row: dict[str, float]) -> str:
         err = math.hypot(row["xr"] - row["x"], row["yr"] - row["y"])
@@ -311,11 +333,12 @@ def _run_session(
         )
 
     def on_event(message: str) -> None:
-        log.flush()  # what follows (a reboot's handling) may take long on a noisy line
-        events.append(message)
-        progress.stream.write(f"\nhost run: {message}\n")
-        if recorder is not None:
-            recorder.on_event(message)
+        with signals.held():
+            log.flush()  # what follows (a reboot's handling) may take long on a noisy line
+            events.append(message)
+            progress.stream.write(f"\nhost run: {message}\n")
+            if recorder is not None:
+                recorder.on_event(message)
 
     loop = ControlLoop(link, session, setup.settings.loop, on_row, on_event)
     if recording.sinks:

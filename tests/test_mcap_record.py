@@ -19,7 +19,7 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from simhost import REPO, Sim
-from test_host_run import host_run, wait_rows
+from test_host_run import host_run, recorded_outcome_and_motor_frames, wait_rows
 
 from host.control.gains import load_settings
 from host.control.registry import make_controller
@@ -194,6 +194,30 @@ def test_replay_of_the_recorded_run_is_identical(circle):
     r = host("replay", str(circle / "run.mcap"))
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == f"identical: {SAMPLES_140_S:,} commands"
+
+
+@pytest.fixture(scope="module")
+def interrupted(tmp_path_factory):
+    """A lockstep run stopped by Ctrl-C: its host read SAMPLEs it never answered."""
+    tmp = tmp_path_factory.mktemp("interrupted")
+    sim = Sim(tmp, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
+    try:
+        proc = host_run(sim.link, tmp / "out", "--duration", "3600")
+        wait_rows(tmp / "out" / "log.csv", 2.0, proc)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        sim.close()
+    assert proc.returncode == 130, err
+    return tmp / "out"
+
+
+def test_replay_of_a_run_stopped_by_ctrl_c_stops_where_its_commands_stop(interrupted):
+    r = host("replay", str(interrupted / "run.mcap"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    _, motor_frames = recorded_outcome_and_motor_frames(interrupted / "run.mcap")
+    # the log may lack the last command's row: the Ctrl-C can come between the two
+    assert r.stdout.strip() == f"identical: {motor_frames.count('Pwm'):,} commands"
 
 
 def test_a_what_if_replay_with_a_changed_gain_exits_0_and_shows_the_first_affected_sample(circle, tmp_path):

@@ -2,9 +2,10 @@
 
 The recorded MCU -> host chunks are fed, in order and one per read, to a RobotLink in place of its
 port, and the host's own ControlLoop, session and controller answer them: the same code as the
-run, so with the same code and config every PWM comes out as recorded. The replay does not wait:
-where the run's host timed out waiting (an MCU reboot, a HELLO asked again after damage on the
-wire) it goes on at once, and may differ from there on. The robot's motion is the recorded one,
+run, so with the same code and config every PWM comes out as recorded. It stops after as many
+commands as were recorded. The replay does not wait: where the run's host timed out waiting (an
+MCU reboot, a HELLO asked again after damage on the wire) it goes on at once, and may differ
+from there on. The robot's motion is the recorded one,
 so with --controller, --config or --set the new commands say what that controller would have commanded
 at each recorded state, not where it would have driven the robot.
 
@@ -38,6 +39,11 @@ from protocol.link import LinkError, RobotLink
 
 EXIT_OK, EXIT_DIFFERENT, EXIT_USAGE = 0, 1, 2
 END_OF_RECORDING = "end of the recording"
+
+
+class AllAnswered(Exception):
+    """The replay has answered as many SAMPLEs as the recorded host did. It stops there: a host
+    stopped by Ctrl-C (or killed) read SAMPLEs it never answered, and those are in the recording."""
 
 
 class RecordedPort:
@@ -107,22 +113,32 @@ def replay(args: ReplayArgs) -> int:
         return _usage(
             f"controller {setup.controller.name!r} needs a velocity measurement, which a run does not have"
         )
+    recorded = pwms(b"".join(data for _, data in recording.chunks(WIRE_TO_MCU)))
+    if not recorded:
+        return _usage(f"{args.mcap}: the recording has no commands to replay")
     link = RobotLink("loop://")  # any port will do: it is replaced at once
     link.port_name = str(args.mcap)
     chunks = (data for _, data in recording.chunks(WIRE_TO_HOST))
     port = link.wrap_port(lambda _loopback: RecordedPort(chunks))
     rows: list[dict[str, float]] = []
+
+    def on_row(row: dict[str, float]) -> None:
+        rows.append(row)
+        if len(rows) == len(recorded):
+            raise AllAnswered
+
     try:
         session = start_session(setup, hello(link))
-        ControlLoop(link, session, setup.settings.loop, rows.append).run(
+        ControlLoop(link, session, setup.settings.loop, on_row).run(
             float(recording.facts["requested_duration_s"])
         )
+    except AllAnswered:
+        pass
     except LinkDead as exc:
         if not port.exhausted:  # cannot happen: a recorded port never falls silent before its end
             return _usage(f"the replay stopped early: {exc}")
     except LinkError as exc:
         return _usage(f"the recording cannot be replayed: {exc}")
-    recorded = pwms(b"".join(data for _, data in recording.chunks(WIRE_TO_MCU)))
     replayed = pwms(bytes(port.written))
     what_if = args.what_if
     out = args.out
