@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -148,8 +149,35 @@ def test_a_host_killed_with_sigkill_leaves_a_file_readable_to_within_1_s_of_the_
     t_csv = float(csv_rows[-2].split(",")[6])  # the last complete row's t
     t_mcap = max(m.log_time for m in messages) / 1e9
     assert t_mcap >= t_csv - 1.0
+    assert_salvaged(out, tmp_path)
+
+
+def assert_salvaged(out: Path, tmp_path: Path) -> None:
+    """export and replay read out/run.mcap, cut off, up to the cut and say how much they got."""
     r = host("export", str(out / "run.mcap"), "--csv", str(tmp_path / "x.csv"))
-    assert r.returncode == 2 and "cut off before its end" in r.stderr and r.stderr.count("\n") == 1
+    assert r.returncode == 0, r.stderr
+    note = re.fullmatch(
+        r"host export: warning: \S+: (?:cut off before its end \(was the host killed\?\)|damaged or cut "
+        r"off inside a record \(.*\)); read up to there: ([\d,]+) samples, to t = [\d.]+ s\n",
+        r.stderr,
+    )
+    assert note, r.stderr
+    samples = int(note[1].replace(",", ""))
+    assert r.stdout == f"{tmp_path / 'x.csv'}: {samples:,} rows\n" and samples > 100
+    exported = (tmp_path / "x.csv").read_bytes()
+    assert (out / "log.csv").read_bytes().startswith(exported)  # the log's rows, up to the cut
+    r = host("replay", str(out / "run.mcap"))
+    assert r.returncode == 0 and r.stdout == f"identical: {samples:,} commands\n", r.stdout + r.stderr
+    assert r.stderr.startswith("host replay: warning: ") and r.stderr.count("\n") == 1, r.stderr
+
+
+def test_half_a_recording_is_read_up_to_the_cut(circle, tmp_path):
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    whole = (circle / "run.mcap").read_bytes()
+    (cut / "run.mcap").write_bytes(whole[: len(whole) // 2])
+    (cut / "log.csv").write_bytes((circle / "log.csv").read_bytes())
+    assert_salvaged(cut, tmp_path)
 
 
 def _foreign(path: Path) -> None:
@@ -169,7 +197,6 @@ def _foreign(path: Path) -> None:
         (lambda p, _: p.write_text("not mcap"), "not an MCAP file"),
         (lambda p, _: p.write_bytes(b""), "not an MCAP file"),
         (lambda p, _: _foreign(p), "not a recording of `python -m host run`"),
-        (lambda p, good: p.write_bytes(good.read_bytes()[: good.stat().st_size // 2]), "cut off"),
     ],
 )
 def test_a_bad_file_gets_one_line_and_exit_2(circle, tmp_path, command, make, message):

@@ -22,6 +22,7 @@ def export_csv(mcap: Path, out: Path) -> int:
     except RecordingError as exc:
         print(f"host export: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    recording.warn_if_cut("export")
     try:
         log = RunLog(out, recording.facts["columns"].split(","))
     except OSError as exc:

@@ -1,15 +1,18 @@
 """A run.mcap read back, for `host replay` and `host export`, with the mcap package's stream reader
 (every record in file order: the order the host wrote them in).
 
-Anything but a complete recording of ours is a RecordingError with one line saying what it is:
-a missing file, a file that is not MCAP, an MCAP file from something else, one cut off before
-its end (a killed host: any MCAP reader still reads what it holds), or one damaged inside.
+A missing file, a file that is not MCAP or an MCAP file from something else is a RecordingError
+with one line saying what it is. A recording of ours cut off before its end (a host killed with
+SIGKILL: no footer, no summary, the last record unfinished) or damaged inside is read up to
+there: the stream reader needs no footer, unlike the mcap package's make_reader, SeekingReader
+and NonSeekingReader, which give nothing from such a file. Its `cut` then says how much it got.
 """
 
 from __future__ import annotations
 
 import json
 import struct
+import sys
 from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +41,11 @@ class Recording:
     facts: dict[str, str]  # the run's metadata (channels.RUN_METADATA)
     attachments: dict[str, bytes]
     messages: dict[str, list[Message]] = field(default_factory=dict)  # by topic, as written
+    cut: str | None = None  # the file ended early: why, and what was read of it
+
+    def warn_if_cut(self, command: str) -> None:
+        if self.cut is not None:
+            print(f"host {command}: warning: {self.path}: {self.cut}", file=sys.stderr, flush=True)
 
     def json(self, topic: str) -> list[dict]:
         return [json.loads(m.data) for m in self.messages.get(topic, [])]
@@ -64,7 +72,7 @@ def _read(path: Path, f, topics: set[str]) -> Recording:
     messages: dict[str, list[Message]] = {t: [] for t in topics}
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
-    ended = False
+    ended, damage = False, None
     try:
         for record in StreamReader(f, record_size_limit=RECORD_LIMIT_BYTES).records:
             if isinstance(record, Message):
@@ -82,22 +90,27 @@ def _read(path: Path, f, topics: set[str]) -> Recording:
     except EndOfFile:
         pass
     except PARSE_ERRORS as exc:
-        if RUN_METADATA in metadata:  # ours, so damaged or cut inside a record
-            raise RecordingError(f"{path}: damaged or cut off ({exc}); {_readable(messages)}") from None
-        raise RecordingError(f"{path}: not a readable MCAP file ({exc})") from None
+        if RUN_METADATA not in metadata:
+            raise RecordingError(f"{path}: not a readable MCAP file ({exc})") from None
+        damage = exc  # ours, so damaged or cut inside a record: what came before it stands
     facts = metadata.get(RUN_METADATA)
     if facts is None or facts.get("format") != RUN_FORMAT:
         raise RecordingError(
             f"{path}: an MCAP file, but not a recording of `python -m host run` (no {RUN_METADATA} metadata)"
         )
-    if not ended:
-        raise RecordingError(f"{path}: cut off before its end (was the host killed?); {_readable(messages)}")
-    return Recording(path, facts, attachments, messages)
+    recording = Recording(path, facts, attachments, messages)
+    if damage is not None:
+        recording.cut = f"damaged or cut off inside a record ({damage}); {_read_up_to_there(messages)}"
+    elif not ended:
+        recording.cut = f"cut off before its end (was the host killed?); {_read_up_to_there(messages)}"
+    return recording
 
 
-def _readable(messages: dict[str, list[Message]]) -> str:
-    """What a cut-off file still holds, for its error message."""
+def _read_up_to_there(messages: dict[str, list[Message]]) -> str:
+    """How much of a cut-off file was read."""
     rows = messages.get(CONTROLLER)
+    if rows is None:
+        return "read up to there"
     if not rows:
-        return "any MCAP reader reads what it holds"
-    return f"any MCAP reader reads what it holds ({len(rows):,} samples, to t = {rows[-1].log_time / NS_PER_S:.3f} s)"
+        return "read up to there: no samples"
+    return f"read up to there: {len(rows):,} samples, to t = {rows[-1].log_time / NS_PER_S:.3f} s"

@@ -3,8 +3,8 @@ time; here the publish time is the wall clock).
 
 Messages go into zstd chunks, and a chunk is closed and flushed to the file once it holds
 FLUSH_EVERY_S of wall time or of run time, whichever comes first: a host killed at any moment
-leaves a file whose closed chunks, all but the last FLUSH_EVERY_S or so, any MCAP reader can read
-without the summary (Foxglove too, by scanning).
+leaves a file whose closed chunks hold all but the last FLUSH_EVERY_S or so. A stream reader
+reads them without the summary (the mcap package's StreamReader; not its make_reader).
 
 The writer keeps one chunk index per chunk for the summary, about 1 KB each, which would grow an
 hour's run by 7-9 MB; here each goes to an unnamed temporary file as its chunk closes, and comes

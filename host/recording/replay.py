@@ -109,6 +109,7 @@ def replay(args: ReplayArgs) -> int:
         setup = _setup(recording, args)
     except (RecordingError, ConfigError, ValueError) as exc:
         return _usage(exc)
+    recording.warn_if_cut("replay")
     if setup.controller.needs_velocity:
         return _usage(
             f"controller {setup.controller.name!r} needs a velocity measurement, which a run does not have"

@@ -63,6 +63,7 @@ def to_device(mcap: Path, port: str, baud: int) -> int:
         recording = read_recording(mcap, {WIRE_TO_HOST, WIRE_TO_MCU})
     except RecordingError as exc:
         return _usage(exc)
+    recording.warn_if_cut("replay")
     sends = recording.chunks(WIRE_TO_MCU)
     if not sends:
         return _usage(f"{mcap}: the recording has no host -> MCU bytes")
