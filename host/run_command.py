@@ -329,7 +329,7 @@ def _run_session(
         st = loop.stats
         return (
             f"t {row['t']:6.1f}/{duration:g} s  |e| {err:.4f} m  lost {st.lost_samples}  "
-            f"late {st.late_flags}  reboots {len(st.reboots)}"
+            f"flagged late {st.late_flags}  reboots {len(st.reboots)}"
         )
 
     def on_event(message: str) -> None:
@@ -478,15 +478,17 @@ def summary_table(s: dict) -> str:
         f"  samples                {tr['samples']}",
         f"  SAMPLE inter-arrival   {ms(lp['inter_arrival_ms'])}",
         f"  response latency       {ms(lp['latency_ms'])}",
-        f"  missed samples         {lp['lost_samples']} lost (tick gaps), {ln['skipped_samples']} read late and skipped, reboots {lp['reboots']}",
-        f"  SAMPLE flags           late {lp['late_flags']}, watchdog {lp['watchdog_flags']}, clamped {lp['clamped_flags']}",
-        f"  host receive           {dec['rx_frames']} frames, {dec['errors']} errors, {dec['lost_frames']} lost (seq)",
+        f"  SAMPLEs unanswered     {lp['lost_samples']} lost (tick gaps), {ln['skipped_samples']} read late and "
+        f"skipped (a newer one waiting), reboots {lp['reboots']}",
+        f"  SAMPLEs flagged        late {lp['late_flags']} (after a late PWM), watchdog {lp['watchdog_flags']}, "
+        f"clamped {lp['clamped_flags']}",
+        f"  host receive           {dec['rx_frames']} frames, {dec['errors']} errors, {dec['lost_frames']} lost (seq gaps)",
     ]
     mcu = ln["mcu_stats"]
     if mcu is not None:
         lines.append(
-            f"  MCU STATS              rx {mcu['rx_frames']}, crc {mcu['crc_errors']}, framing "
-            f"{mcu['framing_errors']}, overruns {mcu['overruns']}, late {mcu['late_commands']}, "
+            f"  MCU STATS since boot   rx {mcu['rx_frames']}, crc {mcu['crc_errors']}, framing "
+            f"{mcu['framing_errors']}, overruns {mcu['overruns']}, late PWMs {mcu['late_commands']}, "
             f"watchdog trips {mcu['watchdog_trips']}"
         )
     return "\n".join(lines)

@@ -72,6 +72,23 @@ def test_full_stack_tracks_the_papers_circle(circle_run):
     assert (folder / "plot.png").stat().st_size > 10_000
 
 
+COUNTERS = (
+    "lost (tick gaps)",
+    "read late and skipped",
+    "SAMPLEs flagged",
+    "late PWMs",
+    "MCU STATS since boot",
+)
+
+
+def test_every_counter_of_the_summary_is_defined_in_the_hosts_readme(circle_run):
+    _, out, _, _ = circle_run
+    readme = (REPO / "host" / "README.md").read_text()
+    defined = readme[readme.index("## The counters") : readme.index("## Recording")]
+    for counter in COUNTERS:
+        assert counter in out and counter in defined, counter
+
+
 def test_log_has_the_columns_and_bounded_weights(circle_run):
     _, _, _, folder = circle_run
     rows = read_log(folder / "log.csv")
