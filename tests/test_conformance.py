@@ -16,9 +16,10 @@ from simhost import REPO, Host, Sim
 
 import protocol as p
 from protocol.conformance import NAMES
-from protocol.conformance.harness import BOOT_SETTINGS
+from protocol.conformance.harness import BOOT_SETTINGS, Device
+from protocol.conformance.session import Stream
 from protocol.conformance.watchdog import zero_rich_noise
-from protocol.link import LinkTimeout, count_delta
+from protocol.link import DEFAULT_BAUD, LinkTimeout, count_delta
 
 _spec = importlib.util.spec_from_file_location("variants", REPO / "firmware" / "tests" / "variants.py")
 variants = sys.modules["variants"] = importlib.util.module_from_spec(_spec)
@@ -166,3 +167,22 @@ def test_a_firmware_that_hangs_is_reset_by_the_wdt_and_the_host_configures_it_ag
         host.stop()
     finally:
         sim.close()
+
+
+def test_a_pwm_after_a_backlog_of_samples_is_observed_within_periods(tmp_path):
+    """A checker held up (a loaded machine) while an unanswered lockstep stream followed the wall
+    clock finds SAMPLEs queued. A PWM to the oldest is never reflected before they are all read,
+    so observe answers the newest: the PWM is seen within periods, however long the hold-up."""
+    sim = Sim(tmp_path, "--clock", "lockstep")
+    try:
+        with Device.open(str(sim.link), DEFAULT_BAUD) as dev:
+            dev.settle()
+            s = Stream(dev, 20, 50)
+            s.step()
+            s.wait(3)  # unanswered: after 1 s the emulator follows the wall clock
+            time.sleep(0.3)  # held up: 15 more SAMPLEs queue
+            status = s.observe(0, 0)
+            s.close()
+    finally:
+        sim.close()
+    assert not status & p.STATUS_LATE

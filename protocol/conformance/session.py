@@ -87,24 +87,37 @@ class Stream:
         self.steps.append(step)
         return step
 
-    def observe(self, duty_r: int = 0, duty_l: int = 0, sample_seq: int | None = None, tries: int = 4) -> int:
-        """Status the MCU reports right after this PWM (retried while a slow host missed it)."""
-        for _ in range(tries):
+    def observe(
+        self, duty_r: int = 0, duty_l: int = 0, sample_seq: int | None = None, periods: int = 4
+    ) -> int:
+        """Status the MCU reports right after this PWM, retried for up to `periods` SAMPLEs while
+        a slow host missed it. Each try answers the newest SAMPLE received: one that came while the
+        suite was held up is older than the MCU's latest, and a PWM to it is late and is not
+        reflected before the SAMPLEs queued behind it are read."""
+        for _ in range(periods):
+            self._catch_up()
             step = self.step(duty_r, duty_l, sample_seq)
             if step.status is not None:
                 return step.status
-        raise CheckFailed(f"no SAMPLE reflected the PWM in {tries} tries (applied_seq never matched)")
+        raise CheckFailed(f"no SAMPLE reflected the PWM in {periods} periods (applied_seq never matched)")
+
+    def _catch_up(self) -> None:
+        """Read every frame already waiting; the newest SAMPLE becomes the current one."""
+        while (frame := self.dev.link.poll(object)) is not None:
+            self._record(*frame)
+            if isinstance(frame[1], p.Sample):
+                self.current = frame
 
     def wait(self, ticks: int, until: Callable[[p.Sample], bool] | None = None) -> list[p.Sample]:
-        """Stop answering; collect SAMPLEs for `ticks` periods (or until `until` holds)."""
+        """Stop answering; collect SAMPLEs for `ticks` periods (or until `until` holds). Counted
+        in SAMPLEs, not seconds: an unanswered lockstep emulator waits 1 s, then follows the wall
+        clock, which a loaded machine runs slow; each SAMPLE may take SAMPLE_S."""
         start = self.current[1].tick
         got = [self.current[1]]
-        # A lockstep emulator waits 1 s for the answer, then follows the wall clock.
-        end = time.monotonic() + 1.5 + 3 * ticks * self.period_ms / 1000.0
         while tick_delta(start, got[-1].tick) < ticks:
             if until is not None and until(got[-1]):
                 break
-            self.current = self.next_sample(max(0.1, end - time.monotonic()))
+            self.current = self.next_sample()
             got.append(self.current[1])
         return got
 
