@@ -87,19 +87,19 @@ class Stream:
         self.steps.append(step)
         return step
 
-    def observe(
-        self, duty_r: int = 0, duty_l: int = 0, sample_seq: int | None = None, periods: int = 4
-    ) -> int:
-        """Status the MCU reports right after this PWM, retried for up to `periods` SAMPLEs while
-        a slow host missed it. Each try answers the newest SAMPLE received: one that came while the
-        suite was held up is older than the MCU's latest, and a PWM to it is late and is not
-        reflected before the SAMPLEs queued behind it are read."""
-        for _ in range(periods):
+    def observe(self, duty_r: int = 0, duty_l: int = 0, sample_seq: int | None = None, tries: int = 4) -> int:
+        """Status the MCU reports right after this PWM, on time; tried again while a slow host
+        missed the period. Each try answers the newest SAMPLE received (a stream left
+        unanswered runs on: a lockstep emulator on the wall clock), and a try that came late
+        reads on until the MCU shows the PWM, so that the next one answers the MCU's newest
+        SAMPLE: however far behind the suite was, it catches up in periods, not seconds."""
+        for _ in range(tries):
             self._catch_up()
             step = self.step(duty_r, duty_l, sample_seq)
             if step.status is not None:
                 return step.status
-        raise CheckFailed(f"no SAMPLE reflected the PWM in {periods} periods (applied_seq never matched)")
+            self._read_until_applied(step.sample_seq)
+        raise CheckFailed(f"no SAMPLE reflected the PWM in {tries} tries (applied_seq never matched)")
 
     def _catch_up(self) -> None:
         """Read every frame already waiting; the newest SAMPLE becomes the current one."""
@@ -107,6 +107,13 @@ class Stream:
             self._record(*frame)
             if isinstance(frame[1], p.Sample):
                 self.current = frame
+
+    def _read_until_applied(self, sample_seq: int) -> None:
+        """SAMPLEs, for up to watchdog_periods, until one's applied_seq is sample_seq."""
+        for _ in range(self.watchdog_periods):
+            if self.current[1].applied_seq == sample_seq:
+                return
+            self.current = self.next_sample()
 
     def wait(self, ticks: int, until: Callable[[p.Sample], bool] | None = None) -> list[p.Sample]:
         """Stop answering; collect SAMPLEs for `ticks` periods (or until `until` holds). Counted
