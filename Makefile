@@ -196,6 +196,7 @@ SCENARIO   ?= $(TRAJECTORY)
 CONFIG_ARGS = $(if $(CONFIG),--config $(CONFIG)) $(if $(ROBOT),--robot $(ROBOT)) $(foreach s,$(SET),--set '$(s)')
 EMU_CONFIG_ARGS = $(if $(ROBOT),--robot $(ROBOT)) $(foreach s,$(filter robot.% motor.% encoder.%,$(SET)),--set '$(s)')
 run: $(STAMP) $(SIM)
+	@$(PY) -m model.scenario --what trajectory $(TRAJECTORY)
 	$(PY) -m sim_mcu.with_host --clock $(CLOCK) --plant $(PLANT) --scenario $(SCENARIO) $(EMU_CONFIG_ARGS) -- \
 	  $(PY) -m host run --port {port} --trajectory $(TRAJECTORY) --scenario $(SCENARIO) \
 	  --controller $(CONTROLLER) --duration $(DURATION) $(if $(OUT),--out $(OUT)) \

@@ -38,7 +38,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--controller",
         default="proposed",
-        help=f"one of {', '.join(CONTROLLERS)}, or a plug-in: module:factory, path/to/file.py:factory",
+        help=f"one of {', '.join(CONTROLLERS)}, or a plug-in: module:factory, path/to/file.py[:factory] (default make_controller)",
     )
     run.add_argument(
         "--scenario",

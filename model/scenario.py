@@ -5,10 +5,12 @@ simulators alike."""
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar, Literal
 
+from .cli import OneLineParser, UsageError
 from .config_file import REPO_ROOT, ConfigError, TomlTable, did_you_mean, display_path, read_toml
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
@@ -476,3 +478,24 @@ def _check_start_pose(table: TomlTable, reference: Reference, pose: InitialPose)
             f"match the start of the {reference.kind} reference, "
             f"({want.x_m!r}, {want.y_m!r}, {want.theta_rad!r})"
         )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m model.scenario [--what trajectory] NAME ...`: exit 2 with one line unless each
+    NAME loads as a scenario. `make run` asks it before it starts the emulator, which would
+    report a misspelt TRAJECTORY as an unknown scenario of its own."""
+    parser = OneLineParser(prog="python -m model.scenario")
+    parser.add_argument("--what", default="scenario", help="what the names are, for the message")
+    parser.add_argument("names", nargs="+", metavar="NAME")
+    try:
+        args = parser.parse_args(argv)
+        for name in args.names:
+            load_scenario(name, args.what)
+    except (UsageError, ConfigError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -32,13 +32,22 @@ from sim_mcu.pty_link import LinkError, PtyLink
 def _parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="python -m sim_mcu", description=__doc__.split("\n\n")[0])
     p.add_argument("--link", type=Path, required=True, help="symlink to create for the pty, e.g. /tmp/robot")
-    p.add_argument("--plant", default="analytic", help=f"simulated robot: {', '.join(PLANT_KINDS)}")
+    p.add_argument(
+        "--plant", default="analytic", help=f"simulated robot: {', '.join(PLANT_KINDS)} (default analytic)"
+    )
     p.add_argument(
         "--plant-config", type=Path, help="non-idealities of --plant pymunk (default config/pymunk.toml)"
     )
-    p.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"))
+    p.add_argument(
+        "--clock",
+        default="realtime",
+        choices=("realtime", "lockstep"),
+        help="virtual time follows the wall clock, or waits for each SAMPLE's answer (default realtime)",
+    )
     p.add_argument("--baud", type=int, default=115200, help="the host side's line rate (default 115200)")
-    p.add_argument("--scenario", default="circle", help="scenario name in scenarios/ or a .toml path")
+    p.add_argument(
+        "--scenario", default="circle", help="scenario name in scenarios/ or a .toml path (default circle)"
+    )
     p.add_argument("--slot", type=Path, default=DEFAULT_SLOT, help="flash slot folder (default build/flash)")
     p.add_argument("--eeprom", type=Path, help="data EEPROM image file (default LINK.eeprom)")
     p.add_argument("--robot", type=Path, help="robot parameter file (default config/robot.toml)")

@@ -66,3 +66,19 @@ def test_paper_atlas_and_sweep_take_a_tls_scheduler_and_its_files():
         assert "--tls-" not in _dry(target)
     text = subprocess.run(["make", "help"], cwd=REPO, capture_output=True, text=True, timeout=60).stdout
     assert all(v in text for v in ("TLS_CA=", "TLS_CERT=", "TLS_KEY="))
+
+
+def test_a_misspelt_trajectory_gets_the_trajectory_error_before_the_emulator_starts():
+    lines = _dry("run", "TRAJECTORY=cirlce").splitlines()
+    check = lines.index(".venv/bin/python -m model.scenario --what trajectory cirlce")
+    assert check < next(k for k, line in enumerate(lines) if "-m sim_mcu.with_host" in line)
+    r = subprocess.run(
+        [".venv/bin/python", "-m", "model.scenario", "--what", "trajectory", "cirlce"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2
+    assert r.stderr.startswith("error: unknown trajectory 'cirlce'; did you mean 'circle'?")
+    assert r.stderr.count("\n") == 1

@@ -22,12 +22,14 @@ from mcap.writer import CompressionType, Writer
 from simhost import REPO, Sim
 from test_host_run import host_run, recorded_outcome_and_motor_frames, wait_rows
 
+import protocol as p
 from host.control.gains import load_settings
 from host.control.registry import make_controller
 from host.outputs import read_log
 from host.recording.layout import LAYOUT_FILE, layout_json
 from host.recording.mcap_reader import PARSE_ERRORS
 from host.recording.mcap_writer import FastMessages, spill_chunk_indexes
+from host.recording.replay import _summarise
 from host.session import ControlSession
 from model.robot import load_robot
 from model.scenario import load_scenario
@@ -349,3 +351,8 @@ def test_fast_messages_give_the_same_file_byte_for_byte(chunk_size):
     fast, _ = _chunked_file(spill=True, fast=True, chunk_size=chunk_size)
     assert fast == plain
     assert sum(1 for _ in make_reader(io.BytesIO(fast)).iter_messages()) == 1000
+
+
+def test_a_what_if_summary_says_1_step_not_1_steps(capsys):
+    _summarise([p.Pwm(1, 10, 10)], [p.Pwm(1, 11, 10)], [{"t": 0.0}], 0, "pi")
+    assert "largest duty difference: 1 step at t = 0.000 s (command 1)" in capsys.readouterr().out

@@ -21,7 +21,7 @@ from experiments.batch import Fleet, run_batch
 from experiments.simulate import simulate
 from experiments.spec_sweep import run_spec_sweep
 from host.control.gains import load_settings
-from host.control.plugins import PluginError, identity, resolve
+from host.control.plugins import PluginError, identity, is_spec, resolve
 from host.control.registry import make_controller
 from host.outputs import read_log
 from model.robot import load_robot
@@ -275,3 +275,9 @@ def test_a_sweep_spec_runs_a_plugin_beside_a_builtin(tmp_path):
     rows = run_spec_sweep(spec, tmp_path / "out", workers=1)["rows"]
     assert {r["controller"] for r in rows} == {"pi", resolve(MINIMAL)}
     assert all(r["I_x"] is not None and r["I_x"] > 0 for r in rows)
+
+
+def test_a_file_named_without_a_factory_gets_make_controller():
+    bare = KANAYAMA.removesuffix(":make_controller")
+    assert is_spec(bare) and resolve(bare) == resolve(KANAYAMA)
+    assert type(make_controller(bare, ROBOT, SETTINGS)) is type(make_controller(KANAYAMA, ROBOT, SETTINGS))

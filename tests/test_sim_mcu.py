@@ -370,3 +370,12 @@ def test_a_truncated_image_is_refused_by_the_programmer(tmp_path):
 def test_in_process_runs_use_the_firmwares_full_duty():
     hal = (REPO / "firmware" / "hal.h").read_text()
     assert f"#define HAL_PWM_MAX {PWM_MAX} " in hal
+
+
+def test_help_shows_the_defaults_of_plant_clock_and_scenario():
+    r = subprocess.run(
+        [sys.executable, "-m", "sim_mcu", "--help"], cwd=REPO, capture_output=True, text=True, timeout=60
+    )
+    text = " ".join(r.stdout.split())
+    for default in ("(default analytic)", "(default realtime)", "(default circle)"):
+        assert default in text, default

@@ -3,6 +3,7 @@ written in host/control/interface.py):
 
     package.module:factory        a module on the Python path
     path/to/file.py:factory       a file, relative to the current folder or absolute
+    path/to/file.py               the same, with the factory make_controller
     NAME                          an entry point of the group neuro_robot.controllers, which an
                                   installed package declares ([project.entry-points."neuro_robot.controllers"])
 
@@ -39,6 +40,7 @@ from model.robot import RobotParams
 from model.trajectory import RefPoint
 
 ENTRY_POINT_GROUP = "neuro_robot.controllers"
+DEFAULT_FACTORY = "make_controller"  # a file named without :factory
 PROBE = Measurement(0.0, 0.0, (0.0, 0.0, 0.0), 0.0, 0.0, RefPoint(0.0, 0.0, 0.0, 0.05, 0.0), (0.0, 0.0))
 
 
@@ -47,8 +49,14 @@ class PluginError(ValueError):
 
 
 def is_spec(name: str) -> bool:
-    """True for a module or file spec (it has a colon) or an installed entry point's name."""
-    return ":" in name or name in entry_point_names()
+    """True for a module or file spec (it has a colon, or is a .py file's path) or an installed
+    entry point's name."""
+    return ":" in name or name.endswith(".py") or name in entry_point_names()
+
+
+def with_factory(spec: str) -> str:
+    """A .py file's path named without :factory gets the default factory."""
+    return f"{spec}:{DEFAULT_FACTORY}" if ":" not in spec and spec.endswith(".py") else spec
 
 
 def entry_point_names() -> tuple[str, ...]:
@@ -57,7 +65,7 @@ def entry_point_names() -> tuple[str, ...]:
 
 def resolve(spec: str) -> str:
     """The spec as it may travel to another process or folder: a file path made absolute."""
-    where, sep, attr = spec.rpartition(":")
+    where, sep, attr = with_factory(spec).rpartition(":")
     if sep and _is_file(where):
         return f"{Path(where).resolve()}:{attr}"
     return spec
@@ -69,6 +77,7 @@ def _is_file(where: str) -> bool:
 
 def load_factory(spec: str) -> Callable[..., Any]:
     """The callable a spec names; PluginError when its module, file or attribute is missing."""
+    spec = with_factory(spec)
     if ":" not in spec:
         found = [ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP) if ep.name == spec]
         if not found:
@@ -208,6 +217,7 @@ def factory_file(spec: str) -> str | None:
     """The file a spec names: its .py file, or the source of its module (an entry point's too);
     the file that holds the user's code even when the factory is built elsewhere
     (experiments.gym.policy.policy_factory)."""
+    spec = with_factory(spec)
     if ":" not in spec:
         found = [ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP) if ep.name == spec]
         spec = found[0].value if found else spec

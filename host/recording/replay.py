@@ -185,7 +185,8 @@ def _summarise(recorded: Sequence[p.Pwm], replayed: Sequence[p.Pwm], rows, k: in
         )
         gaps = [max(abs(a.duty_r - b.duty_r), abs(a.duty_l - b.duty_l)) for a, b in pairs]
         j = max(range(len(gaps)), key=gaps.__getitem__)
-        print(f"largest duty difference: {gaps[j]} steps at t = {rows[j]['t']:.3f} s (command {j + 1:,})")
+        steps = "step" if gaps[j] == 1 else "steps"
+        print(f"largest duty difference: {gaps[j]} {steps} at t = {rows[j]['t']:.3f} s (command {j + 1:,})")
     print(
         "the robot's motion is the recorded one, so the run's indices stay as they were: run the "
         "controller (host run) to see where it would drive the robot"
