@@ -203,7 +203,7 @@ def run(args: RunArgs) -> int:
         try:
             return _set_up_and_run(args, signals)
         except Terminated as exc:  # before the loop: nothing to stop or save
-            print(f"host run: {exc}", file=sys.stderr)
+            print(f"host run: terminated ({exc})", file=sys.stderr)
             return EXIT_TERMINATED
 
 

@@ -240,6 +240,19 @@ def test_more_signals_during_the_stop_still_stop_and_save(tmp_path, sig, gaps_s)
     assert (out / "plot.png").exists() == (len(gaps_s) < 2)  # only a third may skip the plot
 
 
+def test_sigterm_while_the_host_says_hello_exits_143_with_one_line(tmp_path):
+    master, slave = os.openpty()  # a pty nobody answers on: HELLO is asked for 1 s
+    try:
+        proc = host_run(Path(os.ttyname(slave)), tmp_path / "out")
+        assert select.select([master], [], [], 30)[0], "the host never wrote to the port"
+        proc.send_signal(signal.SIGTERM)
+        code, _, err = finish(proc, timeout_s=30)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert code == 143 and err == "host run: terminated (SIGTERM)\n", err
+
+
 def test_a_second_host_on_a_port_in_use_exits_2_naming_the_first(tmp_path):
     sim = Sim(tmp_path, "--clock", "realtime", "--scenario", "circle")
     first = host_run(sim.link, tmp_path / "first", "--duration", "30")
