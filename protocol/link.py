@@ -228,13 +228,15 @@ class RobotLink:
         return self.request(p.GetStats(), p.Stats)
 
 
-def _lock(port: str) -> BinaryIO:
+def _lock(port: str) -> BinaryIO | None:
+    """The port's lock file, held; None where it cannot be made (a lock folder another user
+    owns): pyserial's flock on the device itself still refuses a second process."""
     try:
         return lock_port(port)
     except PortBusy as exc:
         raise LinkError(str(exc)) from None
-    except OSError as exc:
-        raise LinkError(f"cannot open {port}: cannot take its lock ({exc})") from None
+    except PermissionError:
+        return None
 
 
 def _open(port: str, baudrate: int, local: bool) -> serial.SerialBase:

@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 from typing import BinaryIO
 
-LOCK_DIRS = (Path("/run/lock"), Path("/tmp"))  # the first that exists holds the lock files
+LOCK_DIRS = (Path("/run/lock"), Path("/tmp"))  # the first this user may write in holds them
 PROC_LOCKS = Path("/proc/locks")
 COMMAND_SHOWN_CHARS = 80
 
@@ -28,7 +28,7 @@ class PortBusy(Exception):
 def lock_path(port: str) -> Path:
     """The lock file of port: one per real path, whatever symlink the port was named by."""
     real = os.path.realpath(port)
-    folder = next((d for d in LOCK_DIRS if d.is_dir()), LOCK_DIRS[-1])
+    folder = next((d for d in LOCK_DIRS if os.access(d, os.W_OK)), LOCK_DIRS[-1])
     return folder / f"neuro-robot-port{real.replace('/', '_')}.lock"
 
 

@@ -13,6 +13,7 @@ import pytest
 import serial
 
 import protocol as p
+import protocol.link as link_module
 from protocol.codec import encode
 from protocol.link import (
     LinkError,
@@ -361,6 +362,21 @@ def test_a_port_another_program_holds_exclusively_is_refused():
     try:
         # pyserial's own flock on the device, as another program would hold it
         with serial.Serial(os.ttyname(slave), exclusive=True), pytest.raises(LinkError) as caught:
+            RobotLink(os.ttyname(slave))
+        assert f"is in use by PID {os.getpid()} (" in str(caught.value)
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_without_its_lock_file_a_port_is_still_held_by_the_devices_flock(monkeypatch):
+    def refused(_port: str):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(link_module, "lock_port", refused)  # a lock folder this user cannot write
+    master, slave = os.openpty()
+    try:
+        with RobotLink(os.ttyname(slave)), pytest.raises(LinkError) as caught:
             RobotLink(os.ttyname(slave))
         assert f"is in use by PID {os.getpid()} (" in str(caught.value)
     finally:
