@@ -15,10 +15,13 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 from simhost import REPO, Sim
 
 import protocol as p
 from host.outputs import read_log
+from host.recording.channels import OUTCOME_METADATA, WIRE_TO_MCU
+from host.recording.payloads import wire_data
 
 REQUIRED_COLUMNS = {"t", "x", "y", "theta", "xr", "yr", "thetar", "e1", "e2", "e3", "vc", "wc"}
 
@@ -67,6 +70,23 @@ def test_full_stack_tracks_the_papers_circle(circle_run):
     assert summary["link"]["mcu_stats"]["crc_errors"] == 0
     assert f"I(xr-x)                {tracking['I_x']:.4f} m" in out
     assert (folder / "plot.png").stat().st_size > 10_000
+
+
+COUNTERS = (
+    "lost (tick gaps)",
+    "read late and skipped",
+    "SAMPLEs flagged",
+    "late PWMs",
+    "MCU STATS since boot",
+)
+
+
+def test_every_counter_of_the_summary_is_defined_in_the_hosts_readme(circle_run):
+    _, out, _, _ = circle_run
+    readme = (REPO / "host" / "README.md").read_text()
+    defined = readme[readme.index("## The counters") : readme.index("## Recording")]
+    for counter in COUNTERS:
+        assert counter in out and counter in defined, counter
 
 
 def test_log_has_the_columns_and_bounded_weights(circle_run):
@@ -173,6 +193,93 @@ def test_ctrl_c_stops_saves_and_prints_the_summary(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "interrupted (Ctrl-C)"
     assert summary["link"]["mcu_stats"] is not None  # STOP and GET_STATS went through
+
+
+def recorded_outcome_and_motor_frames(mcap: Path) -> tuple[dict[str, str], list[str]]:
+    """run.mcap's outcome metadata, and the names of the host's PWM and STOP frames in order."""
+    with mcap.open("rb") as f:
+        reader = make_reader(f)
+        outcome = next(m.metadata for m in reader.iter_metadata() if m.name == OUTCOME_METADATA)
+        sent = b"".join(wire_data(json.loads(m.data)) for _, _, m in reader.iter_messages([WIRE_TO_MCU]))
+    frames = [type(msg).__name__ for _, msg in p.Decoder("mcu").feed(sent)]
+    return outcome, [name for name in frames if name in ("Pwm", "Stop")]
+
+
+@pytest.mark.parametrize(
+    ("sig", "gaps_s"),
+    [
+        (signal.SIGINT, (0.01,)),
+        (signal.SIGINT, (0.2,)),
+        (signal.SIGINT, (0.01, 0.01)),
+        (signal.SIGTERM, (0.01,)),
+    ],
+    ids=["ctrl-c-10ms", "ctrl-c-200ms", "ctrl-c-three", "sigterm-10ms"],
+)
+def test_more_signals_during_the_stop_still_stop_and_save(tmp_path, sig, gaps_s):
+    sim = Sim(tmp_path, "--clock", "lockstep", "--scenario", "circle")
+    out = tmp_path / "out"
+    try:
+        proc = host_run(sim.link, out, "--duration", "3600")
+        wait_rows(out / "log.csv", 2.0, proc)
+        proc.send_signal(sig)
+        for gap_s in gaps_s:
+            time.sleep(gap_s)
+            proc.send_signal(sig)
+        code, stdout, err = finish(proc, timeout_s=60)
+    finally:
+        sim.close()
+    expected = "interrupted (Ctrl-C)" if sig == signal.SIGINT else "terminated (SIGTERM)"
+    assert code == (130 if sig == signal.SIGINT else 143), err
+    assert "I(xr-x)" in stdout and "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == expected
+    assert summary["link"]["mcu_stats"] is not None  # STOP and GET_STATS went through
+    outcome, motor_frames = recorded_outcome_and_motor_frames(out / "run.mcap")
+    assert outcome["outcome"] == expected
+    assert motor_frames[-1] == "Stop" and motor_frames.count("Stop") == 1
+    assert (out / "plot.png").exists() == (len(gaps_s) < 2)  # only a third may skip the plot
+
+
+def test_sigterm_while_the_host_says_hello_exits_143_with_one_line(tmp_path):
+    master, slave = os.openpty()  # a pty nobody answers on: HELLO is asked for 1 s
+    try:
+        proc = host_run(Path(os.ttyname(slave)), tmp_path / "out")
+        assert select.select([master], [], [], 30)[0], "the host never wrote to the port"
+        proc.send_signal(signal.SIGTERM)
+        code, _, err = finish(proc, timeout_s=30)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert code == 143 and err == "host run: terminated (SIGTERM)\n", err
+
+
+def test_a_second_host_on_a_port_in_use_exits_2_naming_the_first(tmp_path):
+    sim = Sim(tmp_path, "--clock", "realtime", "--scenario", "circle")
+    first = host_run(sim.link, tmp_path / "first", "--duration", "30")
+    try:
+        wait_rows(tmp_path / "first" / "log.csv", 0.5, first)
+        tools = (
+            ["host", "run", "--port", str(sim.link), "--out", str(tmp_path / "second")],
+            ["host.probe", "--port", os.path.realpath(sim.link)],  # the pty the link points to
+            ["protocol.conformance", "--port", str(sim.link)],
+        )
+        for tool in tools:
+            done = subprocess.run(
+                [sys.executable, "-m", *tool], cwd=REPO, capture_output=True, text=True, timeout=60
+            )
+            assert done.returncode == 2, (tool, done.stdout, done.stderr)
+            assert len(done.stderr.splitlines()) == 1, done.stderr
+            assert f"is in use by PID {first.pid} (" in done.stderr, done.stderr
+        assert not (tmp_path / "second").exists()
+        assert first.poll() is None
+        first.send_signal(signal.SIGINT)
+        code, _, err = finish(first, timeout_s=30)
+    finally:
+        first.kill()
+        sim.close()
+    assert code == 130, err
+    summary = json.loads((tmp_path / "first" / "summary.json").read_text())
+    assert summary["events"] == [] and summary["loop"]["reboots"] == 0  # nobody took it over
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,7 @@ import pytest
 import serial
 
 import protocol as p
+import protocol.link as link_module
 from protocol.codec import encode
 from protocol.link import (
     LinkError,
@@ -336,6 +337,48 @@ def test_link_opens_a_pty_and_flushes_it():
             assert os.read(master, 16) == b"\x00"
             lnk.pwm(1, 2, 3)
             assert os.read(master, 16) == encode(p.Pwm(1, 2, 3), 0)
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_second_link_to_a_port_is_refused_whatever_name_it_goes_by(tmp_path):
+    master, slave = os.openpty()
+    alias = tmp_path / "robot"
+    alias.symlink_to(os.ttyname(slave))  # as the emulator's link is
+    try:
+        with RobotLink(str(alias)), pytest.raises(LinkError) as caught:
+            RobotLink(os.ttyname(slave))
+        assert str(caught.value).startswith(f"{os.ttyname(slave)} is in use by PID {os.getpid()} (")
+        assert str(caught.value).endswith("): one host per robot")
+        RobotLink(os.ttyname(slave)).close()  # the lock went with the first link
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_port_another_program_holds_exclusively_is_refused():
+    master, slave = os.openpty()
+    try:
+        # pyserial's own flock on the device, as another program would hold it
+        with serial.Serial(os.ttyname(slave), exclusive=True), pytest.raises(LinkError) as caught:
+            RobotLink(os.ttyname(slave))
+        assert f"is in use by PID {os.getpid()} (" in str(caught.value)
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_without_its_lock_file_a_port_is_still_held_by_the_devices_flock(monkeypatch):
+    def refused(_port: str):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(link_module, "lock_port", refused)  # a lock folder this user cannot write
+    master, slave = os.openpty()
+    try:
+        with RobotLink(os.ttyname(slave)), pytest.raises(LinkError) as caught:
+            RobotLink(os.ttyname(slave))
+        assert f"is in use by PID {os.getpid()} (" in str(caught.value)
     finally:
         os.close(master)
         os.close(slave)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -19,14 +20,16 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from simhost import REPO, Sim
-from test_host_run import host_run, wait_rows
+from test_host_run import host_run, recorded_outcome_and_motor_frames, wait_rows
 
+import protocol as p
 from host.control.gains import load_settings
 from host.control.registry import make_controller
 from host.outputs import read_log
 from host.recording.layout import LAYOUT_FILE, layout_json
 from host.recording.mcap_reader import PARSE_ERRORS
 from host.recording.mcap_writer import FastMessages, spill_chunk_indexes
+from host.recording.replay import _summarise
 from host.session import ControlSession
 from model.robot import load_robot
 from model.scenario import load_scenario
@@ -148,8 +151,35 @@ def test_a_host_killed_with_sigkill_leaves_a_file_readable_to_within_1_s_of_the_
     t_csv = float(csv_rows[-2].split(",")[6])  # the last complete row's t
     t_mcap = max(m.log_time for m in messages) / 1e9
     assert t_mcap >= t_csv - 1.0
+    assert_salvaged(out, tmp_path)
+
+
+def assert_salvaged(out: Path, tmp_path: Path) -> None:
+    """export and replay read out/run.mcap, cut off, up to the cut and say how much they got."""
     r = host("export", str(out / "run.mcap"), "--csv", str(tmp_path / "x.csv"))
-    assert r.returncode == 2 and "cut off before its end" in r.stderr and r.stderr.count("\n") == 1
+    assert r.returncode == 0, r.stderr
+    note = re.fullmatch(
+        r"host export: warning: \S+: (?:cut off before its end \(was the host killed\?\)|damaged or cut "
+        r"off inside a record \(.*\)); read up to there: ([\d,]+) samples, to t = [\d.]+ s\n",
+        r.stderr,
+    )
+    assert note, r.stderr
+    samples = int(note[1].replace(",", ""))
+    assert r.stdout == f"{tmp_path / 'x.csv'}: {samples:,} rows\n" and samples > 100
+    exported = (tmp_path / "x.csv").read_bytes()
+    assert (out / "log.csv").read_bytes().startswith(exported)  # the log's rows, up to the cut
+    r = host("replay", str(out / "run.mcap"))
+    assert r.returncode == 0 and r.stdout == f"identical: {samples:,} commands\n", r.stdout + r.stderr
+    assert r.stderr.startswith("host replay: warning: ") and r.stderr.count("\n") == 1, r.stderr
+
+
+def test_half_a_recording_is_read_up_to_the_cut(circle, tmp_path):
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    whole = (circle / "run.mcap").read_bytes()
+    (cut / "run.mcap").write_bytes(whole[: len(whole) // 2])
+    (cut / "log.csv").write_bytes((circle / "log.csv").read_bytes())
+    assert_salvaged(cut, tmp_path)
 
 
 def _foreign(path: Path) -> None:
@@ -169,7 +199,6 @@ def _foreign(path: Path) -> None:
         (lambda p, _: p.write_text("not mcap"), "not an MCAP file"),
         (lambda p, _: p.write_bytes(b""), "not an MCAP file"),
         (lambda p, _: _foreign(p), "not a recording of `python -m host run`"),
-        (lambda p, good: p.write_bytes(good.read_bytes()[: good.stat().st_size // 2]), "cut off"),
     ],
 )
 def test_a_bad_file_gets_one_line_and_exit_2(circle, tmp_path, command, make, message):
@@ -194,6 +223,30 @@ def test_replay_of_the_recorded_run_is_identical(circle):
     r = host("replay", str(circle / "run.mcap"))
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == f"identical: {SAMPLES_140_S:,} commands"
+
+
+@pytest.fixture(scope="module")
+def interrupted(tmp_path_factory):
+    """A lockstep run stopped by Ctrl-C: its host read SAMPLEs it never answered."""
+    tmp = tmp_path_factory.mktemp("interrupted")
+    sim = Sim(tmp, "--clock", "lockstep", "--plant", "analytic", "--scenario", "circle")
+    try:
+        proc = host_run(sim.link, tmp / "out", "--duration", "3600")
+        wait_rows(tmp / "out" / "log.csv", 2.0, proc)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        sim.close()
+    assert proc.returncode == 130, err
+    return tmp / "out"
+
+
+def test_replay_of_a_run_stopped_by_ctrl_c_stops_where_its_commands_stop(interrupted):
+    r = host("replay", str(interrupted / "run.mcap"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    _, motor_frames = recorded_outcome_and_motor_frames(interrupted / "run.mcap")
+    # the log may lack the last command's row: the Ctrl-C can come between the two
+    assert r.stdout.strip() == f"identical: {motor_frames.count('Pwm'):,} commands"
 
 
 def test_a_what_if_replay_with_a_changed_gain_exits_0_and_shows_the_first_affected_sample(circle, tmp_path):
@@ -298,3 +351,8 @@ def test_fast_messages_give_the_same_file_byte_for_byte(chunk_size):
     fast, _ = _chunked_file(spill=True, fast=True, chunk_size=chunk_size)
     assert fast == plain
     assert sum(1 for _ in make_reader(io.BytesIO(fast)).iter_messages()) == 1000
+
+
+def test_a_what_if_summary_says_1_step_not_1_steps(capsys):
+    _summarise([p.Pwm(1, 10, 10)], [p.Pwm(1, 11, 10)], [{"t": 0.0}], 0, "pi")
+    assert "largest duty difference: 1 step at t = 0.000 s (command 1)" in capsys.readouterr().out

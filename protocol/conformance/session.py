@@ -88,23 +88,43 @@ class Stream:
         return step
 
     def observe(self, duty_r: int = 0, duty_l: int = 0, sample_seq: int | None = None, tries: int = 4) -> int:
-        """Status the MCU reports right after this PWM (retried while a slow host missed it)."""
+        """Status the MCU reports right after this PWM, on time; tried again while a slow host
+        missed the period. Each try answers the newest SAMPLE received (a stream left
+        unanswered runs on: a lockstep emulator on the wall clock), and a try that came late
+        reads on until the MCU shows the PWM, so that the next one answers the MCU's newest
+        SAMPLE: however far behind the suite was, it catches up in periods, not seconds."""
         for _ in range(tries):
+            self._catch_up()
             step = self.step(duty_r, duty_l, sample_seq)
             if step.status is not None:
                 return step.status
+            self._read_until_applied(step.sample_seq)
         raise CheckFailed(f"no SAMPLE reflected the PWM in {tries} tries (applied_seq never matched)")
 
+    def _catch_up(self) -> None:
+        """Read every frame already waiting; the newest SAMPLE becomes the current one."""
+        while (frame := self.dev.link.poll(object)) is not None:
+            self._record(*frame)
+            if isinstance(frame[1], p.Sample):
+                self.current = frame
+
+    def _read_until_applied(self, sample_seq: int) -> None:
+        """SAMPLEs, for up to watchdog_periods, until one's applied_seq is sample_seq."""
+        for _ in range(self.watchdog_periods):
+            if self.current[1].applied_seq == sample_seq:
+                return
+            self.current = self.next_sample()
+
     def wait(self, ticks: int, until: Callable[[p.Sample], bool] | None = None) -> list[p.Sample]:
-        """Stop answering; collect SAMPLEs for `ticks` periods (or until `until` holds)."""
+        """Stop answering; collect SAMPLEs for `ticks` periods (or until `until` holds). Counted
+        in SAMPLEs, not seconds: an unanswered lockstep emulator waits 1 s, then follows the wall
+        clock, which a loaded machine runs slow; each SAMPLE may take SAMPLE_S."""
         start = self.current[1].tick
         got = [self.current[1]]
-        # A lockstep emulator waits 1 s for the answer, then follows the wall clock.
-        end = time.monotonic() + 1.5 + 3 * ticks * self.period_ms / 1000.0
         while tick_delta(start, got[-1].tick) < ticks:
             if until is not None and until(got[-1]):
                 break
-            self.current = self.next_sample(max(0.1, end - time.monotonic()))
+            self.current = self.next_sample()
             got.append(self.current[1])
         return got
 
