@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from host.control.interface import Controller
 from host.session import ControlSession, Metrics, Step
+from model.metrics import windows_for
 from model.robot import RobotParams
 from model.scenario import Reference, Scenario
 from sim_mcu.mcu import PWM_MAX
@@ -48,10 +49,18 @@ def simulate(
         plant = make_plant(plant, robot, scenario)
     reference = reference or scenario.reference
     duration_s = scenario.duration_s if duration_s is None else duration_s
+    windows = windows_for(scenario, duration_s)
+    judged = (windows, period_s, scenario.disturbance.frequency_rad_s)
     session = ControlSession(
-        controller, robot, reference, scenario.robot_initial_pose.as_tuple(), robot.encoder_cpr, pwm_max
+        controller,
+        robot,
+        reference,
+        scenario.robot_initial_pose.as_tuple(),
+        robot.encoder_cpr,
+        pwm_max,
+        *judged,
     )
-    truth = Metrics()
+    truth = Metrics(robot, period_s, windows, scenario.disturbance.frequency_rad_s)
     rows = []
     steps = round(duration_s / period_s)
     held = (0.0, 0.0)
@@ -61,8 +70,8 @@ def simulate(
         counts = (encoder_counts(right, robot.encoder_cpr), encoder_counts(left, robot.encoder_cpr))
         step = session.step(*counts, period_s, velocity)
         pose = plant.pose()
-        truth.add(step.ref, pose, step.u_r_V, step.u_l_V)
         row = step.row
+        truth.add(row["t"], step.ref, pose, (row["v"], row["w"]), step.u_r_V, step.u_l_V)
         row["x_true"], row["y_true"], row["theta_true"] = pose
         row["v_true"], row["w_true"] = velocity
         rows.append(row)

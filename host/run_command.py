@@ -49,6 +49,7 @@ from host.run import (
 )
 from host.session import ControllerFault, ControlSession
 from model.config_file import REPO_ROOT, ConfigError, display_path
+from model.metrics import windows_for
 from model.robot import RobotParams, load_robot
 from model.scenario import Scenario, load_scenario, scenario_note
 from protocol.link import LinkError, LinkTimeout, RobotLink
@@ -169,8 +170,9 @@ def load_setup(
     return Setup(settings, params, reference, start, make_controller(controller, params, settings))
 
 
-def start_session(setup: Setup, info: p.Info) -> ControlSession:
-    """The session for a device that answered HELLO with info."""
+def start_session(setup: Setup, info: p.Info, duration_s: float | None = None) -> ControlSession:
+    """The session for a device that answered HELLO with info, judged over the trajectory's
+    windows for a run of duration_s (default the trajectory's)."""
     return ControlSession(
         setup.controller,
         setup.robot,
@@ -178,6 +180,9 @@ def start_session(setup: Setup, info: p.Info) -> ControlSession:
         setup.scenario.robot_initial_pose.as_tuple(),
         info.encoder_cpr,
         info.pwm_max,
+        windows_for(setup.trajectory, duration_s),
+        setup.settings.loop.period_s,
+        setup.scenario.disturbance.frequency_rad_s,
     )
 
 
@@ -263,7 +268,7 @@ def _set_up_and_run(args: RunArgs, signals: StopSignals) -> int:
         except OSError as exc:
             print(f"host run: error: --out {out}: {exc.strerror}", file=sys.stderr)
             return EXIT_USAGE
-        session = start_session(setup, info)
+        session = start_session(setup, info, duration)
         mcap = stack.enter_context(_mcap_file(out, setup, args, duration, channels)) if args.record else None
         sinks = [sink for sink in (mcap, live) if sink is not None]
         recording = Recording(tapped, mcap, sinks)

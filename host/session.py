@@ -9,9 +9,13 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 from host.control.actuator import duty_voltage, to_duty
 from host.control.interface import Command, Controller, Measurement
 from host.control.odometry import Pose, advance, displacement, wheel_increment_rad
+from model.elementwise import ARRAY
+from model.metrics import RunMetrics, Windows
 from model.robot import RobotParams
 from model.scenario import Reference
 from model.trajectory import RefPoint, reference_at
@@ -27,49 +31,109 @@ def session_fields(controller: Controller) -> tuple[str, ...]:
     return (*CORE_FIELDS, *controller.log_fields, *ACTUATOR_FIELDS)
 
 
+# a run judged with no scenario's windows: the whole-run metrics only
+NO_WINDOWS = Windows(math.inf, math.inf, math.inf)
+
+
 class Metrics:
-    """The paper's index I(·) = sqrt((1/N) Σ ‖·‖²) of xr − x and yr − y, the largest position
-    error and the control effort (RMS motor voltage), accumulated sample by sample."""
+    """model.metrics.RunMetrics of one robot's run, fed a sample at a time: the samples are kept
+    as floats and judged in chunks of CHUNK, so that the 16 ms loop pays a tuple append, not
+    numpy. The paper's indices, the largest position error, the effort and what the scenario's
+    windows allow (settling, steady state, saturation, oscillation, divergence)."""
 
-    def __init__(self) -> None:
+    CHUNK = 1024
+
+    def __init__(
+        self,
+        robot: RobotParams,
+        period_s: float = 0.016,
+        windows: Windows = NO_WINDOWS,
+        disturbance_rad_s: float = 0.0,
+    ) -> None:
         self.n = 0
-        self._sx = self._sy = self._su = 0.0
-        self.max_position_error_m = 0.0
+        self._judge = RunMetrics(1, robot, period_s, windows, disturbance_rad_s)
+        self._rows: list[tuple[float, ...]] = []
 
-    def add(self, ref: RefPoint, pose: Pose, u_r_V: float, u_l_V: float) -> None:
-        ex, ey = ref.x_m - pose[0], ref.y_m - pose[1]
+    def add(
+        self, t_s: float, ref: RefPoint, pose: Pose, velocity: tuple[float, float], u_r_V: float, u_l_V: float
+    ) -> None:
+        """One sample: the pose judged, the encoders' (v, ω) over the period that just ended, the
+        voltages applied from it."""
         self.n += 1
-        self._sx += ex * ex
-        self._sy += ey * ey
-        self._su += 0.5 * (u_r_V * u_r_V + u_l_V * u_l_V)
-        self.max_position_error_m = max(self.max_position_error_m, math.hypot(ex, ey))
+        x, y, th = pose
+        self._rows.append(
+            (
+                t_s,
+                ref.x_m - x,
+                ref.y_m - y,
+                ref.theta_rad - th,
+                *velocity,
+                ref.v_m_s,
+                ref.omega_rad_s,
+                u_r_V,
+                u_l_V,
+            )
+        )
+        if len(self._rows) >= self.CHUNK:
+            self._flush()
 
-    def _rms(self, total: float) -> float:
-        return math.sqrt(total / self.n) if self.n else math.nan
+    def _flush(self) -> None:
+        if self._rows:
+            t, ex, ey, eth, v, w, vr, wr, u_r, u_l = np.array(self._rows).T
+            self._judge.add(t, ex, ey, ARRAY.wrap(eth), v, w, vr, wr, u_r, u_l)
+            self._rows = []
+
+    def result(self) -> dict[str, float | bool | None]:
+        """model.metrics.RESULT_KEYS so far, as numbers (None where one does not apply)."""
+        self._flush()
+        out: dict[str, float | bool | None] = {}
+        for key, value in self._judge.result().items():
+            x = value[0].item()
+            out[key] = x if isinstance(x, bool) or math.isfinite(x) else None
+        return out
 
     @property
     def index_x(self) -> float:
         """I(xr − x), m."""
-        return self._rms(self._sx)
+        return self._number("I_x")
 
     @property
     def index_y(self) -> float:
         """I(yr − y), m."""
-        return self._rms(self._sy)
+        return self._number("I_y")
 
     @property
     def effort_V(self) -> float:
         """RMS motor voltage over both motors and all samples."""
-        return self._rms(self._su)
+        return self._number("effort_V")
 
-    def as_dict(self) -> dict[str, float]:
+    @property
+    def max_position_error_m(self) -> float:
+        return self._number("max_error_m")
+
+    def _number(self, key: str) -> float:
+        value = self.result()[key] if self.n else None
+        return math.nan if value is None else value
+
+    def as_dict(self) -> dict[str, float | bool | None]:
+        """The summary's tracking block: the paper's indices and every metric of model/metrics.py."""
+        judged = self.result() if self.n else {}
         return {
             "samples": self.n,
             "I_x": self.index_x,
             "I_y": self.index_y,
             "max_position_error_m": self.max_position_error_m,
             "effort_rms_V": self.effort_V,
+            **{k: judged[k] for k in JUDGED_KEYS if k in judged},
         }
+
+
+# what the summary adds to the indices: the judgement of model/metrics.py (effort_rms_V there is
+# the steady state's, so the summary names it steady_effort_rms_V)
+JUDGED_KEYS = (
+    "settling_s", "peak_error_m", "ss_rms_m", "ss_heading_rms_rad", "saturation_frac", "oscillation",
+    "oscillation_amplitude_m_s", "oscillation_hz", "payload_recovery_s", "load_recovery_s", "diverged",
+)  # fmt: skip
 
 
 class ControllerFault(ValueError):
@@ -95,9 +159,14 @@ class ControlSession:
         initial_pose: Pose,
         encoder_cpr: int,
         pwm_max: int,
+        windows: Windows = NO_WINDOWS,
+        period_s: float = 0.016,
+        disturbance_rad_s: float = 0.0,
     ) -> None:
         """initial_pose: where the robot starts, which odometry integrates from; encoder_cpr and
-        pwm_max as the MCU reports them in INFO."""
+        pwm_max as the MCU reports them in INFO; windows, period_s and disturbance_rad_s, what the
+        run is judged with (model.metrics.windows_for the scenario, the loop's period, τ̄d's
+        frequency), on the odometry."""
         self.controller = controller
         self.robot = robot
         self.reference = reference
@@ -105,7 +174,7 @@ class ControlSession:
         self.encoder_cpr = encoder_cpr
         self.pwm_max = pwm_max
         self.t_s = 0.0
-        self.metrics = Metrics()
+        self.metrics = Metrics(robot, period_s, windows, disturbance_rad_s)
         self.fields = session_fields(controller)
         self._counts: tuple[int, int] | None = None
         self._started = False
@@ -152,10 +221,10 @@ class ControlSession:
         duty_l = to_duty(cmd.u_l_V, supply, self.pwm_max)
         u_r = duty_voltage(duty_r, supply, self.pwm_max)
         u_l = duty_voltage(duty_l, supply, self.pwm_max)
-        self.metrics.add(ref, self.pose, u_r, u_l)
-
         x, y, th = self.pose
         v, w = (ds / dt, dth / dt) if dt > 0.0 else (0.0, 0.0)
+        self.metrics.add(self.t_s, ref, self.pose, (v, w), u_r, u_l)
+
         (e1, e2, e3), (vc, wc) = cmd.e, cmd.vc
         # keys: CORE_FIELDS, the controller's log_fields, ACTUATOR_FIELDS (a test holds them equal)
         row = {"t": self.t_s, "x": x, "y": y, "theta": th, "xr": ref.x_m, "yr": ref.y_m,
