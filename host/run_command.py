@@ -478,6 +478,22 @@ def _finish(link: RobotLink, dead: bool) -> p.Stats | None:
         return None
 
 
+def _steady_line(tr: dict) -> str:
+    """Settling and the steady-state window's judgement (model/metrics.py), on the odometry."""
+    if tr.get("ss_rms_m") is None:
+        return "not reached (the run ends before the scenario's [steady_state] window)"
+    settled = (
+        "not settled into 2 mm"
+        if tr["settling_s"] is None
+        else f"settled into 2 mm at {tr['settling_s']:.1f} s"
+    )
+    tone = f"oscillating {tr['oscillation_hz']:.2f} Hz" if tr["oscillation"] else "no oscillation"
+    return (
+        f"{settled}; RMS error {1e3 * tr['ss_rms_m']:.3f} mm, heading {tr['ss_heading_rms_rad']:.4f} rad, "
+        f"saturated {tr['saturation_frac']:.1%}, {tone}"
+    )
+
+
 def summary_table(s: dict) -> str:
     tr, lp, ln = s["tracking"], s["loop"], s["link"]
 
@@ -491,6 +507,7 @@ def summary_table(s: dict) -> str:
         f"  I(yr-y)                {tr['I_y']:.4f} m",
         f"  max position error     {tr['max_position_error_m']:.4f} m",
         f"  control effort         {tr['effort_rms_V']:.2f} V RMS",
+        f"  steady state           {_steady_line(tr)}",
         f"  samples                {tr['samples']}",
         f"  SAMPLE inter-arrival   {ms(lp['inter_arrival_ms'])}",
         f"  response latency       {ms(lp['latency_ms'])}",
