@@ -15,8 +15,8 @@ The signals, at each sample k (time t_k, period T):
 The metrics (our choices, each with its reason):
 - I_x, I_y: the paper's indices, RMS of xr − x and yr − y over the whole run.
 - settling_s: the first time after which the position error stays within SETTLE_BAND_M up to
-  the run's first event (a payload or load step, a push, a corner) or the steady-state window,
-  whichever comes first; None when it is outside the band there.
+  the scenario's own first event (a payload or load step, a push, a corner) or the steady-state
+  window, whichever comes first; None when it is outside the band there.
 - The steady-state window is the scenario's [steady_state] (model/scenario.py), after every
   transient the scenario and the atlas put in: peak_error_m (largest position error),
   ss_rms_m and ss_heading_rms_rad (RMS position and heading errors), effort_rms_V (RMS voltage
@@ -111,17 +111,21 @@ def windows_for(
     """The scenario's windows for a run of duration_s (default the scenario's), with a load step
     at load_on_s besides the scenario's own loads (the atlas's load axes)."""
     duration_s = scenario.duration_s if duration_s is None else duration_s
-    loads = [load.t_s for load in getattr(scenario, "loads", ())]
-    if load_on_s is not None:
-        loads.append(load_on_s)
+    own_loads = [load.t_s for load in scenario.loads]
+    loads = own_loads + ([load_on_s] if load_on_s is not None else [])
     payloads = [e.t_s for e in scenario.payload]
     steps = tuple((kind, min(ts)) for kind, ts in (("payload", payloads), ("load", loads)) if ts)
-    events = sorted(
-        {*payloads, *loads, *(p.t_s for p in scenario.pushes), *corner_times_s(scenario, duration_s)}
-    )
-    events = tuple(e for e in events if 0.0 < e <= duration_s)
+    scenarios = {
+        *payloads,
+        *own_loads,
+        *(p.t_s for p in scenario.pushes),
+        *corner_times_s(scenario, duration_s),
+    }
+    events = tuple(e for e in sorted(scenarios | set(loads)) if 0.0 < e <= duration_s)
     steady_from, steady_until = scenario.steady_state
-    settle_until = min([*events, steady_from, duration_s])
+    # the atlas's load step does not end the settling window, so that every point of a
+    # trajectory is judged over the same one (on a load axis it then holds the load's recovery)
+    settle_until = min([*(e for e in scenarios if 0.0 < e <= duration_s), steady_from, duration_s])
     return Windows(settle_until, steady_from, steady_until, steps, events)
 
 

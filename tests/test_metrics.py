@@ -134,6 +134,7 @@ def test_windows_follow_the_scenario_and_the_load_step():
     assert (circle.settle_until_s, circle.steady_from_s, circle.steady_until_s) == (60.0, 100.0, 140.0)
     assert circle.steps == (("payload", 60.0), ("load", 70.0))
     assert circle.recovery_span(60.0) == (60.0, 70.0)
+    assert windows_for(load_scenario("line"), load_on_s=30.0).settle_until_s == 45.0  # not cut by the load
     square = windows_for(load_scenario("square"))
     assert square.events_s[:2] == (60.0, 120.0) and square.settle_until_s == 60.0
 
