@@ -428,7 +428,7 @@ def _score_line() -> str:
     return (
         "Score: the share of the points each controller holds (not broken), per trajectory over its "
         "axes, and their mean; ties go to the smaller steady-state error (ss ratio: the geometric mean, "
-        "where it holds, of its steady-state RMS error over the best controller's at the same point). "
+        "where it holds, of its steady-state RMS error over the best holding controller's at the same point). "
         "It ranks the controllers run together, nothing more."
     )
 
