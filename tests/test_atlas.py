@@ -104,7 +104,7 @@ def test_a_toml_value_is_set_once_and_a_missing_key_is_refused():
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("atlas")
-    return out, run_atlas(out, quick=True, duration_s=5.0)  # every key; half the quick runs' length
+    return out, run_atlas(out, quick=True, duration_s=2.0)  # every key, on runs too short to judge
 
 
 def test_quick_atlas_writes_every_key_of_results_json(quick):
@@ -168,9 +168,9 @@ def test_quick_atlas_writes_every_key_of_results_json(quick):
     report = (out / "report.md").read_text()
     for heading in ("What the adaptive level buys", "Breaking points", "At its best", "The full stack"):
         assert heading in report
-    # 5 s runs end before every steady-state window: the first line says what the atlas cannot answer
-    assert report.startswith("**These runs (5 s) end before the steady-state windows")
-    assert (out / "summary.md").read_text().startswith("**These runs (5 s)")
+    # 2 s runs end before every steady-state window: the first line says what the atlas cannot answer
+    assert report.startswith("**These runs (2 s) end before the steady-state windows")
+    assert (out / "summary.md").read_text().startswith("**These runs (2 s)")
 
 
 def test_two_atlas_runs_on_different_worker_counts_write_the_same_results(tmp_path):
