@@ -199,12 +199,17 @@ def test_the_pi_loops_limit_cycle_at_low_gear_ratio_is_flagged(short_line):
     assert judgement.broke_because(nominal, nominal) == []
 
 
-def test_a_load_torque_in_the_conditions_is_the_scenarios_load(tmp_path, short_line):
-    path = tmp_path / "loaded.toml"
-    path.write_text(short_line.read_text() + "\n[[load]]\nt_s = 15.0\nright_Nm = 1.0\n")
-    line = load_scenario(short_line)
-    by_conditions = run_batch("pi", ROBOT, line, conditions=Conditions(load_Nm=(1.0, 0.0), load_on_s=15.0))
-    by_scenario = run_batch("pi", ROBOT, load_scenario(path))
-    assert by_conditions.metrics["load_recovery_s"][0] > 0.0  # the load did push it off
-    for key in ("ss_rms_m", "load_recovery_s", "I_y"):
-        assert by_conditions.metrics[key] == pytest.approx(by_scenario.metrics[key], rel=1e-12), key
+def test_a_load_torque_in_the_conditions_is_the_scenarios_load(tmp_path):
+    text = Path(LINE.source).read_text().replace("duration_s = 60.0", "duration_s = 12.0")
+    (tmp_path / "plain.toml").write_text(text)
+    (tmp_path / "loaded.toml").write_text(text + "\n[[load]]\nt_s = 5.0\nright_Nm = 1.0\n")
+    plain = load_scenario(tmp_path / "plain.toml")
+    runs = [
+        run_batch("pi", ROBOT, plain, conditions=Conditions(load_Nm=(1.0, 0.0), load_on_s=5.0), trace=True),
+        run_batch("pi", ROBOT, load_scenario(tmp_path / "loaded.toml"), trace=True),
+        run_batch("pi", ROBOT, plain, trace=True),
+    ]
+    by_conditions, by_scenario, unloaded = (r.trace["error_m"][:, 0] for r in runs)
+    assert np.array_equal(by_conditions, by_scenario)
+    after = runs[0].trace["t_s"] > 5.5
+    assert np.max(np.abs(by_conditions - unloaded)[after]) > 1e-5  # the load did push it off
