@@ -61,12 +61,14 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 SIGNALS_SKIPPING_PLOT = 3  # the plot, drawn last, is the one output a third Ctrl-C may cut
 
 
-class Terminated(Exception):
-    """SIGTERM or SIGHUP arrived: handled as Ctrl-C is."""
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived: handled as Ctrl-C is. A BaseException, as KeyboardInterrupt is,
+    so that no `except Exception` on the way (a plug-in controller's step is run under one)
+    takes it for an error of its own."""
 
 
-class PlotSkipped(Exception):
-    """A third stop signal arrived while the plot was drawn."""
+class PlotSkipped(BaseException):
+    """A third stop signal arrived while the plot was drawn (a BaseException, as Terminated)."""
 
 
 class StopSignals:
