@@ -53,6 +53,7 @@ class Metrics:
         self.n = 0
         self._judge = RunMetrics(1, robot, period_s, windows, disturbance_rad_s)
         self._rows: list[tuple[float, ...]] = []
+        self._result: dict[str, float | bool | None] | None = None  # until the next sample
 
     def add(
         self, t_s: float, ref: RefPoint, pose: Pose, velocity: tuple[float, float], u_r_V: float, u_l_V: float
@@ -60,6 +61,7 @@ class Metrics:
         """One sample: the pose judged, the encoders' (v, ω) over the period that just ended, the
         voltages applied from it."""
         self.n += 1
+        self._result = None
         x, y, th = pose
         self._rows.append(
             (
@@ -84,13 +86,15 @@ class Metrics:
             self._rows = []
 
     def result(self) -> dict[str, float | bool | None]:
-        """model.metrics.RESULT_KEYS so far, as numbers (None where one does not apply)."""
-        self._flush()
-        out: dict[str, float | bool | None] = {}
-        for key, value in self._judge.result().items():
-            x = value[0].item()
-            out[key] = x if isinstance(x, bool) or math.isfinite(x) else None
-        return out
+        """model.metrics.RESULT_KEYS so far, as numbers (None where one does not apply); judged
+        once until the next sample."""
+        if self._result is None:
+            self._flush()
+            self._result = {}
+            for key, value in self._judge.result().items():
+                x = value[0].item()
+                self._result[key] = x if isinstance(x, bool) or math.isfinite(x) else None
+        return self._result
 
     @property
     def index_x(self) -> float:
@@ -128,8 +132,8 @@ class Metrics:
         }
 
 
-# what the summary adds to the indices: the judgement of model/metrics.py (effort_rms_V there is
-# the steady state's, so the summary names it steady_effort_rms_V)
+# what the summary adds to the indices: the judgement of model/metrics.py (its steady-state
+# effort_rms_V is left out: the summary's effort_rms_V is the whole run's, as it always was)
 JUDGED_KEYS = (
     "settling_s", "peak_error_m", "ss_rms_m", "ss_heading_rms_rad", "saturation_frac", "oscillation",
     "oscillation_amplitude_m_s", "oscillation_hz", "payload_recovery_s", "load_recovery_s", "diverged",

@@ -115,17 +115,17 @@ def windows_for(
     loads = own_loads + ([load_on_s] if load_on_s is not None else [])
     payloads = [e.t_s for e in scenario.payload]
     steps = tuple((kind, min(ts)) for kind, ts in (("payload", payloads), ("load", loads)) if ts)
-    scenarios = {
+    own_events = {  # the scenario's own: payloads, loads, pushes, corners
         *payloads,
         *own_loads,
         *(p.t_s for p in scenario.pushes),
         *corner_times_s(scenario, duration_s),
     }
-    events = tuple(e for e in sorted(scenarios | set(loads)) if 0.0 < e <= duration_s)
+    events = tuple(e for e in sorted(own_events | set(loads)) if 0.0 < e <= duration_s)
     steady_from, steady_until = scenario.steady_state
     # the atlas's load step does not end the settling window, so that every point of a
     # trajectory is judged over the same one (on a load axis it then holds the load's recovery)
-    settle_until = min([*(e for e in scenarios if 0.0 < e <= duration_s), steady_from, duration_s])
+    settle_until = min([*(e for e in own_events if 0.0 < e <= duration_s), steady_from, duration_s])
     return Windows(settle_until, steady_from, steady_until, steps, events)
 
 
